@@ -1,0 +1,1 @@
+//! Mettler Toledo MT-SICS balances over serial ports and TCP.

@@ -1,0 +1,1 @@
+//! UFACTORY xArm over the controller's own TCP protocol (command channel and report stream).
