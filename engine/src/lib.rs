@@ -1,3 +1,11 @@
 //! The engine of quama-dose: recipe language, profile library, validation, controllers, the
 //! run loop and the audit trail. Knows nothing of TCP, serial or CAN: a station is only the
 //! `quama_drivers` traits.
+//!
+//! - [`control`]: the [`control::Controller`] trait and the PD baseline.
+//! - [`executor`]: runs one pour on a station, phase by phase, at the control rate.
+//! - [`safety`]: the safety monitor that aborts a pour on a faulty scale or a runaway step.
+
+pub mod control;
+pub mod executor;
+pub mod safety;
