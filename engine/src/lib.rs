@@ -1,3 +1,24 @@
 //! The engine of quama-dose: recipe language, profile library, validation, controllers, the
 //! run loop and the audit trail. Knows nothing of TCP, serial or CAN: a station is only the
 //! `quama_drivers` traits.
+//!
+//! Recipe side, from file to plan:
+//!
+//! - [`validate::yaml`] reads YAML into a span-keeping tree; [`validate::de`] reads typed
+//!   values from it with located errors; [`diagnostic`] renders those errors.
+//! - [`recipe`] is the recipe language; [`profile`] the material and container profiles and
+//!   the [`ProfileLibrary`]; [`station_file`] the station description.
+//! - [`plan`] resolves a recipe against both into a [`Plan`] ([`load_plan`]); [`validate`]
+//!   checks whole folders of files for `quama-dose validate`.
+
+pub mod diagnostic;
+pub mod plan;
+pub mod profile;
+pub mod recipe;
+pub mod station_file;
+pub mod validate;
+
+pub use diagnostic::{Diagnostic, Diagnostics};
+pub use plan::{load_plan, Plan, PlanStep, PourStep};
+pub use profile::{ContainerProfile, MaterialKind, MaterialProfile, ProfileLibrary};
+pub use station_file::StationFile;

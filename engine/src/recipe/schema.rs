@@ -1,0 +1,119 @@
+//! The recipe file's shape for JSON Schema (editor completion, independent validation).
+//!
+//! The recipe reader in [`super`] does not use these types: it reads the span-keeping tree so
+//! that errors point into compact steps. These types exist so that schemars can describe
+//! both spellings of a step; a test checks that their field names are exactly the reader's
+//! field lists, so the two cannot drift apart.
+
+use std::collections::BTreeMap;
+
+use schemars::JsonSchema;
+use serde::Serialize;
+
+/// A number and a unit, optionally times parameters: `15 g`, `0.5 tbsp`, `15 * servings g`.
+pub const QUANTITY_PATTERN: &str = r"^\s*([0-9]*\.?[0-9]+([eE][-+]?[0-9]+)?|[a-z_][a-z0-9_]*)(\s*\*\s*([0-9]*\.?[0-9]+([eE][-+]?[0-9]+)?|[a-z_][a-z0-9_]*))*\s*[A-Za-z]+\s*$";
+/// `pour <amount> <material> from <slot> [into <vessel>] [within <tolerance>]`, `wait <time>`
+/// or `tare`.
+pub const COMPACT_STEP_PATTERN: &str =
+    r"^\s*(pour\s+\S.*\s+from\s+\S+(\s+(into\s+\S+|within\s+\S.*))*|wait\s+\S.*|tare)\s*$";
+
+/// A quantity with its unit.
+#[derive(Serialize, JsonSchema)]
+#[schemars(transform = quantity_pattern)]
+pub struct QuantityText(pub String);
+
+fn quantity_pattern(schema: &mut schemars::Schema) {
+    schema.insert("pattern".into(), QUANTITY_PATTERN.into());
+}
+
+/// The compact spelling of a step: `pour 15 g milk from B`, `wait 2 s`, `tare`.
+#[derive(Serialize, JsonSchema)]
+#[schemars(transform = compact_pattern)]
+pub struct CompactStep(pub String);
+
+fn compact_pattern(schema: &mut schemars::Schema) {
+    schema.insert("pattern".into(), COMPACT_STEP_PATTERN.into());
+}
+
+/// The structured spelling of a pour.
+#[derive(Serialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PourDoc {
+    /// The amount: mass (g, mg, kg) or volume (ml, l, tsp, tbsp, cup; through the density).
+    pub pour: QuantityText,
+    /// Material id or alias, case-insensitive.
+    pub material: String,
+    /// The station slot holding the source container.
+    pub from: String,
+    /// The receiving vessel (the station's vessel; default `V`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub into: Option<String>,
+    /// How far from the target the result may be (mass or volume); default from the balance.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tolerance: Option<QuantityText>,
+}
+
+/// The structured spelling of a wait.
+#[derive(Serialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct WaitDoc {
+    /// How long: s, ms or min; at most an hour.
+    pub wait: QuantityText,
+}
+
+/// The structured spelling of a tare: `tare:` with nothing after it.
+#[derive(Serialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct TareDoc {
+    pub tare: Option<BTreeMap<String, ()>>,
+}
+
+/// One step, in either spelling.
+#[derive(Serialize, JsonSchema)]
+#[serde(untagged)]
+pub enum StepDoc {
+    Compact(CompactStep),
+    Pour(PourDoc),
+    Wait(WaitDoc),
+    Tare(TareDoc),
+}
+
+/// A named number a recipe's quantities may use, overridden with `--set name=value`.
+#[derive(Serialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ParameterDoc {
+    pub default: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub min: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub description: Option<String>,
+}
+
+/// A quantity-dose recipe.
+#[derive(Serialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+#[schemars(title = "quama-dose recipe", transform = parameter_names)]
+pub struct RecipeDoc {
+    /// The recipe's name.
+    pub recipe: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub description: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub parameters: Option<BTreeMap<String, ParameterDoc>>,
+    /// The steps, in order.
+    #[schemars(length(min = 1))]
+    pub steps: Vec<StepDoc>,
+}
+
+fn parameter_names(schema: &mut schemars::Schema) {
+    if let Some(params) = schema.get_mut("properties").and_then(|p| p.get_mut("parameters")) {
+        if let Some(obj) = params.as_object_mut() {
+            obj.insert(
+                "propertyNames".into(),
+                serde_json::json!({"pattern": "^[a-z_][a-z0-9_]*$"}),
+            );
+        }
+    }
+}
