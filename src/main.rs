@@ -19,6 +19,8 @@ struct Cli {
 enum Command {
     /// Print a shell completion script.
     Completions(cmd::completions::Args),
+    /// Evaluate controllers on the simulator with the paper's protocol.
+    Eval(cmd::eval::Args),
 }
 
 fn main() -> ExitCode {
@@ -26,6 +28,7 @@ fn main() -> ExitCode {
     init_logging();
     let outcome = match cli.command {
         Command::Completions(args) => cmd::completions::run(args, &mut Cli::command()),
+        Command::Eval(args) => cmd::eval::run(args),
     };
     match outcome {
         Ok(code) => code,

@@ -10,18 +10,12 @@
 //! Time comes only from the station's clock. On any fault the container is righted and the
 //! step ends as [`StepOutcome::Aborted`] with the mass dispensed so far.
 
-use quama_drivers::{Arm, Pose, Scale, ScaleReading, StationClock};
+use quama_drivers::{Pose, ScaleReading};
 use serde::{Deserialize, Serialize};
 
 use crate::control::{Controller, Decision, Observation, PourContext, PourHistory};
 use crate::safety::{AbortReason, SafetyLimits, SafetyMonitor};
-
-/// A station as the executor sees it: an arm, a balance and their clock.
-pub struct Station {
-    pub arm: Box<dyn Arm>,
-    pub scale: Box<dyn Scale>,
-    pub clock: Box<dyn StationClock>,
-}
+use crate::station::Station;
 
 /// Timing and tolerances of the executor.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

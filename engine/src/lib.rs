@@ -20,12 +20,15 @@
 
 pub mod control;
 pub mod diagnostic;
+pub mod eval;
 pub mod executor;
 pub mod metrics;
 pub mod plan;
 pub mod profile;
 pub mod recipe;
 pub mod safety;
+pub mod sim_station;
+pub mod station;
 pub mod station_file;
 pub mod validate;
 

@@ -1,0 +1,216 @@
+//! The built-in simulated station, built from a station file and the profile library: the
+//! mapping from profiles (what a recipe author edits) to the simulator's plain physical
+//! numbers, and the [`SourceHandler`] that puts a slot's container in the simulated gripper.
+//!
+//! The simulator holds containers with the tool centre point at the pouring lip, so the
+//! vessel's pose in the station file is where the lip hangs while pouring.
+
+use std::collections::BTreeMap;
+
+use async_trait::async_trait;
+use quama_drivers::sim::{
+    BalanceModel, ContainerGeometry, GranularPhysics, LiquidPhysics, MaterialPhysics, SimConfig,
+    SimStation, SourceContainer, Spout, VesselModel, WallPoint,
+};
+use quama_drivers::Pose;
+
+use crate::profile::{ContainerProfile, MaterialKind, MaterialProfile, ProfileLibrary};
+use crate::station::{SourceHandler, Station};
+use crate::station_file::{ArmConfig, BalanceConfig, SimBalanceProfile, StationFile};
+
+/// Why a simulated station could not be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum SimStationError {
+    #[error("station '{station}' is not simulated: its {part} is real hardware")]
+    NotSimulated { station: String, part: &'static str },
+    #[error("station '{station}': {message}")]
+    Invalid { station: String, message: String },
+}
+
+/// The simulator's geometry of a container profile.
+pub fn container_geometry(profile: &ContainerProfile) -> ContainerGeometry {
+    ContainerGeometry {
+        wall: profile
+            .wall_profile_mm
+            .iter()
+            .map(|&(height_mm, radius_mm)| WallPoint { height_mm, radius_mm })
+            .collect(),
+        lip_thickness_mm: profile.lip.thickness_mm,
+        spout: profile.spout.as_ref().map(|s| Spout { width_mm: s.width_mm }),
+        opening_diameter_mm: profile.opening_diameter_mm,
+        // TCP at the pouring lip (the simulator's convention), whatever the real grasp.
+        grasp_offset_mm: [0.0, profile.lip_radius_mm(), -profile.lip_height_mm()],
+    }
+}
+
+/// The simulator's physics of a material profile.
+pub fn material_physics(profile: &MaterialProfile) -> MaterialPhysics {
+    match &profile.kind {
+        MaterialKind::Liquid(l) => MaterialPhysics::Liquid(LiquidPhysics {
+            density_g_per_ml: l.density_g_per_ml.value,
+            viscosity_mpa_s: l.viscosity_mpa_s.value,
+            surface_tension_mn_per_m: l.surface_tension_mn_per_m.value,
+        }),
+        MaterialKind::Granular(g) => MaterialPhysics::Granular(GranularPhysics {
+            bulk_density_g_per_ml: g.bulk_density_g_per_ml.value,
+            particle_mass_mean_g: g.particle_mass_mean_g.value,
+            particle_mass_sd_g: g.particle_mass_sd_g.value,
+            particle_size_mm: g.particle_size_mm.value,
+            static_repose_deg: g.static_repose_deg.value,
+            dynamic_repose_deg: g.dynamic_repose_deg.value,
+        }),
+    }
+}
+
+/// The simulated balance of a station file's profile name.
+pub fn balance_model(profile: SimBalanceProfile) -> BalanceModel {
+    let lab = BalanceModel::lab_0_01g();
+    let kitchen = BalanceModel::kitchen_0_1g();
+    match profile {
+        SimBalanceProfile::Lab0001g => BalanceModel {
+            resolution_g: 0.001,
+            noise_sd_g: 0.0006,
+            stable_band_g: 0.002,
+            capacity_g: 220.0,
+            ..lab
+        },
+        SimBalanceProfile::Lab001g => lab,
+        SimBalanceProfile::Kitchen01g => kitchen,
+        SimBalanceProfile::Kitchen1g => BalanceModel {
+            resolution_g: 1.0,
+            noise_sd_g: 0.3,
+            stable_band_g: 1.0,
+            capacity_g: 5000.0,
+            ..kitchen
+        },
+    }
+}
+
+/// The simulator configuration of a simulated station file.
+pub fn sim_config(
+    station: &StationFile,
+    library: &ProfileLibrary,
+    seed: u64,
+) -> Result<SimConfig, SimStationError> {
+    let ArmConfig::Sim(arm) = &station.arm else {
+        return Err(SimStationError::NotSimulated {
+            station: station.station.clone(),
+            part: "arm",
+        });
+    };
+    let BalanceConfig::Sim(balance) = &station.balance else {
+        return Err(SimStationError::NotSimulated {
+            station: station.station.clone(),
+            part: "balance",
+        });
+    };
+    let vessel = station.vessel(library).ok_or_else(|| SimStationError::Invalid {
+        station: station.station.clone(),
+        message: "its vessel names no known container".into(),
+    })?;
+    let mut config =
+        SimConfig { seed, balance: balance_model(balance.profile), ..SimConfig::default() };
+    if let Some(v) = arm.max_speed_mm_s {
+        config.arm.max_speed_mm_per_s = [v; 3];
+    }
+    if let Some(a) = arm.max_accel_mm_s2 {
+        config.arm.max_accel_mm_per_s2 = [a; 3];
+    }
+    if let Some(r) = arm.max_roll_rate_deg_s {
+        config.arm.max_speed_deg_per_s[0] = r;
+    }
+    config.vessel = VesselModel {
+        rim_height_mm: vessel.container.lip_height_mm(),
+        center_xy_mm: [vessel.pose.x_mm, vessel.pose.y_mm],
+        opening_radius_mm: vessel.container.lip_radius_mm(),
+        capacity_g: vessel.capacity_g,
+    };
+    config.home_pose = vessel.pose.with_roll_deg(0.0);
+    Ok(config)
+}
+
+/// Builds the simulated station of a station file: the world, and every slot's container
+/// with its contents, ready to be picked.
+pub fn build(
+    station: &StationFile,
+    library: &ProfileLibrary,
+    seed: u64,
+) -> Result<(SimStation, Station), SimStationError> {
+    let config = sim_config(station, library, seed)?;
+    let sim = SimStation::new(config).map_err(|e| SimStationError::Invalid {
+        station: station.station.clone(),
+        message: e.to_string(),
+    })?;
+    let mut slots = BTreeMap::new();
+    for (name, slot) in &station.slots {
+        let (Some(container), Some(contents)) =
+            (station.container(&slot.container, library), &slot.contents)
+        else {
+            continue;
+        };
+        let Some(material) = library.material(&contents.material) else { continue };
+        slots.insert(
+            name.clone(),
+            SourceContainer {
+                geometry: container_geometry(container),
+                material: material_physics(material),
+                fill_g: contents.fill_g,
+            },
+        );
+    }
+    let handle = Station {
+        arm: Box::new(sim.arm()),
+        scale: Box::new(sim.scale()),
+        clock: Box::new(sim.clock()),
+        sources: Box::new(SimSources { sim: sim.clone(), slots, held: None }),
+    };
+    Ok((sim, handle))
+}
+
+/// A simulated station for a single pour: `source` in the gripper's reach as slot "A"
+/// (used by evaluations, which vary fill levels freely).
+pub fn single_source(
+    config: SimConfig,
+    source: SourceContainer,
+) -> Result<(SimStation, Station), String> {
+    let sim = SimStation::new(config).map_err(|e| e.to_string())?;
+    let slots = BTreeMap::from([("A".to_string(), source)]);
+    let handle = Station {
+        arm: Box::new(sim.arm()),
+        scale: Box::new(sim.scale()),
+        clock: Box::new(sim.clock()),
+        sources: Box::new(SimSources { sim: sim.clone(), slots, held: None }),
+    };
+    Ok((sim, handle))
+}
+
+/// Puts slot containers into the simulated gripper and takes them back with what is left.
+struct SimSources {
+    sim: SimStation,
+    slots: BTreeMap<String, SourceContainer>,
+    held: Option<String>,
+}
+
+#[async_trait]
+impl SourceHandler for SimSources {
+    async fn pick(&mut self, slot: &str) -> Result<(), String> {
+        let source =
+            self.slots.remove(slot).ok_or_else(|| format!("slot {slot} holds no container"))?;
+        self.sim.hold(source).map_err(|e| e.to_string())?;
+        self.held = Some(slot.to_string());
+        Ok(())
+    }
+
+    async fn put_back(&mut self) -> Result<(), String> {
+        if let (Some(slot), Some(left)) = (self.held.take(), self.sim.release()) {
+            self.slots.insert(slot, left);
+        }
+        Ok(())
+    }
+}
+
+/// The pose a pour starts from on a simulated station: upright above the vessel.
+pub fn pour_pose(sim: &SimStation) -> Pose {
+    sim.config().home_pose
+}
