@@ -1,0 +1,40 @@
+//! [`AuditError`]: why an audit trail could not be written, read or resumed.
+
+use std::path::PathBuf;
+
+/// Errors of the audit trail. Each names the file it concerns.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum AuditError {
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("run id '{0}' may hold only letters, digits, '.', '_' and '-' (it names files), and must not start with '.'")]
+    InvalidRunId(String),
+    #[error("{path} already exists: an audit trail is never overwritten")]
+    AlreadyExists { path: PathBuf },
+    #[error("{field} is {value}, not a finite number: it cannot be recorded")]
+    NonFinite { field: &'static str, value: f64 },
+    #[error("audit call out of order: {0}")]
+    OutOfOrder(String),
+    #[error("{path}: the audit trail does not verify ({summary}); refusing to resume from it")]
+    Tampered { path: PathBuf, summary: String },
+    #[error("{path}: the run is closed by its run_end record; there is nothing to resume")]
+    AlreadyClosed { path: PathBuf },
+    #[error("{path}: no intact run_start record; this is not a quama-dose audit trail")]
+    NoRunStart { path: PathBuf },
+    #[error("cannot encode record: {0}")]
+    Encode(#[from] serde_json::Error),
+}
+
+impl AuditError {
+    pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        AuditError::Io { path: path.into(), source }
+    }
+}
+
+/// Result of the audit trail's operations.
+pub type Result<T, E = AuditError> = std::result::Result<T, E>;
