@@ -19,6 +19,10 @@ struct Cli {
 enum Command {
     /// Print a shell completion script.
     Completions(cmd::completions::Args),
+    /// Verify, show or export an audit trail.
+    Audit(cmd::audit::Args),
+    /// Write the self-contained HTML report of a run.
+    Report(cmd::report::Args),
 }
 
 fn main() -> ExitCode {
@@ -26,6 +30,8 @@ fn main() -> ExitCode {
     init_logging();
     let outcome = match cli.command {
         Command::Completions(args) => cmd::completions::run(args, &mut Cli::command()),
+        Command::Audit(args) => cmd::audit::run(args),
+        Command::Report(args) => cmd::report::run(args),
     };
     match outcome {
         Ok(code) => code,

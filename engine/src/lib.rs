@@ -3,3 +3,4 @@
 //! `quama_drivers` traits.
 
 pub mod audit;
+pub mod report;

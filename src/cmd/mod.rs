@@ -1,4 +1,6 @@
 //! One module per subcommand: each turns parsed arguments into a call of the library crates
 //! and an exit code.
 
+pub mod audit;
 pub mod completions;
+pub mod report;
