@@ -58,8 +58,7 @@ pub fn step_traces(log: &AuditLog) -> Vec<StepTrace> {
         let Some((n, attempt)) = attempts
             .iter()
             .enumerate()
-            .filter(|(_, a)| a.index == step && a.trace_from <= entry.offset)
-            .last()
+            .rfind(|(_, a)| a.index == step && a.trace_from <= entry.offset)
         else {
             continue;
         };
@@ -86,7 +85,7 @@ pub fn step_traces(log: &AuditLog) -> Vec<StepTrace> {
 }
 
 const STYLE: &str = r#"
-body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 60em; color: #222; }
+body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 75em; color: #222; }
 h1 { font-size: 1.5em; } h2 { font-size: 1.15em; margin-top: 2em; }
 table { border-collapse: collapse; font-size: 0.9em; }
 th, td { border: 1px solid #ccc; padding: 0.25em 0.5em; text-align: right; }
