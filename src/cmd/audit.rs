@@ -100,3 +100,42 @@ fn tampered_code(log: &AuditLog) -> ExitCode {
         ExitCode::SUCCESS
     }
 }
+
+/// What the binary resolves for the audit trail (the engine reads neither clock nor
+/// environment): for `run` and `run --resume`.
+// Used by the run command; remove this allow when it calls them.
+#[allow(dead_code)]
+pub mod context {
+    use quama_engine::audit::AuditTime;
+
+    /// The wall-clock time now.
+    pub fn now() -> AuditTime {
+        AuditTime::from_system_time(std::time::SystemTime::now())
+    }
+
+    /// `--operator` if given, else the login name (`$USER`, `$LOGNAME`, `$USERNAME`), else
+    /// "unknown".
+    pub fn operator(flag: Option<&str>) -> String {
+        let from_env = || {
+            ["USER", "LOGNAME", "USERNAME"]
+                .iter()
+                .find_map(|k| std::env::var(k).ok().filter(|v| !v.trim().is_empty()))
+        };
+        flag.map(str::to_string)
+            .filter(|v| !v.trim().is_empty())
+            .or_else(from_env)
+            .unwrap_or_else(|| "unknown".to_string())
+    }
+
+    /// The host's name (`/proc/sys/kernel/hostname`, `/etc/hostname`, `$HOSTNAME`), else
+    /// "unknown".
+    pub fn host() -> String {
+        ["/proc/sys/kernel/hostname", "/etc/hostname"]
+            .iter()
+            .find_map(|p| std::fs::read_to_string(p).ok())
+            .map(|s| s.trim().to_string())
+            .filter(|s| !s.is_empty())
+            .or_else(|| std::env::var("HOSTNAME").ok())
+            .unwrap_or_else(|| "unknown".to_string())
+    }
+}

@@ -43,6 +43,6 @@ pub use record::{
 pub use recover::{recover, DispensedEvidence, FinishedStep, InterruptedStep, RunState};
 pub use steps::{step_rows, StepRow, StepStatus};
 pub use time::AuditTime;
-pub use trace::{Tick, TraceEntry, TraceLine};
+pub use trace::{suggest_run_id, Tick, TraceEntry, TraceLine};
 pub use verify::{verify, AuditLog, Problem, TornLine, TraceStatus, Verdict, VerifyReport};
 pub use writer::{AuditWriter, ResumeContext};

@@ -27,6 +27,22 @@ impl AuditTime {
         AuditTime { unix_ms: unix_ms.clamp(MIN_UNIX_MS, MAX_UNIX_MS) }
     }
 
+    /// Converts a [`std::time::SystemTime`] that the caller read (the engine never reads it).
+    pub fn from_system_time(time: std::time::SystemTime) -> Self {
+        let ms = match time.duration_since(std::time::UNIX_EPOCH) {
+            Ok(after) => i64::try_from(after.as_millis()).unwrap_or(i64::MAX),
+            Err(before) => -i64::try_from(before.duration().as_millis()).unwrap_or(i64::MAX),
+        };
+        AuditTime::from_unix_ms(ms)
+    }
+
+    /// `YYYYMMDDTHHMMSSZ`, for file and run names.
+    pub fn compact(&self) -> String {
+        let full = self.to_string();
+        let digits: String = full[..19].chars().filter(|c| *c != '-' && *c != ':').collect();
+        format!("{digits}Z")
+    }
+
     pub fn unix_ms(&self) -> i64 {
         self.unix_ms
     }
@@ -160,6 +176,13 @@ mod tests {
             let t = AuditTime::from_unix_ms(ms);
             assert_eq!(AuditTime::parse(&t.to_string()), Some(t), "{t}");
         }
+    }
+
+    #[test]
+    fn compact_form_names_files() {
+        assert_eq!(AuditTime::from_unix_ms(951_827_696_789).compact(), "20000229T123456Z");
+        let sys = std::time::UNIX_EPOCH + std::time::Duration::from_millis(951_827_696_789);
+        assert_eq!(AuditTime::from_system_time(sys).unix_ms(), 951_827_696_789);
     }
 
     #[test]

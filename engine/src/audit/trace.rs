@@ -75,6 +75,20 @@ pub fn trace_file_name(run_id: &str) -> String {
     format!("{run_id}.trace.jsonl")
 }
 
+/// A run id from the start time and the recipe's name: `20261213T035817Z-vinaigrette`.
+/// Characters a run id may not hold become `_`.
+pub fn suggest_run_id(start: super::AuditTime, recipe_name: &str) -> String {
+    let name: String = recipe_name
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-') { c } else { '_' })
+        .collect();
+    if name.is_empty() {
+        start.compact()
+    } else {
+        format!("{}-{name}", start.compact())
+    }
+}
+
 /// The audit file's name for a run.
 pub fn audit_file_name(run_id: &str) -> String {
     format!("{run_id}.audit.jsonl")
@@ -102,6 +116,14 @@ mod tests {
         assert_eq!(entries[1].offset, a.len() as u64 + 1);
         assert_eq!(entries[1].line.step, 1);
         assert_eq!(entries[0].line.tick, tick);
+    }
+
+    #[test]
+    fn suggested_run_ids_are_valid_file_names() {
+        let t = super::super::AuditTime::from_unix_ms(951_827_696_789);
+        assert_eq!(suggest_run_id(t, "vinaigrette"), "20000229T123456Z-vinaigrette");
+        assert_eq!(suggest_run_id(t, "../a b"), "20000229T123456Z-.._a_b");
+        assert_eq!(suggest_run_id(t, ""), "20000229T123456Z");
     }
 
     #[test]

@@ -54,6 +54,9 @@ pub struct AuditWriter {
     next_seq: u64,
     prev_sha256: String,
     open_step: Option<OpenStep>,
+    /// Set by a failed write: the file may end in a partial line, so nothing more is
+    /// appended by this writer (a resume repairs the tail as after a crash).
+    failed: bool,
 }
 
 impl std::fmt::Debug for AuditWriter {
@@ -128,6 +131,7 @@ impl AuditWriter {
             next_seq: 0,
             prev_sha256: super::GENESIS_SHA256.to_string(),
             open_step: None,
+            failed: false,
         };
         writer.append(&RecordBody::RunStart(RunStartBody { format: FORMAT_VERSION, run }), time)?;
         Ok(writer)
@@ -226,6 +230,7 @@ impl AuditWriter {
             next_seq: last.seq + 1,
             prev_sha256: last.sha256.clone(),
             open_step: None,
+            failed: false,
         };
         let resume = Resume {
             torn_tail: torn.map(|(t, _)| t),
@@ -284,7 +289,13 @@ impl AuditWriter {
         }
         let mut line = serde_json::to_vec(&TraceLine { step: open.start.index, tick: *tick })?;
         line.push(b'\n');
-        self.trace.write_all(&line).map_err(|e| AuditError::io(&self.trace_path, e))?;
+        if self.failed {
+            return Err(AuditError::WriterFailed { path: self.trace_path.clone() });
+        }
+        if let Err(e) = self.trace.write_all(&line) {
+            self.failed = true;
+            return Err(AuditError::io(&self.trace_path, e));
+        }
         self.trace_hasher.update(&line);
         self.trace_bytes += line.len() as u64;
         open.last_tick = Some(*tick);
@@ -378,6 +389,15 @@ impl AuditWriter {
 
     /// Syncs the trace, seals and writes one record, and syncs the audit.
     fn append(&mut self, body: &RecordBody, time: AuditTime) -> Result<()> {
+        if self.failed {
+            return Err(AuditError::WriterFailed { path: self.audit_path.clone() });
+        }
+        let result = self.append_unchecked(body, time);
+        self.failed = result.is_err();
+        result
+    }
+
+    fn append_unchecked(&mut self, body: &RecordBody, time: AuditTime) -> Result<()> {
         if self.trace_synced_bytes != self.trace_bytes {
             self.trace.sync_data().map_err(|e| AuditError::io(&self.trace_path, e))?;
             self.trace_synced_bytes = self.trace_bytes;

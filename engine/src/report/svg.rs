@@ -70,15 +70,21 @@ pub fn nice_ticks(lo: f64, hi: f64, max_ticks: usize) -> Vec<f64> {
         return vec![lo];
     }
     let raw = span / (max_ticks - 1) as f64;
-    let magnitude = 10f64.powf(raw.log10().floor());
-    let step = [1.0, 2.0, 5.0, 10.0]
-        .iter()
-        .map(|m| m * magnitude)
-        .find(|s| *s >= raw)
-        .unwrap_or(10.0 * magnitude);
+    let exponent = raw.log10().floor() as i32;
+    let magnitude = 10f64.powi(exponent);
+    let mantissa = [1.0, 2.0, 5.0, 10.0].into_iter().find(|m| m * magnitude >= raw).unwrap_or(10.0);
+    let step = mantissa * magnitude;
     let first = (lo / step).ceil() as i64;
     let last = (hi / step).floor() as i64;
-    (first..=last).map(|i| i as f64 * step).collect()
+    // Dividing by a power of ten (rather than multiplying by 0.1) keeps 0.3 exactly 0.3.
+    let value = |i: i64| {
+        if exponent < 0 {
+            i as f64 * mantissa / 10f64.powi(-exponent)
+        } else {
+            i as f64 * step
+        }
+    };
+    (first..=last).map(value).collect()
 }
 
 fn tick_label(v: f64) -> String {
