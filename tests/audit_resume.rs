@@ -60,6 +60,12 @@ fn a_crash_mid_step_verifies_open_and_recovers_the_dispensed_mass_from_the_trace
     assert_eq!(report.verdict, Verdict::Open, "{}", report.summary());
     let trace = report.trace.clone().unwrap();
     assert!(trace.bytes > trace.sealed_bytes, "ticks after the progress record are unsealed");
+    assert_eq!(report.open_step, Some(1));
+    assert!(
+        report.summary().contains("Step 1 was running (started, no end). The trace holds"),
+        "{}",
+        report.summary()
+    );
     assert!(report.summary().contains("not yet sealed"));
 
     let state = recover(&path).unwrap();
@@ -273,4 +279,38 @@ fn the_writer_refuses_calls_out_of_order_and_bad_values() {
     ));
     let report = verify(&path).unwrap();
     assert_eq!((report.verdict, report.records), (Verdict::Open, 2));
+}
+
+#[test]
+fn a_crash_while_writing_the_run_start_leaves_a_torn_tail_that_cannot_be_resumed() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = closed_run(dir.path(), "early", 1, 5);
+    let bytes = std::fs::read(&path).unwrap();
+    std::fs::write(&path, &bytes[..100]).unwrap();
+    std::fs::write(dir.path().join("early.trace.jsonl"), b"").unwrap(); // no tick yet then
+    let report = verify(&path).unwrap();
+    assert_eq!((report.verdict, report.records), (Verdict::TornTail, 0));
+    assert!(matches!(
+        AuditWriter::reopen_for_resume(&path, ctx(), at(1.0)),
+        Err(AuditError::NoRunStart { .. })
+    ));
+}
+
+#[test]
+fn a_whole_last_record_without_its_newline_counts_and_resume_terminates_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let (path, _) = crash_in_step_1(dir.path());
+    let bytes = std::fs::read(&path).unwrap();
+    std::fs::write(&path, &bytes[..bytes.len() - 1]).unwrap();
+    let report = verify(&path).unwrap();
+    assert_eq!(report.verdict, Verdict::Open);
+    assert!(report.missing_final_newline);
+    let records = report.records;
+    drop(AuditWriter::reopen_for_resume(&path, ctx(), at(1.0)).unwrap());
+    let after = verify(&path).unwrap();
+    assert_eq!(
+        (after.verdict, after.records, after.missing_final_newline),
+        (Verdict::Open, records + 1, false)
+    );
+    assert_eq!(after.problems, vec![]);
 }

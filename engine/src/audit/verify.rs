@@ -135,6 +135,8 @@ pub struct VerifyReport {
     /// `sha256` of the last record: publish it to anchor the whole chain.
     pub head_sha256: Option<String>,
     pub closed: bool,
+    /// The step started last without an end (step_end, abort or resume) after it.
+    pub open_step: Option<usize>,
     pub torn_tail: Option<TornLine>,
     /// Torn lines left by crashes and described by a later resume record.
     pub resolved_torn_lines: Vec<usize>,
@@ -196,13 +198,17 @@ impl VerifyReport {
     }
 
     fn unsealed_note(&self) -> String {
-        match &self.trace {
-            Some(t) if t.bytes > t.sealed_bytes => format!(
-                "The trace holds {} bytes of ticks after the last record, not yet sealed.",
+        let mut note = match self.open_step {
+            Some(step) => format!("Step {step} was running (started, no end)."),
+            None => "No step was running.".to_string(),
+        };
+        if let Some(t) = self.trace.as_ref().filter(|t| t.bytes > t.sealed_bytes) {
+            note.push_str(&format!(
+                " The trace holds {} bytes of ticks after the last record, not yet sealed.",
                 t.bytes - t.sealed_bytes
-            ),
-            _ => String::new(),
+            ));
         }
+        note
     }
 }
 
@@ -304,6 +310,7 @@ impl AuditLog {
             last_record: None,
             head_sha256: None,
             closed: false,
+            open_step: None,
             torn_tail: None,
             resolved_torn_lines: Vec::new(),
             missing_final_newline: false,
@@ -375,11 +382,16 @@ impl AuditLog {
             if report.closed {
                 report.problems.push(Problem::AfterRunEnd { line: n, seq: rec.seq });
             }
-            match rec.body {
+            match &rec.body {
                 RecordBody::RunEnd(_) => report.closed = true,
                 RecordBody::Resume(_) => report.resumes += 1,
                 _ => {}
             }
+            report.open_step = match &rec.body {
+                RecordBody::StepStart(s) => Some(s.index),
+                RecordBody::Progress(_) => report.open_step,
+                _ => None,
+            };
             report.missing_final_newline = !line.terminated;
             prev_hash = rec.sha256.clone();
             max_seq = Some(max_seq.map_or(rec.seq, |s| s.max(rec.seq)));
