@@ -314,3 +314,18 @@ fn a_whole_last_record_without_its_newline_counts_and_resume_terminates_it() {
     );
     assert_eq!(after.problems, vec![]);
 }
+
+#[test]
+fn a_run_still_being_written_cannot_be_resumed() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut w = AuditWriter::create(dir.path(), run_start("live"), at(0.0)).unwrap();
+    w.step_start(step(0, 5.0), at(1.0)).unwrap();
+    let path = w.audit_path().to_path_buf();
+    assert!(matches!(
+        AuditWriter::reopen_for_resume(&path, ctx(), at(2.0)),
+        Err(AuditError::InUse { .. })
+    ));
+    drop(w); // as when the process dies: the lock goes with it
+    let (_w, state) = AuditWriter::reopen_for_resume(&path, ctx(), at(3.0)).unwrap();
+    assert_eq!(state.interrupted.map(|i| i.index), Some(0));
+}

@@ -26,6 +26,8 @@ pub enum AuditError {
     AlreadyClosed { path: PathBuf },
     #[error("{path}: no intact run_start record; this is not a quama-dose audit trail")]
     NoRunStart { path: PathBuf },
+    #[error("{path} is in use: another process is writing this run")]
+    InUse { path: PathBuf },
     #[error("{path}: an earlier write failed; this writer appends nothing more (resume the run to repair the tail)")]
     WriterFailed { path: PathBuf },
     #[error("cannot encode record: {0}")]

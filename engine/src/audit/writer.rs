@@ -10,7 +10,8 @@
 //! Resuming after a crash ([`AuditWriter::reopen_for_resume`]) appends, never truncates: a
 //! torn last line stays where it is, gets its newline, and the resume record that follows
 //! describes it (line, length, SHA-256, text), so the verifier can tell it from an edit and
-//! no byte that was ever written is lost.
+//! no byte that was ever written is lost. A writer holds an exclusive advisory lock on its
+//! audit file, so a run cannot be resumed while its first process is still alive.
 
 use std::fs::{File, OpenOptions};
 use std::io::Write;
@@ -98,6 +99,19 @@ fn create_new(path: &Path) -> Result<File> {
     })
 }
 
+/// Takes the exclusive advisory lock of an audit file for as long as the writer lives, so
+/// that a second process cannot resume a run that is still going (the lock goes with the
+/// process, so a killed run leaves none behind).
+fn lock(file: &File, path: &Path) -> Result<()> {
+    match file.try_lock() {
+        Ok(()) => Ok(()),
+        Err(std::fs::TryLockError::WouldBlock) => {
+            Err(AuditError::InUse { path: path.to_path_buf() })
+        }
+        Err(std::fs::TryLockError::Error(e)) => Err(AuditError::io(path, e)),
+    }
+}
+
 /// Makes the creation of files in `dir` durable (their directory entries).
 fn sync_dir(dir: &Path) -> Result<()> {
     #[cfg(unix)]
@@ -117,6 +131,7 @@ impl AuditWriter {
         let trace_name = trace_file_name(&run.run_id);
         let trace_path = dir.join(&trace_name);
         let audit = create_new(&audit_path)?;
+        lock(&audit, &audit_path)?;
         let trace = create_new(&trace_path)?;
         sync_dir(dir)?;
         let mut writer = AuditWriter {
@@ -148,6 +163,11 @@ impl AuditWriter {
         ctx: ResumeContext,
         time: AuditTime,
     ) -> Result<(AuditWriter, RunState)> {
+        let mut audit = OpenOptions::new()
+            .append(true)
+            .open(audit_path)
+            .map_err(|e| AuditError::io(audit_path, e))?;
+        lock(&audit, audit_path)?;
         let log = AuditLog::read(audit_path)?;
         let report = &log.report;
         match report.verdict {
@@ -180,10 +200,6 @@ impl AuditWriter {
             }
             None => None,
         };
-        let mut audit = OpenOptions::new()
-            .append(true)
-            .open(audit_path)
-            .map_err(|e| AuditError::io(audit_path, e))?;
         // Terminate a torn or newline-less last line so the next record starts on its own.
         let needs_newline = match &torn {
             Some((_, terminated)) => !terminated,

@@ -249,14 +249,20 @@ pub fn render_html(log: &AuditLog) -> String {
     s.push_str("<h2>Steps</h2>");
     s.push_str(&summary_table(&rows));
     for row in &rows {
+        let mut heading = format!("Step {}: {}", row.index, row.kind);
+        if row.target_g > 0.0 {
+            heading.push_str(&format!(" {:.2} g", row.target_g));
+        }
+        for (word, value) in [("", &row.material), (" from", &row.source)] {
+            if let Some(v) = value {
+                heading.push_str(&format!("{word} {v}"));
+            }
+        }
         let _ = write!(
             s,
-            "<section class=\"step\" id=\"step-{}\"><h2>Step {}: {} {:.2} g {}</h2>",
+            "<section class=\"step\" id=\"step-{}\"><h2>{}</h2>",
             row.index,
-            row.index,
-            escape(&row.kind),
-            row.target_g,
-            escape(row.material.as_deref().unwrap_or(""))
+            escape(&heading)
         );
         match traces.iter().find(|t| t.index == row.index) {
             Some(trace) if !trace.quantity.is_empty() => s.push_str(&step_plots(row, trace)),
