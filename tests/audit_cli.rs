@@ -116,3 +116,19 @@ fn a_missing_file_is_a_clear_error() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("/nonexistent/x.audit.jsonl"), "{err}");
 }
+
+#[test]
+fn an_interrupted_run_verifies_open_and_shows_the_mass_so_far() {
+    let dir = tempfile::tempdir().unwrap();
+    let (path, last_reading) = interrupted_run(dir.path(), "cut");
+    let p = path.to_str().unwrap();
+    let out = audit(&["verify", p]);
+    assert_eq!(out.status.code(), Some(0));
+    let text = stdout(&out);
+    assert!(text.contains("open: 9 records verify up to seq 8 (progress)"), "{text}");
+    assert!(text.contains("Step 1 was running (started, no end)."), "{text}");
+    let show = stdout(&audit(&["show", p]));
+    let row = show.lines().find(|l| l.starts_with("1 ")).unwrap();
+    assert!(row.contains(&format!("({last_reading:.2})")), "{row}");
+    assert!(row.ends_with("interrupted"), "{row}");
+}

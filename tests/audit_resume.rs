@@ -4,7 +4,7 @@
 
 mod audit_support;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use audit_support::*;
 use quama_engine::audit::{
@@ -12,7 +12,7 @@ use quama_engine::audit::{
     RunEnd, RunOutcome, StepEnd, StepOutcome, StepStart, Verdict,
 };
 
-const N: usize = 40;
+const N: usize = INTERRUPTED_TICKS;
 
 fn ctx() -> ResumeContext {
     ResumeContext {
@@ -20,28 +20,6 @@ fn ctx() -> ResumeContext {
         host: "lab-3".into(),
         software_version: "quama-dose 0.1.0".into(),
     }
-}
-
-/// Step 0 finished; step 1 (target 5 g) started, 25 of its 40 ticks written, a progress
-/// record after tick 20; then the process dies. Returns the audit path and the reading of
-/// the last tick written.
-fn crash_in_step_1(dir: &Path) -> (PathBuf, f64) {
-    let mut w = AuditWriter::create(dir, run_start("crash"), at(0.0)).unwrap();
-    write_step(&mut w, 0, N, 10);
-    let (target_g, over_g) = target(1);
-    w.step_start(step(1, target_g), at(10.0)).unwrap();
-    let mut last = 0.0;
-    for i in 0..25 {
-        let t = tick(1, i, N, target_g, over_g);
-        w.tick(&t).unwrap();
-        last = t.reading_g;
-        if i == 19 {
-            w.progress(at(12.0)).unwrap();
-        }
-    }
-    let path = w.audit_path().to_path_buf();
-    drop(w); // the files stay as a killed process leaves them: every write is already in the file
-    (path, last)
 }
 
 /// What a crash while writing the next record leaves: the first bytes of a record line.
@@ -55,7 +33,7 @@ fn tear(path: &Path) -> Vec<u8> {
 #[test]
 fn a_crash_mid_step_verifies_open_and_recovers_the_dispensed_mass_from_the_trace() {
     let dir = tempfile::tempdir().unwrap();
-    let (path, last_reading) = crash_in_step_1(dir.path());
+    let (path, last_reading) = interrupted_run(dir.path(), "crash");
     let report = verify(&path).unwrap();
     assert_eq!(report.verdict, Verdict::Open, "{}", report.summary());
     let trace = report.trace.clone().unwrap();
@@ -83,7 +61,7 @@ fn a_crash_mid_step_verifies_open_and_recovers_the_dispensed_mass_from_the_trace
 #[test]
 fn without_the_unsealed_ticks_the_progress_record_still_gives_the_mass() {
     let dir = tempfile::tempdir().unwrap();
-    let (path, _) = crash_in_step_1(dir.path());
+    let (path, _) = interrupted_run(dir.path(), "crash");
     // A power cut loses the trace after its last sync (the progress record's checkpoint).
     let sealed = verify(&path).unwrap().trace.unwrap().sealed_bytes as usize;
     let trace = dir.path().join("crash.trace.jsonl");
@@ -102,7 +80,7 @@ fn without_the_unsealed_ticks_the_progress_record_still_gives_the_mass() {
 #[test]
 fn a_torn_tail_is_reported_and_resume_keeps_every_byte() {
     let dir = tempfile::tempdir().unwrap();
-    let (path, last_reading) = crash_in_step_1(dir.path());
+    let (path, last_reading) = interrupted_run(dir.path(), "crash");
     let before = tear(&path);
     let report = verify(&path).unwrap();
     assert_eq!(report.verdict, Verdict::TornTail, "{}", report.summary());
@@ -157,7 +135,7 @@ fn a_torn_tail_is_reported_and_resume_keeps_every_byte() {
 #[test]
 fn a_resume_record_whose_torn_bytes_were_removed_is_tampering() {
     let dir = tempfile::tempdir().unwrap();
-    let (path, _) = crash_in_step_1(dir.path());
+    let (path, _) = interrupted_run(dir.path(), "crash");
     tear(&path);
     let (w, _) = AuditWriter::reopen_for_resume(&path, ctx(), at(30.0)).unwrap();
     drop(w);
@@ -172,7 +150,7 @@ fn a_resume_record_whose_torn_bytes_were_removed_is_tampering() {
 #[test]
 fn a_torn_trace_line_is_terminated_and_counted() {
     let dir = tempfile::tempdir().unwrap();
-    let (path, last_reading) = crash_in_step_1(dir.path());
+    let (path, last_reading) = interrupted_run(dir.path(), "crash");
     let trace = dir.path().join("crash.trace.jsonl");
     let mut bytes = std::fs::read(&trace).unwrap();
     bytes.extend_from_slice(br#"{"step":1,"time_s":102.5,"read"#);
@@ -195,7 +173,7 @@ fn a_torn_trace_line_is_terminated_and_counted() {
 #[test]
 fn resume_twice_without_progress_keeps_the_interrupted_step() {
     let dir = tempfile::tempdir().unwrap();
-    let (path, last_reading) = crash_in_step_1(dir.path());
+    let (path, last_reading) = interrupted_run(dir.path(), "crash");
     drop(AuditWriter::reopen_for_resume(&path, ctx(), at(30.0)).unwrap());
     let (_w, state) = AuditWriter::reopen_for_resume(&path, ctx(), at(40.0)).unwrap();
     let interrupted = state.interrupted.unwrap();
@@ -214,7 +192,7 @@ fn resume_refuses_closed_and_tampered_trails() {
         AuditWriter::reopen_for_resume(&path, ctx(), at(1.0)),
         Err(AuditError::AlreadyClosed { .. })
     ));
-    let (path, _) = crash_in_step_1(dir.path());
+    let (path, _) = interrupted_run(dir.path(), "crash");
     let mut lines = read_lines(&path);
     let end = lines.iter().position(|l| l.contains("\"record\":\"step_end\"")).unwrap();
     lines[end] = lines[end].replace("\"final_g\":15.2,", "\"final_g\":15.0,");
@@ -299,7 +277,7 @@ fn a_crash_while_writing_the_run_start_leaves_a_torn_tail_that_cannot_be_resumed
 #[test]
 fn a_whole_last_record_without_its_newline_counts_and_resume_terminates_it() {
     let dir = tempfile::tempdir().unwrap();
-    let (path, _) = crash_in_step_1(dir.path());
+    let (path, _) = interrupted_run(dir.path(), "crash");
     let bytes = std::fs::read(&path).unwrap();
     std::fs::write(&path, &bytes[..bytes.len() - 1]).unwrap();
     let report = verify(&path).unwrap();

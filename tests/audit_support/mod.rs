@@ -95,6 +95,31 @@ pub fn closed_run(dir: &Path, run_id: &str, steps: usize, n: usize) -> PathBuf {
     path
 }
 
+/// Ticks per step of [`interrupted_run`].
+pub const INTERRUPTED_TICKS: usize = 40;
+
+/// Step 0 finished; step 1 (target 5 g) started, 25 of its 40 ticks written, a progress
+/// record after tick 20; then the process dies. Returns the audit path and the reading of
+/// the last tick written.
+pub fn interrupted_run(dir: &Path, run_id: &str) -> (PathBuf, f64) {
+    let mut w = AuditWriter::create(dir, run_start(run_id), at(0.0)).unwrap();
+    write_step(&mut w, 0, INTERRUPTED_TICKS, 10);
+    let (target_g, over_g) = target(1);
+    w.step_start(step(1, target_g), at(10.0)).unwrap();
+    let mut last = 0.0;
+    for i in 0..25 {
+        let t = tick(1, i, INTERRUPTED_TICKS, target_g, over_g);
+        w.tick(&t).unwrap();
+        last = t.reading_g;
+        if i == 19 {
+            w.progress(at(12.0)).unwrap();
+        }
+    }
+    let path = w.audit_path().to_path_buf();
+    drop(w); // the files stay as a killed process leaves them: every write is already in the file
+    (path, last)
+}
+
 pub fn read_lines(path: &Path) -> Vec<String> {
     std::fs::read_to_string(path).unwrap().lines().map(str::to_string).collect()
 }

@@ -19,6 +19,24 @@
 //! # Ok(()) }
 //! ```
 //!
+//! For the run loop:
+//!
+//! - Per step: [`AuditWriter::step_start`], then [`AuditWriter::tick`] on every tick, and
+//!   [`AuditWriter::progress`] every 10 ticks or so (one synced record a second at 10 Hz,
+//!   so a power cut loses at most a second of the trace; a killed process loses nothing),
+//!   then [`AuditWriter::step_end`] (e.g. from [`StepEnd::measured`]) or
+//!   [`AuditWriter::abort`]. Each returns only once the record is on disk.
+//! - [`AuditWriter::run_end`] returns the chain head; print it, so it can be kept apart.
+//! - To resume: [`AuditWriter::reopen_for_resume`] verifies the trail, refuses a tampered or
+//!   closed one (and one another process still writes), appends a resume record and returns
+//!   the [`RunState`]: skip `finished`, start `interrupted` again with
+//!   `prior_dispensed_g = dispensed_g` (and `scale_zero_g` = the balance reading then, unless
+//!   tared) so that it pours only [`InterruptedStep::remaining_g`], then carry on from
+//!   `next_step_index`. Its `final_g` at the end is the step's whole mass.
+//! - A SIGKILL leaves whole lines (each record and tick is one `write`), so `verify` then
+//!   says [`Verdict::Open`] with the running step named; [`Verdict::TornTail`] needs a write
+//!   cut short (power loss, full disk).
+//!
 //! Why so: the chain and the per-line seals make any edit, deletion, insertion or swap
 //! visible without a database; JSON Lines stay readable with a text editor for decades;
 //! syncing every step record means a step the operator saw finish is never lost; and
