@@ -8,7 +8,8 @@
 mod audit_support;
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
 
 use audit_support::*;
 use quama_engine::audit::{AuditWriter, RunEnd, RunOutcome};
@@ -56,6 +57,38 @@ const PROBE: &str = r#"<script>
 })();
 </script>"#;
 
+/// Waits for a child, killing it (and failing) if it runs past `limit`: a hung browser must
+/// not hang the test suite. Its output is read on threads so a full pipe cannot block it.
+fn wait_or_kill(mut child: Child, limit: Duration) -> Output {
+    let mut stdout = child.stdout.take().unwrap();
+    let mut stderr = child.stderr.take().unwrap();
+    let read_out = std::thread::spawn(move || {
+        let mut buf = Vec::new();
+        std::io::Read::read_to_end(&mut stdout, &mut buf).map(|_| buf)
+    });
+    let read_err = std::thread::spawn(move || {
+        let mut buf = Vec::new();
+        std::io::Read::read_to_end(&mut stderr, &mut buf).map(|_| buf)
+    });
+    let start = Instant::now();
+    let status = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status;
+        }
+        if start.elapsed() > limit {
+            child.kill().unwrap();
+            child.wait().unwrap();
+            panic!("headless Chromium did not finish within {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    Output {
+        status,
+        stdout: read_out.join().unwrap().unwrap(),
+        stderr: read_err.join().unwrap().unwrap(),
+    }
+}
+
 /// Renders `html` in headless Chromium with the probe and returns the probe's lines.
 fn render_probe(html: &str, work: &Path) -> Vec<String> {
     let page = work.join("probe.html");
@@ -76,8 +109,11 @@ fn render_probe(html: &str, work: &Path) -> Vec<String> {
         .arg(format!("--user-data-dir={}", profile.display()))
         .arg("--dump-dom")
         .arg(format!("file://{}", page.display()))
-        .output()
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
         .unwrap();
+    let out = wait_or_kill(out, Duration::from_secs(120));
     let dom = String::from_utf8_lossy(&out.stdout).into_owned();
     let start = dom.find("<pre id=\"probe\">").unwrap_or_else(|| {
         panic!(

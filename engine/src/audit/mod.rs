@@ -3,7 +3,7 @@
 //! One run writes two files in its folder: `<run-id>.audit.jsonl`, hash-chained records
 //! (run_start, step_start, progress, step_end, abort, resume, run_end; see [`record`]), and
 //! `<run-id>.trace.jsonl`, one line per control tick (see [`trace`]), sealed by checkpoints
-//! in the records. [`AuditWriter`] writes them; [`verify`] checks them; [`recover`] says
+//! in the records. [`AuditWriter`] writes them; [`verify()`] checks them; [`recover()`] says
 //! what an interrupted run had done; [`export`] and [`steps`] turn them into tables.
 //!
 //! ```no_run
