@@ -21,6 +21,10 @@ enum Command {
     Completions(cmd::completions::Args),
     /// Evaluate controllers on the simulator with the paper's protocol.
     Eval(cmd::eval::Args),
+    /// Verify, show or export an audit trail.
+    Audit(cmd::audit::Args),
+    /// Write the self-contained HTML report of a run.
+    Report(cmd::report::Args),
 }
 
 fn main() -> ExitCode {
@@ -29,6 +33,8 @@ fn main() -> ExitCode {
     let outcome = match cli.command {
         Command::Completions(args) => cmd::completions::run(args, &mut Cli::command()),
         Command::Eval(args) => cmd::eval::run(args),
+        Command::Audit(args) => cmd::audit::run(args),
+        Command::Report(args) => cmd::report::run(args),
     };
     match outcome {
         Ok(code) => code,

@@ -17,7 +17,10 @@
 //! - [`executor`]: runs one pour on a station, phase by phase, at the control rate.
 //! - [`metrics`]: MAE, Success@1g, overshoot and undershoot as the paper defines them.
 //! - [`safety`]: the safety monitor that aborts a pour on a faulty scale or a runaway step.
+//! - [`audit`]: the hash-chained audit trail, its trace sidecar, verification and recovery;
+//!   [`report`]: the self-contained HTML report of a run.
 
+pub mod audit;
 pub mod control;
 pub mod diagnostic;
 pub mod eval;
@@ -26,6 +29,7 @@ pub mod metrics;
 pub mod plan;
 pub mod profile;
 pub mod recipe;
+pub mod report;
 pub mod safety;
 pub mod sim_station;
 pub mod station;

@@ -1,5 +1,7 @@
 //! One module per subcommand: each turns parsed arguments into a call of the library crates
 //! and an exit code.
 
+pub mod audit;
 pub mod completions;
 pub mod eval;
+pub mod report;
