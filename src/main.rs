@@ -19,6 +19,10 @@ struct Cli {
 enum Command {
     /// Print a shell completion script.
     Completions(cmd::completions::Args),
+    /// Check recipe, profile and station files; exit 0 valid, 1 invalid, 2 usage or I/O error.
+    Validate(cmd::validate::Args),
+    /// Write the JSON Schemas of recipes, materials, containers and stations.
+    Schema(cmd::schema::Args),
 }
 
 fn main() -> ExitCode {
@@ -26,6 +30,8 @@ fn main() -> ExitCode {
     init_logging();
     let outcome = match cli.command {
         Command::Completions(args) => cmd::completions::run(args, &mut Cli::command()),
+        Command::Validate(args) => cmd::validate::run(args),
+        Command::Schema(args) => cmd::schema::run(args),
     };
     match outcome {
         Ok(code) => code,

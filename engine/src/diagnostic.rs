@@ -108,7 +108,9 @@ impl Source<'_> {
         Diagnostic { file: self.path.to_path_buf(), issue, source_line }
     }
 
-    pub fn diagnostics(&self, issues: Vec<Issue>) -> Diagnostics {
+    /// Diagnostics for `issues`, in the order of their places in the file.
+    pub fn diagnostics(&self, mut issues: Vec<Issue>) -> Diagnostics {
+        issues.sort_by_key(|i| i.span.map(|s| (s.line, s.column)));
         Diagnostics(issues.into_iter().map(|i| self.diagnostic(i)).collect())
     }
 }
@@ -226,6 +228,10 @@ impl fmt::Display for Diagnostic {
 pub struct Diagnostics(pub Vec<Diagnostic>);
 
 impl Diagnostics {
+    pub fn one(d: Diagnostic) -> Diagnostics {
+        Diagnostics(vec![d])
+    }
+
     pub fn is_empty(&self) -> bool {
         self.0.is_empty()
     }

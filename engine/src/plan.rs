@@ -19,7 +19,7 @@ use sha2::Digest;
 use crate::diagnostic::{did_you_mean, Diagnostics, Issue, Source};
 use crate::profile::{ContainerProfile, MaterialProfile, ProfileLibrary};
 use crate::recipe::units::{Dimension, Quantity, Term};
-use crate::recipe::{parse_recipe, Recipe, Step};
+use crate::recipe::{read_recipe, Recipe, Step};
 use crate::station_file::{default_tolerance_g, StationFile, Vessel};
 use crate::validate::yaml::{scalar_number, Scalar, Style};
 use crate::validate::{parse_text, read_text};
@@ -51,6 +51,8 @@ pub struct PourStep {
     pub line: usize,
 }
 
+// Pours dominate a plan; boxing them would only add indirection to the run loop's match.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub enum PlanStep {
     Pour(PourStep),
@@ -78,7 +80,7 @@ pub fn load_plan(
     library: &ProfileLibrary,
     station: &StationFile,
 ) -> Result<Plan, Diagnostics> {
-    let text = read_text(recipe_path).map_err(|d| Diagnostics(vec![d]))?;
+    let text = read_text(recipe_path)?;
     plan_from_text(recipe_path, &text, overrides, library, station)
 }
 
@@ -93,9 +95,16 @@ pub fn plan_from_text(
     let source = Source { path, text };
     let root = parse_text(text).map_err(|i| source.diagnostics(vec![i]))?;
     let is_material = |m: &str| library.material(m).is_some();
-    let recipe = parse_recipe(&root, &is_material).map_err(|i| source.diagnostics(i))?;
-    let mut plan =
-        resolve(&recipe, overrides, library, station).map_err(|i| source.diagnostics(i))?;
+    let (recipe, mut issues) = read_recipe(&root, &is_material);
+    let Some(recipe) = recipe else { return Err(source.diagnostics(issues)) };
+    let mut plan = match resolve(&recipe, overrides, library, station) {
+        Ok(plan) if issues.is_empty() => plan,
+        Ok(_) => return Err(source.diagnostics(issues)),
+        Err(more) => {
+            issues.extend(more);
+            return Err(source.diagnostics(issues));
+        }
+    };
     plan.source_path = path.to_path_buf();
     plan.content_sha256 = hex::encode(sha2::Sha256::digest(text.as_bytes()));
     Ok(plan)
@@ -113,10 +122,10 @@ pub fn resolve(
     let resolution_g = station.resolution_g();
     let vessel = station.vessel(library);
     let mut remaining_g: HashMap<String, f64> = HashMap::new();
-    let mut loaded: HashMap<String, String> = HashMap::new();
     let mut total_g = 0.0;
     let mut steps = Vec::new();
-    for (index, step) in recipe.steps.iter().enumerate() {
+    for (index, step) in &recipe.steps {
+        let index = *index;
         let path = format!("steps[{index}]");
         let step = match step {
             Step::Tare { .. } => Some(PlanStep::Tare),
@@ -235,9 +244,6 @@ pub fn resolve(
                         continue;
                     }
                 };
-                if let Some(previous) = loaded.insert(slot_name.to_string(), material.id.clone()) {
-                    debug_assert_eq!(previous, material.id);
-                }
                 let left = remaining_g.entry(slot_name.to_string()).or_insert(fill_g);
                 let source_fill_g = *left;
                 let full_g = source.capacity_ml * density;

@@ -2,3 +2,5 @@
 //! and an exit code.
 
 pub mod completions;
+pub mod schema;
+pub mod validate;

@@ -112,7 +112,7 @@ impl ProfileLibrary {
             let text = match read_text(&path) {
                 Ok(t) => t,
                 Err(d) => {
-                    errors.0.push(d);
+                    errors.extend(d);
                     continue;
                 }
             };

@@ -69,6 +69,8 @@ pub struct PourSpec {
     pub tolerance: Option<Quantity>,
 }
 
+// Pours dominate a recipe; boxing them would only add indirection.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum Step {
     Pour(PourSpec),
@@ -82,7 +84,9 @@ pub struct Recipe {
     pub name: String,
     pub description: Option<String>,
     pub parameters: Vec<Parameter>,
-    pub steps: Vec<Step>,
+    /// Each readable step with its position in the file's list (from 0); a step that could
+    /// not be read is missing here and reported instead.
+    pub steps: Vec<(usize, Step)>,
 }
 
 impl Recipe {
@@ -95,15 +99,25 @@ impl Recipe {
 /// first. `is_material` names known materials, so that `pour 15 milk` is reported as a
 /// missing unit rather than an unknown one.
 pub fn parse_recipe(root: &Node, is_material: &dyn Fn(&str) -> bool) -> Result<Recipe, Vec<Issue>> {
+    match read_recipe(root, is_material) {
+        (Some(recipe), issues) if issues.is_empty() => Ok(recipe),
+        (_, issues) => Err(issues),
+    }
+}
+
+/// Reads as much of a recipe as is readable: the recipe with every step that could be read
+/// (so that later checks still run on them), and every problem found. The recipe is `None`
+/// only when the document is not a mapping at all.
+pub fn read_recipe(
+    root: &Node,
+    is_material: &dyn Fn(&str) -> bool,
+) -> (Option<Recipe>, Vec<Issue>) {
     let mut out = Vec::new();
     let NodeKind::Map(entries) = &root.kind else {
-        return Err(vec![Issue::new(
-            "invalid-type",
-            "a recipe is a mapping with 'recipe:' and 'steps:'",
-        )
-        .at(root.span)]);
+        let issue = Issue::new("invalid-type", "a recipe is a mapping with 'recipe:' and 'steps:'");
+        return (None, vec![issue.at(root.span)]);
     };
-    check_keys(entries, RECIPE_FIELDS, "", "field", &mut out);
+    check_keys(entries, RECIPE_FIELDS, "", "", &mut out);
     let name = match root.get("recipe") {
         Some(n) => collect(text(n, "recipe"), &mut out).map(|n| n.text),
         None => {
@@ -136,7 +150,7 @@ pub fn parse_recipe(root: &Node, is_material: &dyn Fn(&str) -> bool) -> Result<R
             items
                 .iter()
                 .enumerate()
-                .filter_map(|(i, n)| collect(ctx.step(n, i), &mut out))
+                .filter_map(|(i, n)| collect(ctx.step(n, i), &mut out).map(|s| (i, s)))
                 .collect()
         }
         Some(n) => {
@@ -155,10 +169,8 @@ pub fn parse_recipe(root: &Node, is_material: &dyn Fn(&str) -> bool) -> Result<R
             Vec::new()
         }
     };
-    match name {
-        Some(name) if out.is_empty() => Ok(Recipe { name, description, parameters, steps }),
-        _ => Err(out),
-    }
+    let recipe = Recipe { name: name.unwrap_or_default(), description, parameters, steps };
+    (Some(recipe), out)
 }
 
 /// Keeps the value, or records the issue.
@@ -185,15 +197,15 @@ fn check_keys(
     entries: &[(crate::validate::yaml::Key, Node)],
     allowed: &[&str],
     path: &str,
-    what: &str,
+    context: &str,
     out: &mut Vec<Issue>,
 ) {
     for (k, _) in entries {
         if !allowed.contains(&k.text.as_str()) {
             let help = did_you_mean(&k.text, allowed.iter().copied())
-                .unwrap_or_else(|| format!("known {what}s: {}", allowed.join(", ")));
+                .unwrap_or_else(|| format!("known fields: {}", allowed.join(", ")));
             out.push(
-                Issue::new("unknown-field", format!("unknown {what} '{}'", k.text))
+                Issue::new("unknown-field", format!("unknown field '{}'{context}", k.text))
                     .at(k.span)
                     .at_path(join(path, &k.text))
                     .help(help),
@@ -308,7 +320,7 @@ fn parse_parameters(node: &Node, out: &mut Vec<Issue>) -> Vec<Parameter> {
             continue;
         };
         let before = out.len();
-        check_keys(fields, PARAMETER_FIELDS, &path, "field", out);
+        check_keys(fields, PARAMETER_FIELDS, &path, " in a parameter", out);
         let field = |f: &str, out: &mut Vec<Issue>| {
             decl.get(f).and_then(|n| collect(number(n, &join(&path, f)), out))
         };
@@ -522,7 +534,7 @@ impl StepContext<'_> {
         match kinds.as_slice() {
             ["pour"] => {
                 let mut issues = Vec::new();
-                check_keys(entries, POUR_FIELDS, path, "field of a pour", &mut issues);
+                check_keys(entries, POUR_FIELDS, path, " in a pour step", &mut issues);
                 if let Some(first) = issues.into_iter().next() {
                     return Err(first);
                 }
@@ -555,7 +567,7 @@ impl StepContext<'_> {
             }
             ["wait"] => {
                 let mut issues = Vec::new();
-                check_keys(entries, &["wait"], path, "field of a wait", &mut issues);
+                check_keys(entries, &["wait"], path, " in a wait step", &mut issues);
                 if let Some(first) = issues.into_iter().next() {
                     return Err(first);
                 }
@@ -647,7 +659,7 @@ mod tests {
             "recipe: t\nsteps:\n  - pour 15 g dark soy sauce from B into V within 0.5 g\n  - pour: 15 g\n    material: dark soy sauce\n    from: B\n    into: V\n    tolerance: 0.5 g\n",
         )
         .unwrap();
-        let (Step::Pour(a), Step::Pour(b)) = (&r.steps[0], &r.steps[1]) else { panic!() };
+        let ((_, Step::Pour(a)), (_, Step::Pour(b))) = (&r.steps[0], &r.steps[1]) else { panic!() };
         assert_eq!(a.material.text, b.material.text);
         assert_eq!(a.amount.evaluate(|_| None), b.amount.evaluate(|_| None));
         assert_eq!(a.tolerance.as_ref().unwrap().evaluate(|_| None), Some(0.5));

@@ -111,13 +111,12 @@ impl Token<'_> {
 pub fn tokenize<'a>(text: &'a str) -> Vec<Token<'a>> {
     let mut out = Vec::new();
     let mut start: Option<(usize, usize)> = None; // (byte, char) of the word's start
-    let mut chars = 0usize;
     let flush = |out: &mut Vec<Token<'a>>, s: Option<(usize, usize)>, end: usize| {
         if let Some((b, c)) = s {
             split_glued(&text[b..end], c, out);
         }
     };
-    for (byte, ch) in text.char_indices() {
+    for (chars, (byte, ch)) in text.char_indices().enumerate() {
         if ch.is_whitespace() || ch == '*' {
             flush(&mut out, start.take(), byte);
             if ch == '*' {
@@ -126,7 +125,6 @@ pub fn tokenize<'a>(text: &'a str) -> Vec<Token<'a>> {
         } else if start.is_none() {
             start = Some((byte, chars));
         }
-        chars += 1;
     }
     flush(&mut out, start, text.len());
     out

@@ -339,7 +339,7 @@ impl StationFile {
 
     /// Reads a station file (its structure only; see [`StationFile::check`]).
     pub fn load(path: &Path) -> Result<StationFile, Diagnostics> {
-        let text = read_text(path).map_err(|d| Diagnostics(vec![d]))?;
+        let text = read_text(path)?;
         StationFile::parse(path, &text)
     }
 
@@ -391,10 +391,7 @@ impl StationFile {
             let (p, t) = crate::profile::builtin_default_station();
             (PathBuf::from(p), t.to_string())
         } else {
-            (
-                self.source_path.clone(),
-                read_text(&self.source_path).map_err(|d| Diagnostics(vec![d]))?,
-            )
+            (self.source_path.clone(), read_text(&self.source_path)?)
         };
         let source = Source { path: &path, text: &text };
         let root = parse_text(&text).map_err(|i| source.diagnostics(vec![i]))?;
@@ -558,7 +555,7 @@ impl StationFile {
                         format!("node id {} is outside 1 to 127", c.node_id),
                     );
                 }
-                if !(c.capacity_g > 0.0) {
+                if !positive(c.capacity_g) {
                     bad(
                         &["balance", "can", "capacity_g"],
                         "out-of-range",
@@ -567,7 +564,7 @@ impl StationFile {
                 }
             }
         }
-        if !(self.vessel.capacity_g > 0.0) {
+        if !positive(self.vessel.capacity_g) {
             bad(
                 &["vessel", "capacity_g"],
                 "out-of-range",
@@ -595,7 +592,7 @@ impl StationFile {
         }
         for (name, slot) in &self.slots {
             if let Some(c) = &slot.contents {
-                if !(c.fill_g > 0.0) {
+                if !positive(c.fill_g) {
                     bad(
                         &["slots", name, "contents", "fill_g"],
                         "out-of-range",
@@ -684,6 +681,11 @@ impl StationFile {
     }
 }
 
+/// Positive and finite (NaN is not).
+fn positive(v: f64) -> bool {
+    v > 0.0 && v.is_finite()
+}
+
 fn valid_host_port(s: &str) -> bool {
     match s.rsplit_once(':') {
         Some((host, port)) => {
@@ -746,12 +748,14 @@ mod tests {
         assert_eq!(e.0[0].issue.code, "unknown-variant");
         assert_eq!(e.0[0].issue.help.as_deref(), Some("did you mean 'lab-0.01g'?"));
         assert_eq!(e.0[0].issue.span.unwrap().line, 3);
-        let e = station(&GOOD.replace("{backend", "{backend")
-            .replace("balance: {sim: {profile: lab-0.01g}}", "balance: {can: {backend: slcan, node_id: 200, scale_g_per_count: 0.01, capacity_g: 1000}}"))
-            .unwrap_err();
+        let can = "balance: {can: {backend: slcan, node_id: 200, scale_g_per_count: 0.01, \
+                   capacity_g: 1000}}";
+        let e = station(&GOOD.replace("balance: {sim: {profile: lab-0.01g}}", can)).unwrap_err();
         let codes: Vec<&str> = e.iter().map(|d| d.issue.code).collect();
         assert_eq!(codes, ["missing-field", "out-of-range"], "{e}");
-        let e = station(&GOOD.replace("address", "x").replace("arm: {sim: {}}", "arm: {xarm: {address: \"nowhere\", speed_mm_s: 5000, accel_mm_s2: 1, tool_offset_mm: [0, 0, 0]}}")).unwrap_err();
+        let xarm = "arm: {xarm: {address: \"nowhere\", speed_mm_s: 5000, accel_mm_s2: 1, \
+                    tool_offset_mm: [0, 0, 0]}}";
+        let e = station(&GOOD.replace("arm: {sim: {}}", xarm)).unwrap_err();
         let codes: Vec<&str> = e.iter().map(|d| d.issue.code).collect();
         assert_eq!(codes, ["invalid-address", "out-of-range"]);
     }

@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 use crate::diagnostic::{closest, Diagnostic, Diagnostics, Issue, Source, Span};
 use crate::plan::resolve;
 use crate::profile::ProfileLibrary;
-use crate::recipe::parse_recipe;
+use crate::recipe::read_recipe;
 use crate::station_file::StationFile;
 use yaml::{Node, NodeKind};
 
@@ -105,9 +105,12 @@ fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> Result<(), InputError> {
 
 /// Reads a file as UTF-8 text of at most [`MAX_FILE_BYTES`]. Failing to read is an
 /// `io-error` diagnostic; too large or not UTF-8 are problems of the file.
-pub fn read_text(path: &Path) -> Result<String, Diagnostic> {
+pub fn read_text(path: &Path) -> Result<String, Diagnostics> {
     let io = |e: std::io::Error| {
-        Diagnostic::file_level(path, Issue::new("io-error", format!("cannot read the file: {e}")))
+        Diagnostics::one(Diagnostic::file_level(
+            path,
+            Issue::new("io-error", format!("cannot read the file: {e}")),
+        ))
     };
     let file = std::fs::File::open(path).map_err(io)?;
     let mut bytes = Vec::new();
@@ -116,9 +119,9 @@ pub fn read_text(path: &Path) -> Result<String, Diagnostic> {
 }
 
 /// Bytes to text, with the size and UTF-8 checks of [`read_text`].
-pub fn decode(path: &Path, bytes: Vec<u8>) -> Result<String, Diagnostic> {
+pub fn decode(path: &Path, bytes: Vec<u8>) -> Result<String, Diagnostics> {
     if bytes.len() as u64 > MAX_FILE_BYTES {
-        return Err(Diagnostic::file_level(
+        return Err(Diagnostics::one(Diagnostic::file_level(
             path,
             Issue::new(
                 "file-too-large",
@@ -127,7 +130,7 @@ pub fn decode(path: &Path, bytes: Vec<u8>) -> Result<String, Diagnostic> {
                     MAX_FILE_BYTES / 1024
                 ),
             ),
-        ));
+        )));
     }
     let bytes = match bytes.strip_prefix(b"\xEF\xBB\xBF") {
         Some(rest) => rest.to_vec(),
@@ -140,16 +143,18 @@ pub fn decode(path: &Path, bytes: Vec<u8>) -> Result<String, Diagnostic> {
         let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
         let text = String::from_utf8_lossy(e.as_bytes());
         let source = Source { path, text: &text };
-        source.diagnostic(
-            Issue::new(
-                "not-utf8",
-                format!(
-                    "the file is not UTF-8 text (invalid byte 0x{:02X})",
-                    e.as_bytes()[valid.len()]
-                ),
-            )
-            .at(Span::new(line, column, 1))
-            .help("save the file as UTF-8"),
+        Diagnostics::one(
+            source.diagnostic(
+                Issue::new(
+                    "not-utf8",
+                    format!(
+                        "the file is not UTF-8 text (invalid byte 0x{:02X})",
+                        e.as_bytes()[valid.len()]
+                    ),
+                )
+                .at(Span::new(line, column, 1))
+                .help("save the file as UTF-8"),
+            ),
         )
     })
 }
@@ -238,7 +243,7 @@ pub fn validate_paths(
     for path in files {
         let file = match read_text(&path) {
             Ok(text) => validate_text(&path, &text, ctx),
-            Err(d) => FileReport { path: path.clone(), kind: None, diagnostics: vec![d] },
+            Err(d) => FileReport { path: path.clone(), kind: None, diagnostics: d.0 },
         };
         report.files.push(file);
     }
@@ -264,12 +269,13 @@ fn check_document(text: &str, ctx: &ValidateContext<'_>) -> (Option<DocKind>, Ve
     let issues = match kind {
         DocKind::Recipe => {
             let is_material = |m: &str| ctx.library.material(m).is_some();
-            match parse_recipe(&root, &is_material) {
-                Ok(recipe) => {
-                    resolve(&recipe, &[], ctx.library, ctx.station).err().unwrap_or_default()
-                }
-                Err(i) => i,
+            let (recipe, mut issues) = read_recipe(&root, &is_material);
+            if let Some(recipe) = recipe {
+                issues.extend(
+                    resolve(&recipe, &[], ctx.library, ctx.station).err().unwrap_or_default(),
+                );
             }
+            issues
         }
         DocKind::Material => ProfileLibrary::check_material_node(&root).err().unwrap_or_default(),
         DocKind::Container => ProfileLibrary::check_container_node(&root).err().unwrap_or_default(),
@@ -287,7 +293,10 @@ mod tests {
 
     #[test]
     fn non_utf8_is_located_at_the_bad_byte() {
-        let d = decode(Path::new("x.yaml"), b"recipe: t\nsteps: [caf\xE9]\n".to_vec()).unwrap_err();
+        let d = decode(Path::new("x.yaml"), b"recipe: t\nsteps: [caf\xE9]\n".to_vec())
+            .unwrap_err()
+            .0
+            .remove(0);
         assert_eq!(d.issue.code, "not-utf8");
         assert_eq!(d.issue.span.map(|s| (s.line, s.column)), Some((2, 12)));
     }
@@ -295,7 +304,7 @@ mod tests {
     #[test]
     fn large_files_are_refused_before_parsing() {
         let big = vec![b'#'; MAX_FILE_BYTES as usize + 1];
-        assert_eq!(decode(Path::new("x.yaml"), big).unwrap_err().issue.code, "file-too-large");
+        assert_eq!(decode(Path::new("x.yaml"), big).unwrap_err().0[0].issue.code, "file-too-large");
     }
 
     #[test]
