@@ -150,9 +150,9 @@ impl Diagnostic {
                 let pad = " ".repeat(gutter);
                 out += &format!("{pad}--> {file}:{}:{}\n", s.line, s.column);
                 if let Some(line) = &self.source_line {
-                    let shown = line.replace('\t', " ");
+                    let (shown, column) = window(&line.replace('\t', " "), s.column);
                     let width = shown.chars().count();
-                    let start = (s.column - 1).min(width);
+                    let start = (column - 1).min(width);
                     let len = s.length.min(width.saturating_sub(start)).max(1);
                     out += &format!("{pad} |\n{} | {shown}\n", s.line);
                     out += &format!("{pad} | {}{}\n", " ".repeat(start), "^".repeat(len));
@@ -207,6 +207,28 @@ impl Diagnostic {
             "source_line": self.source_line,
         })
     }
+}
+
+/// Widest source line shown; longer ones are cut to a window around the column.
+const MAX_SHOWN_CHARS: usize = 100;
+
+/// The part of `line` to show and the column within it.
+fn window(line: &str, column: usize) -> (String, usize) {
+    let chars: Vec<char> = line.chars().collect();
+    if chars.len() <= MAX_SHOWN_CHARS {
+        return (line.to_string(), column);
+    }
+    let start = column.saturating_sub(MAX_SHOWN_CHARS / 2).min(chars.len() - MAX_SHOWN_CHARS);
+    let mut shown: String = chars[start..start + MAX_SHOWN_CHARS].iter().collect();
+    let mut column = column - start;
+    if start > 0 {
+        shown = format!("...{shown}");
+        column += 3;
+    }
+    if start + MAX_SHOWN_CHARS < chars.len() {
+        shown.push_str("...");
+    }
+    (shown, column)
 }
 
 fn escape_data(s: &str) -> String {

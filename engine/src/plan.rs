@@ -255,10 +255,10 @@ pub fn resolve(
                 } else if target_g > *left + 1e-9 {
                     out.push(at_amount(Issue::new(
                         "not-enough",
-                        format!("{target_g:.1} g of {} is more than slot {slot_name} still holds ({:.1} g of {fill_g} g)", material.id, *left),
+                        format!("{target_g:.1} g of {} is more than slot {slot_name} still holds ({:.1} g of the {fill_g} g it started with)", material.id, *left),
                     )));
                 }
-                *left -= target_g;
+                *left = (*left - target_g).max(0.0);
                 total_g += target_g;
                 if total_g > vessel.capacity_g {
                     out.push(at_amount(Issue::new(

@@ -148,7 +148,7 @@ impl ProfileLibrary {
     }
 
     fn add_material_node(&mut self, root: &Node, replace: bool) -> Result<(), Vec<Issue>> {
-        let file: MaterialFile = from_node(root).map_err(|i| vec![i])?;
+        let file: MaterialFile = from_node(root)?;
         let m = check_material(root, file)?;
         let (id, aliases) = (m.id.clone(), m.aliases.clone());
         let mut t = Table { items: &mut self.materials, names: &mut self.material_names };
@@ -157,7 +157,7 @@ impl ProfileLibrary {
     }
 
     fn add_container_node(&mut self, root: &Node, replace: bool) -> Result<(), Vec<Issue>> {
-        let c: ContainerProfile = from_node(root).map_err(|i| vec![i])?;
+        let c: ContainerProfile = from_node(root)?;
         check_container(root, &c)?;
         let (id, aliases) = (c.id.clone(), c.aliases.clone());
         let mut t = Table { items: &mut self.containers, names: &mut self.container_names };
@@ -167,13 +167,13 @@ impl ProfileLibrary {
 
     /// Parses and checks a material file without adding it (for `validate`).
     pub fn check_material_node(root: &Node) -> Result<MaterialProfile, Vec<Issue>> {
-        let file: MaterialFile = from_node(root).map_err(|i| vec![i])?;
+        let file: MaterialFile = from_node(root)?;
         check_material(root, file)
     }
 
     /// Parses and checks a container file without adding it (for `validate`).
     pub fn check_container_node(root: &Node) -> Result<ContainerProfile, Vec<Issue>> {
-        let c: ContainerProfile = from_node(root).map_err(|i| vec![i])?;
+        let c: ContainerProfile = from_node(root)?;
         check_container(root, &c)?;
         Ok(c)
     }

@@ -319,7 +319,6 @@ fn parse_parameters(node: &Node, out: &mut Vec<Issue>) -> Vec<Parameter> {
             );
             continue;
         };
-        let before = out.len();
         check_keys(fields, PARAMETER_FIELDS, &path, " in a parameter", out);
         let field = |f: &str, out: &mut Vec<Issue>| {
             decl.get(f).and_then(|n| collect(number(n, &join(&path, f)), out))
@@ -360,7 +359,9 @@ fn parse_parameters(node: &Node, out: &mut Vec<Issue>) -> Vec<Parameter> {
                 );
             }
         }
-        if out.len() == before {
+        // Kept even when its numbers are wrong (already reported), so that uses of the
+        // name still resolve and misspellings of it get a suggestion.
+        {
             if let Some(default) = default {
                 params.push(Parameter {
                     name: name.to_string(),

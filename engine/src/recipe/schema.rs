@@ -11,7 +11,10 @@ use schemars::JsonSchema;
 use serde::Serialize;
 
 /// A number and a unit, optionally times parameters: `15 g`, `0.5 tbsp`, `15 * servings g`.
-pub const QUANTITY_PATTERN: &str = r"^\s*([0-9]*\.?[0-9]+([eE][-+]?[0-9]+)?|[a-z_][a-z0-9_]*)(\s*\*\s*([0-9]*\.?[0-9]+([eE][-+]?[0-9]+)?|[a-z_][a-z0-9_]*))*\s*[A-Za-z]+\s*$";
+pub const QUANTITY_PATTERN: &str = concat!(
+    r"^\s*(([0-9]*\.?[0-9]+([eE][-+]?[0-9]+)?|[a-z_][a-z0-9_]*)\s*\*\s*)*",
+    r"([0-9]*\.?[0-9]+([eE][-+]?[0-9]+)?\s*|[a-z_][a-z0-9_]*\s+)[A-Za-z]+\s*$"
+);
 /// `pour <amount> <material> from <slot> [into <vessel>] [within <tolerance>]`, `wait <time>`
 /// or `tare`.
 pub const COMPACT_STEP_PATTERN: &str =

@@ -239,7 +239,8 @@ pub fn parse_quantity(
                 "invalid-amount",
                 format!("expected a number or parameter after '*', found '{}'", t.text),
             )
-            .at(loc.token(t)));
+            .at(loc.token(t))
+            .help_opt(did_you_mean(t.text, params.iter().copied())));
         }
         *pos += 1;
         match tokens.get(*pos) {

@@ -352,14 +352,18 @@ impl StationFile {
     }
 
     pub(crate) fn from_node(root: &Node) -> Result<StationFile, Vec<Issue>> {
-        let s: StationFile = from_node(root).map_err(|i| vec![i])?;
+        match StationFile::read_node(root)? {
+            (s, issues) if issues.is_empty() => Ok(s),
+            (_, issues) => Err(issues),
+        }
+    }
+
+    /// The station and the problems of its numbers and links; `Err` when it cannot be read.
+    pub(crate) fn read_node(root: &Node) -> Result<(StationFile, Vec<Issue>), Vec<Issue>> {
+        let s: StationFile = from_node(root)?;
         let mut out = Vec::new();
         s.check_structure(root, &mut out);
-        if out.is_empty() {
-            Ok(s)
-        } else {
-            Err(out)
-        }
+        Ok((s, out))
     }
 
     /// The profile directory named by the file, resolved against the file's folder.

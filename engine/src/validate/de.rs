@@ -19,9 +19,24 @@ use super::yaml::{scalar_number, yaml11_surprise, Key, Node, NodeKind, Scalar};
 use crate::diagnostic::{did_you_mean, Issue, Span};
 
 /// Reads a typed value from a node.
-pub fn from_node<T: DeserializeOwned>(node: &Node) -> std::result::Result<T, Issue> {
-    T::deserialize(De { node, path: &Seg::Root }).map_err(DeError::into_issue)
+/// Reads a typed value from a node. Unknown fields are collected all over the document
+/// (they are skipped, so reading goes on); any other error stops reading and comes last.
+pub fn from_node<T: DeserializeOwned>(node: &Node) -> std::result::Result<T, Vec<Issue>> {
+    let sink = Sink::default();
+    let result = T::deserialize(De { node, path: &Seg::Root, sink: &sink });
+    let mut issues = sink.into_inner();
+    match result {
+        Ok(v) if issues.is_empty() => Ok(v),
+        Ok(_) => Err(issues),
+        Err(e) => {
+            issues.push(e.into_issue());
+            Err(issues)
+        }
+    }
 }
+
+/// Problems that do not stop reading (unknown fields).
+type Sink = std::cell::RefCell<Vec<Issue>>;
 
 /// The path to a node, as a linked list on the stack: built for free while descending,
 /// rendered only when an error needs it.
@@ -126,6 +141,7 @@ type Result<T> = std::result::Result<T, DeError>;
 struct De<'a, 'p> {
     node: &'a Node,
     path: &'p Seg<'p>,
+    sink: &'p Sink,
 }
 
 impl<'a, 'p> De<'a, 'p> {
@@ -200,8 +216,10 @@ impl<'de, 'a, 'p> de::Deserializer<'de> for De<'a, 'p> {
 
     fn deserialize_any<V: Visitor<'de>>(self, visitor: V) -> Result<V::Value> {
         let r = match &self.node.kind {
-            NodeKind::Map(entries) => visitor.visit_map(MapDe::new(entries, self.path)),
-            NodeKind::Seq(items) => visitor.visit_seq(SeqDe::new(items, self.path)),
+            NodeKind::Map(entries) => {
+                visitor.visit_map(MapDe::new(entries.iter().collect(), self.path, self.sink))
+            }
+            NodeKind::Seq(items) => visitor.visit_seq(SeqDe::new(items, self.path, self.sink)),
             NodeKind::Scalar(s) if s.is_null() => visitor.visit_unit(),
             NodeKind::Scalar(s) => match scalar_number(s) {
                 Ok(v) => visitor.visit_f64(v),
@@ -286,7 +304,7 @@ impl<'de, 'a, 'p> de::Deserializer<'de> for De<'a, 'p> {
     fn deserialize_option<V: Visitor<'de>>(self, visitor: V) -> Result<V::Value> {
         let r = match &self.node.kind {
             NodeKind::Scalar(s) if s.is_null() => visitor.visit_none(),
-            _ => visitor.visit_some(De { node: self.node, path: self.path }),
+            _ => visitor.visit_some(De { node: self.node, path: self.path, sink: self.sink }),
         };
         self.locate(r)
     }
@@ -319,7 +337,8 @@ impl<'de, 'a, 'p> de::Deserializer<'de> for De<'a, 'p> {
         _name: &'static str,
         visitor: V,
     ) -> Result<V::Value> {
-        let r = visitor.visit_newtype_struct(De { node: self.node, path: self.path });
+        let r =
+            visitor.visit_newtype_struct(De { node: self.node, path: self.path, sink: self.sink });
         self.locate(r)
     }
 
@@ -328,7 +347,7 @@ impl<'de, 'a, 'p> de::Deserializer<'de> for De<'a, 'p> {
             return Err(self
                 .fail("invalid-type", format!("expected a list, found {}", self.node.describe())));
         };
-        let r = visitor.visit_seq(SeqDe::new(items, self.path));
+        let r = visitor.visit_seq(SeqDe::new(items, self.path, self.sink));
         self.locate(r)
     }
 
@@ -352,7 +371,7 @@ impl<'de, 'a, 'p> de::Deserializer<'de> for De<'a, 'p> {
                 format!("expected a mapping, found {}", self.node.describe()),
             ));
         };
-        let r = visitor.visit_map(MapDe::new(entries, self.path));
+        let r = visitor.visit_map(MapDe::new(entries.iter().collect(), self.path, self.sink));
         self.locate(r)
     }
 
@@ -372,7 +391,17 @@ impl<'de, 'a, 'p> de::Deserializer<'de> for De<'a, 'p> {
                 ),
             ));
         };
-        let r = visitor.visit_map(MapDe::new(entries, self.path));
+        let mut known = Vec::with_capacity(entries.len());
+        for entry in entries {
+            if fields.contains(&entry.0.text.as_str()) {
+                known.push(entry);
+            } else {
+                let seg = Seg::Key(self.path, &entry.0.text);
+                let e = <DeError as de::Error>::unknown_field(&entry.0.text, fields);
+                self.sink.borrow_mut().push(e.locate(entry.0.span, &seg).into_issue());
+            }
+        }
+        let r = visitor.visit_map(MapDe::new(known, self.path, self.sink));
         self.locate(r)
     }
 
@@ -389,6 +418,7 @@ impl<'de, 'a, 'p> de::Deserializer<'de> for De<'a, 'p> {
                 span: self.node.span,
                 value: None,
                 path: self.path,
+                sink: self.sink,
             }),
             NodeKind::Map(entries) if entries.len() == 1 => {
                 let (key, value) = &entries[0];
@@ -398,6 +428,7 @@ impl<'de, 'a, 'p> de::Deserializer<'de> for De<'a, 'p> {
                     span: key.span,
                     value: Some(value),
                     path: self.path,
+                    sink: self.sink,
                 })
             }
             _ => {
@@ -426,11 +457,12 @@ impl<'de, 'a, 'p> de::Deserializer<'de> for De<'a, 'p> {
 struct SeqDe<'a, 'p> {
     items: std::iter::Enumerate<std::slice::Iter<'a, Node>>,
     path: &'p Seg<'p>,
+    sink: &'p Sink,
 }
 
 impl<'a, 'p> SeqDe<'a, 'p> {
-    fn new(items: &'a [Node], path: &'p Seg<'p>) -> Self {
-        SeqDe { items: items.iter().enumerate(), path }
+    fn new(items: &'a [Node], path: &'p Seg<'p>, sink: &'p Sink) -> Self {
+        SeqDe { items: items.iter().enumerate(), path, sink }
     }
 }
 
@@ -442,7 +474,7 @@ impl<'de> de::SeqAccess<'de> for SeqDe<'_, '_> {
             None => Ok(None),
             Some((i, node)) => {
                 let seg = Seg::Index(self.path, i);
-                seed.deserialize(De { node, path: &seg }).map(Some)
+                seed.deserialize(De { node, path: &seg, sink: self.sink }).map(Some)
             }
         }
     }
@@ -453,14 +485,15 @@ impl<'de> de::SeqAccess<'de> for SeqDe<'_, '_> {
 }
 
 struct MapDe<'a, 'p> {
-    entries: std::slice::Iter<'a, (Key, Node)>,
+    entries: std::vec::IntoIter<&'a (Key, Node)>,
     current: Option<&'a (Key, Node)>,
     path: &'p Seg<'p>,
+    sink: &'p Sink,
 }
 
 impl<'a, 'p> MapDe<'a, 'p> {
-    fn new(entries: &'a [(Key, Node)], path: &'p Seg<'p>) -> Self {
-        MapDe { entries: entries.iter(), current: None, path }
+    fn new(entries: Vec<&'a (Key, Node)>, path: &'p Seg<'p>, sink: &'p Sink) -> Self {
+        MapDe { entries: entries.into_iter(), current: None, path, sink }
     }
 }
 
@@ -483,7 +516,7 @@ impl<'de> de::MapAccess<'de> for MapDe<'_, '_> {
             return Err(DeError::new("invalid-value", "value without a key"));
         };
         let seg = Seg::Key(self.path, &key.text);
-        seed.deserialize(De { node, path: &seg })
+        seed.deserialize(De { node, path: &seg, sink: self.sink })
     }
 }
 
@@ -507,6 +540,7 @@ impl<'de> de::Deserializer<'de> for KeyDe<'_> {
 }
 
 struct EnumDe<'a, 'p> {
+    sink: &'p Sink,
     key: Option<&'a Key>,
     name: &'a str,
     span: Span,
@@ -522,11 +556,21 @@ impl<'de, 'a, 'p> de::EnumAccess<'de> for EnumDe<'a, 'p> {
         let name: de::value::StrDeserializer<'_, DeError> = self.name.into_deserializer();
         let v = seed.deserialize(name).map_err(|e| e.locate(self.span, self.path))?;
         let _ = self.key;
-        Ok((v, VariantDe { name: self.name, span: self.span, value: self.value, path: self.path }))
+        Ok((
+            v,
+            VariantDe {
+                name: self.name,
+                span: self.span,
+                value: self.value,
+                path: self.path,
+                sink: self.sink,
+            },
+        ))
     }
 }
 
 struct VariantDe<'a, 'p> {
+    sink: &'p Sink,
     name: &'a str,
     span: Span,
     value: Option<&'a Node>,
@@ -553,8 +597,11 @@ impl<'de> de::VariantAccess<'de> for VariantDe<'_, '_> {
             None => Ok(()),
             Some(node) => {
                 let seg = Seg::Key(self.path, self.name);
-                de::Deserializer::deserialize_unit(De { node, path: &seg }, de::IgnoredAny)
-                    .map(|_| ())
+                de::Deserializer::deserialize_unit(
+                    De { node, path: &seg, sink: self.sink },
+                    de::IgnoredAny,
+                )
+                .map(|_| ())
             }
         }
     }
@@ -562,13 +609,13 @@ impl<'de> de::VariantAccess<'de> for VariantDe<'_, '_> {
     fn newtype_variant_seed<T: DeserializeSeed<'de>>(self, seed: T) -> Result<T::Value> {
         let node = self.value("a value")?;
         let seg = Seg::Key(self.path, self.name);
-        seed.deserialize(De { node, path: &seg })
+        seed.deserialize(De { node, path: &seg, sink: self.sink })
     }
 
     fn tuple_variant<V: Visitor<'de>>(self, _len: usize, visitor: V) -> Result<V::Value> {
         let node = self.value("a list")?;
         let seg = Seg::Key(self.path, self.name);
-        de::Deserializer::deserialize_seq(De { node, path: &seg }, visitor)
+        de::Deserializer::deserialize_seq(De { node, path: &seg, sink: self.sink }, visitor)
     }
 
     fn struct_variant<V: Visitor<'de>>(
@@ -578,7 +625,12 @@ impl<'de> de::VariantAccess<'de> for VariantDe<'_, '_> {
     ) -> Result<V::Value> {
         let node = self.value("its fields")?;
         let seg = Seg::Key(self.path, self.name);
-        de::Deserializer::deserialize_struct(De { node, path: &seg }, "", fields, visitor)
+        de::Deserializer::deserialize_struct(
+            De { node, path: &seg, sink: self.sink },
+            "",
+            fields,
+            visitor,
+        )
     }
 }
 
@@ -613,7 +665,23 @@ mod tests {
     }
 
     fn read(text: &str) -> std::result::Result<Doc, Issue> {
-        from_node(&parse_document(text).unwrap())
+        from_node(&parse_document(text).unwrap()).map_err(|mut v| v.remove(0))
+    }
+
+    #[test]
+    fn unknown_fields_are_all_reported_and_reading_goes_on() {
+        let issues = from_node::<Doc>(
+            &parse_document(
+                "gains: {kpp: 1, kp: 2, colour: red}
+backends: [socketcan]
+extra: 1
+",
+            )
+            .unwrap(),
+        )
+        .unwrap_err();
+        let paths: Vec<_> = issues.iter().map(|i| i.path.as_deref().unwrap()).collect();
+        assert_eq!(paths, ["extra", "gains.kpp", "gains.colour"]);
     }
 
     #[test]

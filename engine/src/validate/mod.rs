@@ -279,8 +279,11 @@ fn check_document(text: &str, ctx: &ValidateContext<'_>) -> (Option<DocKind>, Ve
         }
         DocKind::Material => ProfileLibrary::check_material_node(&root).err().unwrap_or_default(),
         DocKind::Container => ProfileLibrary::check_container_node(&root).err().unwrap_or_default(),
-        DocKind::Station => match StationFile::from_node(&root) {
-            Ok(s) => s.check(&root, ctx.library).err().unwrap_or_default(),
+        DocKind::Station => match StationFile::read_node(&root) {
+            Ok((s, mut issues)) => {
+                issues.extend(s.check(&root, ctx.library).err().unwrap_or_default());
+                issues
+            }
             Err(i) => i,
         },
     };
