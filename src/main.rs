@@ -25,6 +25,10 @@ enum Command {
     Audit(cmd::audit::Args),
     /// Write the self-contained HTML report of a run.
     Report(cmd::report::Args),
+    /// Check recipe, profile and station files; exit 0 valid, 1 invalid, 2 usage or I/O error.
+    Validate(cmd::validate::Args),
+    /// Write the JSON Schemas of recipes, materials, containers and stations.
+    Schema(cmd::schema::Args),
 }
 
 fn main() -> ExitCode {
@@ -35,6 +39,8 @@ fn main() -> ExitCode {
         Command::Eval(args) => cmd::eval::run(args),
         Command::Audit(args) => cmd::audit::run(args),
         Command::Report(args) => cmd::report::run(args),
+        Command::Validate(args) => cmd::validate::run(args),
+        Command::Schema(args) => cmd::schema::run(args),
     };
     match outcome {
         Ok(code) => code,

@@ -108,7 +108,9 @@ impl Source<'_> {
         Diagnostic { file: self.path.to_path_buf(), issue, source_line }
     }
 
-    pub fn diagnostics(&self, issues: Vec<Issue>) -> Diagnostics {
+    /// Diagnostics for `issues`, in the order of their places in the file.
+    pub fn diagnostics(&self, mut issues: Vec<Issue>) -> Diagnostics {
+        issues.sort_by_key(|i| i.span.map(|s| (s.line, s.column)));
         Diagnostics(issues.into_iter().map(|i| self.diagnostic(i)).collect())
     }
 }
@@ -148,9 +150,9 @@ impl Diagnostic {
                 let pad = " ".repeat(gutter);
                 out += &format!("{pad}--> {file}:{}:{}\n", s.line, s.column);
                 if let Some(line) = &self.source_line {
-                    let shown = line.replace('\t', " ");
+                    let (shown, column) = window(&line.replace('\t', " "), s.column);
                     let width = shown.chars().count();
-                    let start = (s.column - 1).min(width);
+                    let start = (column - 1).min(width);
                     let len = s.length.min(width.saturating_sub(start)).max(1);
                     out += &format!("{pad} |\n{} | {shown}\n", s.line);
                     out += &format!("{pad} | {}{}\n", " ".repeat(start), "^".repeat(len));
@@ -207,6 +209,28 @@ impl Diagnostic {
     }
 }
 
+/// Widest source line shown; longer ones are cut to a window around the column.
+const MAX_SHOWN_CHARS: usize = 100;
+
+/// The part of `line` to show and the column within it.
+fn window(line: &str, column: usize) -> (String, usize) {
+    let chars: Vec<char> = line.chars().collect();
+    if chars.len() <= MAX_SHOWN_CHARS {
+        return (line.to_string(), column);
+    }
+    let start = column.saturating_sub(MAX_SHOWN_CHARS / 2).min(chars.len() - MAX_SHOWN_CHARS);
+    let mut shown: String = chars[start..start + MAX_SHOWN_CHARS].iter().collect();
+    let mut column = column - start;
+    if start > 0 {
+        shown = format!("...{shown}");
+        column += 3;
+    }
+    if start + MAX_SHOWN_CHARS < chars.len() {
+        shown.push_str("...");
+    }
+    (shown, column)
+}
+
 fn escape_data(s: &str) -> String {
     s.replace('%', "%25").replace('\r', "%0D").replace('\n', "%0A")
 }
@@ -226,6 +250,10 @@ impl fmt::Display for Diagnostic {
 pub struct Diagnostics(pub Vec<Diagnostic>);
 
 impl Diagnostics {
+    pub fn one(d: Diagnostic) -> Diagnostics {
+        Diagnostics(vec![d])
+    }
+
     pub fn is_empty(&self) -> bool {
         self.0.is_empty()
     }

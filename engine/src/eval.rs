@@ -93,6 +93,11 @@ pub async fn run_trial(
     let pour_pose = config.home_pose;
     let (_sim, mut station) = single_source(config, source).map_err(EvalError::Station)?;
     station.sources.pick("A").await.map_err(EvalError::Station)?;
+    let mut executor = Executor::new(&mut station, executor);
+    let baseline_g = match executor.take_baseline(observer).await {
+        Ok(reading) => reading.grams,
+        Err(reason) => return Err(EvalError::Station(reason.to_string())),
+    };
     let spec = PourSpec {
         target_g: trial.target_g,
         tolerance_g: 1.0,
@@ -100,8 +105,9 @@ pub async fn run_trial(
         max_tilt_deg: container.max_safe_tilt_deg,
         granular: material.is_granular(),
         already_dispensed_g: 0.0,
+        baseline_g,
     };
-    let result = Executor::new(&mut station, executor).pour(&spec, controller, observer).await;
+    let result = executor.pour(&spec, controller, observer).await;
     Ok(TrialResult { trial: trial.clone(), granular: material.is_granular(), result })
 }
 

@@ -1,10 +1,12 @@
 //! The step executor: runs one pour on a station under a [`Controller`].
 //!
-//! Phases, in order: approach (move upright to the pour pose above the vessel), baseline
-//! (wait for a stable reading; the step's quantity is net of it), pour (the controller at
-//! the control rate, every reading checked by the [`SafetyMonitor`]), right (back to upright),
-//! settle (wait until the balance is stable and the reading has stopped changing, so mass in
-//! flight and drain-down have landed), then the final quantity.
+//! Before a pour the caller takes a baseline ([`Executor::take_baseline`]: a stable reading;
+//! the step's quantity is net of it), so that it can record where the step's mass is counted
+//! from before anything moves. The pour then runs its phases in order: approach (move
+//! upright to the pour pose above the vessel), pour (the controller at the control rate,
+//! every reading checked by the [`SafetyMonitor`]), right (back to upright), settle (wait
+//! until the balance is stable and the reading has stopped changing, so mass in flight and
+//! drain-down have landed), then the final quantity.
 //!
 //! Every tick is handed to a [`StepObserver`] (traces, demonstrations, progress bars).
 //! Time comes only from the station's clock. On any fault the container is righted and the
@@ -65,6 +67,8 @@ pub struct PourSpec {
     /// Grams already dispensed towards this target by an earlier, interrupted attempt; the
     /// executor pours only the remainder and reports the total.
     pub already_dispensed_g: f64,
+    /// The balance reading this attempt's mass is counted from, grams.
+    pub baseline_g: f64,
 }
 
 /// The phase a tick belongs to.
@@ -158,6 +162,11 @@ impl<'a> Executor<'a> {
         Executor { station, config, interrupt: None }
     }
 
+    /// Station time now, seconds.
+    pub fn now_s(&self) -> f64 {
+        self.station.clock.now_s()
+    }
+
     /// A flag that, once set (Ctrl-C), aborts the running step at its next tick.
     pub fn with_interrupt(mut self, flag: &'a std::sync::atomic::AtomicBool) -> Self {
         self.interrupt = Some(flag);
@@ -172,7 +181,7 @@ impl<'a> Executor<'a> {
         observer: &mut dyn StepObserver,
     ) -> PourResult {
         let start_s = self.station.clock.now_s();
-        let mut progress = Progress { baseline_g: None, last_reading: None };
+        let mut progress = Progress { baseline_g: Some(spec.baseline_g), last_reading: None };
         let run = self.pour_phases(spec, controller, observer, &mut progress).await;
         let (final_g, settled, pour_s, outcome) = match run {
             Ok(done) => {
@@ -211,8 +220,6 @@ impl<'a> Executor<'a> {
     ) -> Result<Done, Fault> {
         let upright = spec.pour_pose.with_roll_deg(0.0);
         self.move_to(upright, Phase::Approach, spec, observer, progress).await?;
-        let baseline = self.wait_baseline(spec, observer, progress).await?;
-        progress.baseline_g = Some(baseline.grams);
         let pour_start_s = self.station.clock.now_s();
         self.pour_loop(spec, controller, observer, progress).await?;
         let pour_s = self.station.clock.now_s() - pour_start_s;
@@ -311,18 +318,27 @@ impl<'a> Executor<'a> {
         }
     }
 
-    async fn wait_baseline(
+    /// Waits (up to the baseline timeout) for a stable reading to count a pour from. The
+    /// container must be upright and still.
+    pub async fn take_baseline(
         &mut self,
-        spec: &PourSpec,
         observer: &mut dyn StepObserver,
-        progress: &mut Progress,
-    ) -> Result<ScaleReading, Fault> {
+    ) -> Result<ScaleReading, AbortReason> {
+        let mut progress = Progress { baseline_g: None, last_reading: None };
         let deadline_s = self.station.clock.now_s() + self.config.baseline_timeout_s;
         loop {
             self.check_interrupt()?;
-            let (reading, pose) = self.observe(progress).await?;
+            let (reading, pose) = self.observe(&mut progress).await?;
             let now_s = self.station.clock.now_s();
-            self.record(Phase::Baseline, spec, progress, &reading, pose, None, observer);
+            observer.on_tick(&TickRecord {
+                phase: Phase::Baseline,
+                time_s: now_s,
+                quantity_g: 0.0,
+                reading_g: reading.grams,
+                stable: reading.is_stable(),
+                pose,
+                action: None,
+            });
             if !reading.has_weight() {
                 return Err(AbortReason::ScaleRange);
             }

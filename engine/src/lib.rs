@@ -30,6 +30,8 @@ pub mod plan;
 pub mod profile;
 pub mod recipe;
 pub mod report;
+pub mod run;
+pub mod run_audit;
 pub mod safety;
 pub mod sim_station;
 pub mod station;

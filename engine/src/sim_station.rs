@@ -6,6 +6,8 @@
 //! vessel's pose in the station file is where the lip hangs while pouring.
 
 use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::{Arc, Mutex};
 
 use async_trait::async_trait;
 use quama_drivers::sim::{
@@ -13,6 +15,7 @@ use quama_drivers::sim::{
     SimStation, SourceContainer, Spout, VesselModel, WallPoint,
 };
 use quama_drivers::Pose;
+use serde::{Deserialize, Serialize};
 
 use crate::profile::{ContainerProfile, MaterialKind, MaterialProfile, ProfileLibrary};
 use crate::station::{SourceHandler, Station};
@@ -136,7 +139,7 @@ pub fn build(
     station: &StationFile,
     library: &ProfileLibrary,
     seed: u64,
-) -> Result<(SimStation, Station), SimStationError> {
+) -> Result<(SimHandle, Station), SimStationError> {
     let config = sim_config(station, library, seed)?;
     let sim = SimStation::new(config).map_err(|e| SimStationError::Invalid {
         station: station.station.clone(),
@@ -159,13 +162,7 @@ pub fn build(
             },
         );
     }
-    let handle = Station {
-        arm: Box::new(sim.arm()),
-        scale: Box::new(sim.scale()),
-        clock: Box::new(sim.clock()),
-        sources: Box::new(SimSources { sim: sim.clone(), slots, held: None }),
-    };
-    Ok((sim, handle))
+    Ok(assemble(sim, slots))
 }
 
 /// A simulated station for a single pour: `source` in the gripper's reach as slot "A"
@@ -173,38 +170,98 @@ pub fn build(
 pub fn single_source(
     config: SimConfig,
     source: SourceContainer,
-) -> Result<(SimStation, Station), String> {
+) -> Result<(SimHandle, Station), String> {
     let sim = SimStation::new(config).map_err(|e| e.to_string())?;
-    let slots = BTreeMap::from([("A".to_string(), source)]);
-    let handle = Station {
+    Ok(assemble(sim, BTreeMap::from([("A".to_string(), source)])))
+}
+
+fn assemble(sim: SimStation, slots: BTreeMap<String, SourceContainer>) -> (SimHandle, Station) {
+    let shelf = Arc::new(Mutex::new(Shelf { slots, held: None }));
+    let handle = SimHandle { sim: sim.clone(), shelf: shelf.clone() };
+    let station = Station {
         arm: Box::new(sim.arm()),
         scale: Box::new(sim.scale()),
         clock: Box::new(sim.clock()),
-        sources: Box::new(SimSources { sim: sim.clone(), slots, held: None }),
+        sources: Box::new(SimSources { sim, shelf }),
     };
-    Ok((sim, handle))
+    (handle, station)
+}
+
+/// The containers standing in their slots, and which slot the gripper's came from.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+struct Shelf {
+    slots: BTreeMap<String, SourceContainer>,
+    held: Option<String>,
+}
+
+/// The whole simulated station, as persisted between runs (a crash must not reset the
+/// vessel, the balance or what the containers hold, as it would not on real hardware).
+#[derive(Debug, Serialize, Deserialize)]
+struct Snapshot {
+    world: serde_json::Value,
+    shelf: Shelf,
+}
+
+/// Access to a simulated station from outside the run loop: ground truth, and saving and
+/// restoring its whole state.
+#[derive(Debug, Clone)]
+pub struct SimHandle {
+    pub sim: SimStation,
+    shelf: Arc<Mutex<Shelf>>,
+}
+
+impl SimHandle {
+    fn shelf(&self) -> std::sync::MutexGuard<'_, Shelf> {
+        self.shelf.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Writes the state to `path` atomically (a temporary file renamed over it).
+    pub fn save(&self, path: &Path) -> Result<(), String> {
+        let world = self.sim.save_json().map_err(|e| e.to_string())?;
+        let world: serde_json::Value = serde_json::from_str(&world).map_err(|e| e.to_string())?;
+        let snapshot = Snapshot { world, shelf: self.shelf().clone() };
+        let bytes = serde_json::to_vec(&snapshot).map_err(|e| e.to_string())?;
+        let tmp = path.with_extension("tmp");
+        std::fs::write(&tmp, bytes).map_err(|e| format!("{}: {e}", tmp.display()))?;
+        std::fs::rename(&tmp, path).map_err(|e| format!("{}: {e}", path.display()))
+    }
+
+    /// Replaces the state with the one saved at `path`.
+    pub fn restore(&self, path: &Path) -> Result<(), String> {
+        let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let snapshot: Snapshot =
+            serde_json::from_slice(&bytes).map_err(|e| format!("{}: {e}", path.display()))?;
+        self.sim.restore_json(&snapshot.world.to_string()).map_err(|e| e.to_string())?;
+        *self.shelf() = snapshot.shelf;
+        Ok(())
+    }
 }
 
 /// Puts slot containers into the simulated gripper and takes them back with what is left.
 struct SimSources {
     sim: SimStation,
-    slots: BTreeMap<String, SourceContainer>,
-    held: Option<String>,
+    shelf: Arc<Mutex<Shelf>>,
 }
 
 #[async_trait]
 impl SourceHandler for SimSources {
     async fn pick(&mut self, slot: &str) -> Result<(), String> {
+        let mut shelf = self.shelf.lock().unwrap_or_else(|e| e.into_inner());
+        if shelf.held.as_deref() == Some(slot) {
+            // Restored mid-pour: the container is still in the gripper.
+            return Ok(());
+        }
         let source =
-            self.slots.remove(slot).ok_or_else(|| format!("slot {slot} holds no container"))?;
+            shelf.slots.remove(slot).ok_or_else(|| format!("slot {slot} holds no container"))?;
         self.sim.hold(source).map_err(|e| e.to_string())?;
-        self.held = Some(slot.to_string());
+        shelf.held = Some(slot.to_string());
         Ok(())
     }
 
     async fn put_back(&mut self) -> Result<(), String> {
-        if let (Some(slot), Some(left)) = (self.held.take(), self.sim.release()) {
-            self.slots.insert(slot, left);
+        let mut shelf = self.shelf.lock().unwrap_or_else(|e| e.into_inner());
+        if let (Some(slot), Some(left)) = (shelf.held.take(), self.sim.release()) {
+            shelf.slots.insert(slot, left);
         }
         Ok(())
     }

@@ -5,3 +5,5 @@ pub mod audit;
 pub mod completions;
 pub mod eval;
 pub mod report;
+pub mod schema;
+pub mod validate;
