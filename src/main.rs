@@ -17,6 +17,8 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Pour a recipe on a station (the built-in simulated one without --station).
+    Run(Box<cmd::run::Args>),
     /// Print a shell completion script.
     Completions(cmd::completions::Args),
     /// Evaluate controllers on the simulator with the paper's protocol.
@@ -35,6 +37,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     init_logging();
     let outcome = match cli.command {
+        Command::Run(args) => cmd::run::run(*args),
         Command::Completions(args) => cmd::completions::run(args, &mut Cli::command()),
         Command::Eval(args) => cmd::eval::run(args),
         Command::Audit(args) => cmd::audit::run(args),

@@ -68,9 +68,9 @@ pub struct StepReport {
 impl StepReport {
     /// Whether the step met its tolerance (non-pour steps always do).
     pub fn ok(&self) -> bool {
-        self.pour.as_ref().is_none_or(|p| {
-            matches!(p.outcome, crate::executor::StepOutcome::WithinTolerance)
-        })
+        self.pour
+            .as_ref()
+            .is_none_or(|p| matches!(p.outcome, crate::executor::StepOutcome::WithinTolerance))
     }
 
     pub fn aborted(&self) -> Option<&AbortReason> {
@@ -145,10 +145,9 @@ pub async fn run_plan(
             Some((i, dispensed_g)) if i == index => dispensed_g,
             _ => 0.0,
         };
-        let outcome = run_step(
-            step, index, label, prior_g, station, controller, config, observer, interrupt,
-        )
-        .await;
+        let outcome =
+            run_step(step, index, label, prior_g, station, controller, config, observer, interrupt)
+                .await;
         match outcome {
             Ok(step_report) => {
                 let aborted = step_report.aborted().map(|r| r.to_string());
@@ -200,11 +199,7 @@ async fn run_step(
     let pour = match step {
         PlanStep::Wait { seconds } => {
             observer.step_started(&started)?;
-            station
-                .clock
-                .sleep_until(start_s + seconds)
-                .await
-                .map_err(|e| format!("wait: {e}"))?;
+            station.clock.sleep_until(start_s + seconds).await.map_err(|e| format!("wait: {e}"))?;
             None
         }
         PlanStep::Tare => {
@@ -313,6 +308,6 @@ pub fn step_label(step: &PlanStep) -> String {
 }
 
 fn trim_g(v: f64) -> String {
-    let s = format!("{v:.3}");
+    let s = format!("{v:.2}");
     s.trim_end_matches('0').trim_end_matches('.').to_string()
 }

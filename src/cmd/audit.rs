@@ -103,8 +103,6 @@ fn tampered_code(log: &AuditLog) -> ExitCode {
 
 /// What the binary resolves for the audit trail (the engine reads neither clock nor
 /// environment): for `run` and `run --resume`.
-// Used by the run command; remove this allow when it calls them.
-#[allow(dead_code)]
 pub mod context {
     use quama_engine::audit::AuditTime;
 

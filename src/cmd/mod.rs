@@ -5,5 +5,6 @@ pub mod audit;
 pub mod completions;
 pub mod eval;
 pub mod report;
+pub mod run;
 pub mod schema;
 pub mod validate;
