@@ -4,7 +4,8 @@
 //! the cell publishes TPDO1 (`0x180 + node`) cyclically. [`read`](Scale::read) drains every
 //! frame already received and returns the newest reading; if that is older than `max_age_s`
 //! it waits up to `reading_timeout_s` for a new one and otherwise fails with a timeout, so a
-//! silent cell is noticed instead of its last weight being repeated. Each reading's time is
+//! silent cell is noticed instead of its last weight being repeated. An error met while
+//! draining after a good reading (a bad frame, a disconnect) is returned by the next `read`. Each reading's time is
 //! the station time at which its frame was taken off the bus.
 //!
 //! Stable flag: from the status byte when the TPDO carries one ([`StatusBits`]: stable,
@@ -132,6 +133,7 @@ pub struct CanLoadCell<B> {
     latest: Option<ScaleReading>,
     window: StabilityWindow,
     software_tare_g: f64,
+    deferred_error: Option<CanError>,
 }
 
 impl<B: CanBus> CanLoadCell<B> {
@@ -149,6 +151,7 @@ impl<B: CanBus> CanLoadCell<B> {
             clock: Box::new(clock),
             latest: None,
             software_tare_g: 0.0,
+            deferred_error: None,
         };
         if cell.config.nmt_start {
             cell.bus.send(&canopen::nmt(NmtCommand::Start, cell.config.node_id)).await?;
@@ -190,10 +193,22 @@ impl<B: CanBus> CanLoadCell<B> {
         Ok(Some(reading))
     }
 
-    /// Handles every frame that has already arrived, without waiting.
+    /// Handles every frame that has already arrived, without waiting. An error after a
+    /// reading in the same drain is kept for the next call, so that reading is not lost.
     async fn drain(&mut self) -> Result<(), CanError> {
+        if let Some(e) = self.deferred_error.take() {
+            return Err(e);
+        }
+        let mut fresh = false;
         while let Ok(received) = tokio::time::timeout(Duration::ZERO, self.bus.recv()).await {
-            self.handle(&received?)?;
+            match received.and_then(|frame| self.handle(&frame)) {
+                Ok(reading) => fresh |= reading.is_some(),
+                Err(e) if fresh => {
+                    self.deferred_error = Some(e);
+                    break;
+                }
+                Err(e) => return Err(e),
+            }
         }
         Ok(())
     }
