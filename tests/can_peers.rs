@@ -282,7 +282,8 @@ async fn canopen_node_over_slcan_feeds_the_driver_and_python_can_reads_its_log()
     assert!(matches!(end, ScaleError::Disconnected(_)), "{end:?}");
     drop(cell);
 
-    compare_python_reading_of_log(&log_path, &seen.0.lock().unwrap()).await;
+    let seen = seen.0.lock().unwrap().clone();
+    compare_python_reading_of_log(&log_path, &seen).await;
 }
 
 /// python-can's reading of the driver's log must be, frame for frame, what the driver saw.
