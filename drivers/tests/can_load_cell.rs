@@ -261,3 +261,26 @@ fn config_reads_from_json_with_defaults() {
         }
     );
 }
+
+/// Always has another weight frame ready, counting up.
+struct FloodBus(i32);
+
+#[async_trait]
+impl CanBus for FloodBus {
+    async fn recv(&mut self) -> Result<CanFrame, CanError> {
+        self.0 += 1;
+        let mut data = self.0.to_le_bytes().to_vec();
+        data.push(1);
+        Ok(CanFrame::new(CanId::Standard(0x181), &data).unwrap())
+    }
+    async fn send(&mut self, _frame: &CanFrame) -> Result<(), CanError> {
+        Ok(())
+    }
+}
+
+#[tokio::test]
+async fn a_flooded_bus_does_not_hold_read_forever() {
+    let mut cell = CanLoadCell::start(FloodBus(0), config(), || 0.0).await.unwrap();
+    let reading = tokio::time::timeout(Duration::from_secs(30), cell.read()).await.expect("read returned").unwrap();
+    assert_eq!(reading.grams, MAX_DRAIN_FRAMES as f64 / 100.0);
+}

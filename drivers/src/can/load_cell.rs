@@ -34,6 +34,9 @@ use crate::scale::{Scale, ScaleError, ScaleReading, WeightStatus};
 pub const TARE_VALUE: ObjectAddress = ObjectAddress { index: 0x6138, subindex: 0 };
 /// CiA 404 autotare: writing [`AUTOTARE_SIGNATURE`] tares the present load.
 pub const AUTOTARE: ObjectAddress = ObjectAddress { index: 0x6139, subindex: 0 };
+/// Most frames one `read` takes off the bus before it answers (a 1 Mbit/s bus carries
+/// about 8,000 frames a second; a 10 Hz reader sees some 800 between reads at full load).
+pub const MAX_DRAIN_FRAMES: usize = 4096;
 /// ASCII "tara", little-endian.
 pub const AUTOTARE_SIGNATURE: u32 = 0x6172_6174;
 /// CiA 404 decimal digits of the net value.
@@ -193,14 +196,18 @@ impl<B: CanBus> CanLoadCell<B> {
         Ok(Some(reading))
     }
 
-    /// Handles every frame that has already arrived, without waiting. An error after a
+    /// Handles the frames that have already arrived, without waiting (at most
+    /// [`MAX_DRAIN_FRAMES`], so a flooded bus cannot hold `read` forever). An error after a
     /// reading in the same drain is kept for the next call, so that reading is not lost.
     async fn drain(&mut self) -> Result<(), CanError> {
         if let Some(e) = self.deferred_error.take() {
             return Err(e);
         }
         let mut fresh = false;
-        while let Ok(received) = tokio::time::timeout(Duration::ZERO, self.bus.recv()).await {
+        for _ in 0..MAX_DRAIN_FRAMES {
+            let Ok(received) = tokio::time::timeout(Duration::ZERO, self.bus.recv()).await else {
+                break;
+            };
             match received.and_then(|frame| self.handle(&frame)) {
                 Ok(reading) => fresh |= reading.is_some(),
                 Err(e) if fresh => {

@@ -58,7 +58,7 @@ pub use error::CanError;
 pub use frame::{CanFrame, CanId, FrameError};
 pub use load_cell::{
     to_scale_error, CanLoadCell, CanLoadCellConfig, TareMethod, AUTOTARE, AUTOTARE_SIGNATURE,
-    DECIMAL_DIGITS, TARE_VALUE,
+    DECIMAL_DIGITS, MAX_DRAIN_FRAMES, TARE_VALUE,
 };
 pub use recorder::RecordingBus;
 pub use replay::{Pacing, ReplayBus};
