@@ -281,6 +281,9 @@ impl CanBus for FloodBus {
 #[tokio::test]
 async fn a_flooded_bus_does_not_hold_read_forever() {
     let mut cell = CanLoadCell::start(FloodBus(0), config(), || 0.0).await.unwrap();
-    let reading = tokio::time::timeout(Duration::from_secs(30), cell.read()).await.expect("read returned").unwrap();
+    let reading = tokio::time::timeout(Duration::from_secs(30), cell.read())
+        .await
+        .expect("read returned")
+        .unwrap();
     assert_eq!(reading.grams, MAX_DRAIN_FRAMES as f64 / 100.0);
 }

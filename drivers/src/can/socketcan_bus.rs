@@ -11,7 +11,7 @@ use socketcan::{EmbeddedFrame, ExtendedId, Id, StandardId};
 
 use super::bus::CanBus;
 use super::error::CanError;
-use super::frame::{CanFrame, CanId};
+use super::frame::{CanFrame, CanId, FrameError};
 
 /// errno EAFNOSUPPORT: the kernel does not know AF_CAN.
 const EAFNOSUPPORT: i32 = 97;
@@ -53,14 +53,14 @@ pub fn describe_open_error(e: &std::io::Error) -> String {
 
 /// Our frame as a `socketcan` frame.
 pub fn to_socketcan(frame: &CanFrame) -> Result<socketcan::CanFrame, CanError> {
+    // Our ids are range-checked on construction, so socketcan's checks cannot fail on them.
+    let out_of_range =
+        || FrameError::IdOutOfRange { id: frame.id().raw(), extended: frame.id().is_extended() };
     let id: Id = match frame.id() {
         CanId::Standard(raw) => StandardId::new(raw).map(Id::Standard),
         CanId::Extended(raw) => ExtendedId::new(raw).map(Id::Extended),
     }
-    .ok_or_else(|| CanError::BadWeightFrame {
-        frame: frame.to_string(),
-        reason: "id out of range".into(),
-    })?;
+    .ok_or_else(out_of_range)?;
     let built = if frame.is_remote() {
         socketcan::CanFrame::new_remote(id, usize::from(frame.dlc()))
     } else {
