@@ -287,3 +287,14 @@ async fn a_flooded_bus_does_not_hold_read_forever() {
         .unwrap();
     assert_eq!(reading.grams, MAX_DRAIN_FRAMES as f64 / 100.0);
 }
+
+#[test]
+fn station_files_get_a_schema_of_the_can_config() {
+    let cell = serde_json::to_value(schemars::schema_for!(CanLoadCellConfig)).unwrap();
+    let required = cell["required"].as_array().unwrap();
+    assert!(required.contains(&"node_id".into()) && required.contains(&"scaling".into()), "{cell}");
+    let backend = serde_json::to_string(&schemars::schema_for!(CanBackend)).unwrap();
+    for name in ["socketcan", "slcan", "socketcand", "replay", "bitrate_bps"] {
+        assert!(backend.contains(name), "{name} missing from {backend}");
+    }
+}

@@ -16,7 +16,7 @@ use super::socketcan_bus::SocketCanBus;
 use super::socketcand_bus::SocketcandBus;
 
 /// A CAN bus to open.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(tag = "backend", rename_all = "snake_case", deny_unknown_fields)]
 pub enum CanBackend {
     /// Linux SocketCAN; the bitrate is set on the interface (`ip link set can0 type can

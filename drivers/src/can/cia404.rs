@@ -17,7 +17,7 @@ use super::error::CanError;
 use super::frame::CanFrame;
 
 /// How counts become grams.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case", deny_unknown_fields)]
 pub enum Scaling {
     /// `grams = counts / counts_per_g`; must be finite and non-zero.
@@ -49,7 +49,7 @@ impl Scaling {
 }
 
 /// Where the weight and status sit in the TPDO.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TpdoLayout {
     /// First byte of the INTEGER32 little-endian net weight.
@@ -65,7 +65,7 @@ impl Default for TpdoLayout {
 }
 
 /// The meaning of the status byte's bits: a reading is in a state when `status & mask != 0`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct StatusBits {
     pub stable_mask: u8,

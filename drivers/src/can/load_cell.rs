@@ -43,7 +43,9 @@ pub const AUTOTARE_SIGNATURE: u32 = 0x6172_6174;
 pub const DECIMAL_DIGITS: ObjectAddress = ObjectAddress { index: 0x6132, subindex: 0 };
 
 /// Where tare and zero happen.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum TareMethod {
     /// In the cell, by SDO writes to 0x6139 (tare) and 0x6138 (zero).
@@ -54,7 +56,7 @@ pub enum TareMethod {
 }
 
 /// How to talk to one load cell.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CanLoadCellConfig {
     pub node_id: NodeId,

@@ -21,7 +21,9 @@ use super::error::CanError;
 use super::frame::CanFrame;
 
 /// How fast a log plays.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Pacing {
     RealTime,
