@@ -25,8 +25,23 @@ use crate::station::Station;
 pub struct ResumePoint {
     /// Steps (by recipe index) that finished before the interruption.
     pub finished: BTreeSet<usize>,
-    /// The step that was running, and the mass it had dispensed.
-    pub interrupted: Option<(usize, f64)>,
+    /// The pour that was running when the run stopped.
+    pub interrupted: Option<InterruptedPour>,
+}
+
+/// A pour cut short, and how its mass was being counted.
+///
+/// The resumed attempt counts from the interrupted attempt's own baseline: the balance has
+/// kept everything that landed (on hardware, and on the simulator because its state is
+/// persisted), so `prior + reading - baseline` is exact, including mass that landed after
+/// the last recorded tick. Re-taking a baseline instead would lose that mass.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct InterruptedPour {
+    pub index: usize,
+    /// Mass dispensed before the interrupted attempt, grams.
+    pub prior_dispensed_g: f64,
+    /// The balance reading the interrupted attempt counted from, grams.
+    pub baseline_g: f64,
 }
 
 /// What the observer learns when a step starts.
@@ -141,12 +156,9 @@ pub async fn run_plan(
             report.stopped = Some(AbortReason::Interrupted.to_string());
             break;
         }
-        let prior_g = match resume.interrupted {
-            Some((i, dispensed_g)) if i == index => dispensed_g,
-            _ => 0.0,
-        };
+        let resumed = resume.interrupted.filter(|i| i.index == index);
         let outcome =
-            run_step(step, index, label, prior_g, station, controller, config, observer, interrupt)
+            run_step(step, index, label, resumed, station, controller, config, observer, interrupt)
                 .await;
         match outcome {
             Ok(step_report) => {
@@ -176,7 +188,7 @@ async fn run_step(
     step: &PlanStep,
     index: usize,
     label: String,
-    prior_g: f64,
+    resumed: Option<InterruptedPour>,
     station: &mut Station,
     controller: &mut dyn Controller,
     config: ExecutorConfig,
@@ -211,10 +223,12 @@ async fn run_step(
             station.sources.pick(&p.source_slot).await.map_err(|e| format!("pick: {e}"))?;
             let mut ticks = TickForwarder { index, observer: &mut *observer, error: None };
             let mut executor = Executor::new(station, config).with_interrupt(interrupt);
-            let baseline = executor.take_baseline(&mut ticks).await;
-            let baseline_g = match baseline {
-                Ok(reading) => reading.grams,
-                Err(reason) => return Err(format!("baseline: {reason}")),
+            let (prior_g, baseline_g) = match resumed {
+                Some(r) => (r.prior_dispensed_g, r.baseline_g),
+                None => match executor.take_baseline(&mut ticks).await {
+                    Ok(reading) => (0.0, reading.grams),
+                    Err(reason) => return Err(format!("baseline: {reason}")),
+                },
             };
             started.target_g = p.target_g;
             started.tolerance_g = Some(p.tolerance_g);

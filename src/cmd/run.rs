@@ -13,12 +13,15 @@ use std::sync::Arc;
 use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
 use quama_engine::audit::{
-    AuditLog, AuditWriter, FileHash, ResumeContext, RunEnd, RunOutcome, RunStart, StationInfo,
+    AuditLog, AuditWriter, FileHash, RecordBody, ResumeContext, RunEnd, RunOutcome, RunStart,
+    StationInfo,
 };
 use quama_engine::control::pd::PdController;
 use quama_engine::control::Controller;
 use quama_engine::executor::{ExecutorConfig, Phase, TickRecord};
-use quama_engine::run::{run_plan, ResumePoint, RunObserver, RunReport, StepReport, StepStarted};
+use quama_engine::run::{
+    run_plan, InterruptedPour, ResumePoint, RunObserver, RunReport, StepReport, StepStarted,
+};
 use quama_engine::run_audit::AuditRecorder;
 use quama_engine::sim_station::{self, SimHandle};
 use quama_engine::{load_plan, Plan, ProfileLibrary, StationFile};
@@ -45,6 +48,10 @@ pub struct Args {
     /// Seed of the simulated station.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Pace the simulated station at this multiple of real time (default: as fast as the
+    /// physics runs), e.g. 1 to watch a pour as it would happen.
+    #[arg(long, value_name = "FACTOR")]
+    sim_speed: Option<f64>,
     /// Where audit trails go.
     #[arg(long, env = "QUAMA_AUDIT_DIR", default_value = "audit")]
     audit_dir: PathBuf,
@@ -161,10 +168,24 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
                 .with_context(|| format!("cannot resume from {}", audit.display()))?;
             let sim_state = sim_state_path(audit);
             sim.restore(&sim_state).map_err(|e| anyhow::anyhow!("restoring the station: {e}"))?;
+            let interrupted = match &state.interrupted {
+                Some(i) => Some(interrupted_pour(audit, i.index)?),
+                None => None,
+            };
             let resume = ResumePoint {
                 finished: state.finished.iter().map(|s| s.index).collect(),
-                interrupted: state.interrupted.as_ref().map(|i| (i.index, i.dispensed_g)),
+                interrupted,
             };
+            if let Some(i) = &state.interrupted {
+                eprintln!(
+                    "resuming {}: step {} had dispensed {:.2} g of {:.2} g; pouring only the \
+                     remainder",
+                    audit.display(),
+                    i.index + 1,
+                    i.dispensed_g,
+                    i.target_g
+                );
+            }
             (writer, resume, sim_state)
         }
     };
@@ -186,13 +207,12 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
         sim: sim.clone(),
         sim_state: sim_state.clone(),
         display: Display::new(live, plan.steps.len()),
+        pace: args.sim_speed.filter(|f| f.is_finite() && *f > 0.0).map(|factor| Pace {
+            factor,
+            wall_start: std::time::Instant::now(),
+            station_start_s: None,
+        }),
     };
-    if let Some((index, dispensed_g)) = resume.interrupted {
-        observer.display.note(&format!(
-            "resuming: step {} had dispensed {dispensed_g:.2} g; pouring only the remainder",
-            index + 1
-        ));
-    }
     let mut controller = make_controller(&params.controller)?;
     let config = ExecutorConfig::default();
     let report = run_plan(
@@ -319,6 +339,23 @@ fn parameters_of(audit: &Path) -> anyhow::Result<RunParameters> {
         .context("the audit trail's run parameters are not those of `quama-dose run`")
 }
 
+/// How the interrupted attempt of step `index` counted its mass: its latest step_start.
+fn interrupted_pour(audit: &Path, index: usize) -> anyhow::Result<InterruptedPour> {
+    let log = AuditLog::read(audit)?;
+    log.records
+        .iter()
+        .rev()
+        .find_map(|(_, r)| match &r.body {
+            RecordBody::StepStart(s) if s.index == index => Some(InterruptedPour {
+                index,
+                prior_dispensed_g: s.prior_dispensed_g,
+                baseline_g: s.scale_zero_g,
+            }),
+            _ => None,
+        })
+        .with_context(|| format!("no step_start for the interrupted step {index}"))
+}
+
 fn recorded_recipe_hash(audit: &Path) -> anyhow::Result<String> {
     let log = AuditLog::read(audit)?;
     let start = log.run_start().context("the audit trail has no run_start record")?;
@@ -331,6 +368,26 @@ struct CliObserver {
     sim: SimHandle,
     sim_state: PathBuf,
     display: Display,
+    pace: Option<Pace>,
+}
+
+/// Holds the simulated station back to a multiple of real time (the binary may read the
+/// wall clock; the engine and the simulator never do).
+struct Pace {
+    factor: f64,
+    wall_start: std::time::Instant,
+    station_start_s: Option<f64>,
+}
+
+impl Pace {
+    fn wait_for(&mut self, station_s: f64) {
+        let start_s = *self.station_start_s.get_or_insert(station_s);
+        let due =
+            std::time::Duration::from_secs_f64(((station_s - start_s) / self.factor).max(0.0));
+        if let Some(left) = due.checked_sub(self.wall_start.elapsed()) {
+            std::thread::sleep(left);
+        }
+    }
 }
 
 impl RunObserver for CliObserver {
@@ -349,6 +406,9 @@ impl RunObserver for CliObserver {
         }
         self.recorder.tick(index, tick)?;
         self.display.tick(tick);
+        if let Some(pace) = &mut self.pace {
+            pace.wait_for(tick.time_s);
+        }
         Ok(())
     }
 
@@ -372,12 +432,6 @@ struct Display {
 impl Display {
     fn new(live: bool, total: usize) -> Self {
         Display { live, terminal: std::io::stderr().is_terminal(), total, bar: None, target_g: 0.0 }
-    }
-
-    fn note(&self, text: &str) {
-        if self.live {
-            eprintln!("{text}");
-        }
     }
 
     fn step_started(&mut self, step: &StepStarted) {
