@@ -466,3 +466,83 @@ fn wait_seconds(
     }
     Some(s)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn setup() -> (ProfileLibrary, StationFile) {
+        (ProfileLibrary::builtin().unwrap(), StationFile::builtin_default().unwrap())
+    }
+
+    fn recipe_path(name: &str) -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../recipes").join(name)
+    }
+
+    fn pours(plan: &Plan) -> Vec<&PourStep> {
+        plan.steps
+            .iter()
+            .filter_map(|s| match s {
+                PlanStep::Pour(p) => Some(p),
+                _ => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn overrides_scale_amounts_and_volumes_go_through_density() {
+        let (lib, station) = setup();
+        let overrides = [("servings".to_string(), "2".to_string())];
+        let plan = load_plan(&recipe_path("vinaigrette.yaml"), &overrides, &lib, &station).unwrap();
+        assert_eq!(plan.parameters["servings"], 2.0);
+        let p = pours(&plan);
+        assert_eq!(
+            (p[0].target_g, p[0].source_slot.as_str(), p[0].source.id.as_str()),
+            (60.0, "C", "C")
+        );
+        assert_eq!(p[0].tolerance_g, 1.0, "default tolerance on a 0.01 g balance");
+        assert_eq!(p[1].tolerance_g, 0.5);
+        assert!((p[2].target_g - 2.0 * 14.7868 * 1.42).abs() < 1e-9);
+        assert!((p[3].target_g - 30.0 * 0.9982).abs() < 1e-9);
+        assert_eq!(p[3].vessel.name, "V");
+        assert_eq!(p[0].line, 9);
+        assert_eq!(p[0].index, 0);
+        assert!(matches!(plan.steps[3], PlanStep::Wait { seconds } if seconds == 3.0));
+        assert_eq!(plan.content_sha256.len(), 64);
+        assert_eq!(plan.recipe_name, "soy vinaigrette");
+    }
+
+    #[test]
+    fn repeated_pours_draw_down_the_source() {
+        let (lib, station) = setup();
+        let plan = load_plan(&recipe_path("calibration-series.yaml"), &[], &lib, &station).unwrap();
+        let fills: Vec<f64> = pours(&plan).iter().map(|p| p.source_fill_g).collect();
+        assert_eq!(fills, [250.0, 240.0, 220.0]);
+    }
+
+    #[test]
+    fn bad_overrides_are_reported_with_suggestions() {
+        let (lib, station) = setup();
+        let path = recipe_path("vinaigrette.yaml");
+        let e = load_plan(&path, &[("serving".into(), "2".into())], &lib, &station).unwrap_err();
+        assert_eq!(e.0[0].issue.code, "unknown-parameter");
+        assert_eq!(e.0[0].issue.help.as_deref(), Some("did you mean 'servings'?"));
+        let e = load_plan(&path, &[("servings".into(), "9".into())], &lib, &station).unwrap_err();
+        assert_eq!(e.0[0].issue.code, "out-of-range");
+        assert_eq!(e.0[0].issue.span.map(|s| s.line), Some(7));
+        let e = load_plan(&path, &[("servings".into(), "two".into())], &lib, &station).unwrap_err();
+        assert_eq!(e.0[0].issue.code, "invalid-number");
+    }
+
+    #[test]
+    fn every_shipped_recipe_resolves_on_the_default_station() {
+        let (lib, station) = setup();
+        for e in std::fs::read_dir(recipe_path("")).unwrap() {
+            let p = e.unwrap().path();
+            if p.extension().is_some_and(|x| x == "yaml") {
+                let plan = load_plan(&p, &[], &lib, &station).unwrap_or_else(|d| panic!("{d}"));
+                assert!(!pours(&plan).is_empty(), "{}", p.display());
+            }
+        }
+    }
+}

@@ -15,7 +15,7 @@
 //! [`check_material`] and [`check_container`] add the plausibility checks a schema cannot
 //! express (ranges, ordering, capacity against the wall profile's volume).
 
-mod builtin;
+pub(crate) mod builtin;
 mod library;
 
 pub use library::{normalize_name, ProfileLibrary};

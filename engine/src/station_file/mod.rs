@@ -52,6 +52,10 @@ pub struct StationFile {
     #[serde(skip)]
     #[schemars(skip)]
     pub source_path: PathBuf,
+    /// The file's text, for locating problems found later (not part of the file).
+    #[serde(skip)]
+    #[schemars(skip)]
+    source_text: String,
 }
 
 /// The arm: the simulator's, or a UFACTORY xArm.
@@ -348,6 +352,7 @@ impl StationFile {
         let root = parse_text(text).map_err(|i| source.diagnostics(vec![i]))?;
         let mut s = StationFile::from_node(&root).map_err(|i| source.diagnostics(i))?;
         s.source_path = path.to_path_buf();
+        s.source_text = text.to_string();
         Ok(s)
     }
 
@@ -388,17 +393,10 @@ impl StationFile {
         Ok((station, library))
     }
 
-    /// [`StationFile::check`] with the file's text re-read for positions.
+    /// [`StationFile::check`], with problems located in the text the station was read from.
     pub fn check_file(&self, library: &ProfileLibrary) -> Result<(), Diagnostics> {
-        let (path, text) = if self.source_path.as_os_str().is_empty() || !self.source_path.exists()
-        {
-            let (p, t) = crate::profile::builtin_default_station();
-            (PathBuf::from(p), t.to_string())
-        } else {
-            (self.source_path.clone(), read_text(&self.source_path)?)
-        };
-        let source = Source { path: &path, text: &text };
-        let root = parse_text(&text).map_err(|i| source.diagnostics(vec![i]))?;
+        let source = Source { path: &self.source_path, text: &self.source_text };
+        let root = parse_text(&self.source_text).map_err(|i| source.diagnostics(vec![i]))?;
         self.check(&root, library).map_err(|i| source.diagnostics(i))
     }
 
@@ -726,6 +724,37 @@ mod tests {
         assert_eq!(s.slots.len(), 6);
         assert_eq!(s.resolution_g(), 0.01);
         assert_eq!(s.vessel(&lib).unwrap().name, "V");
+    }
+
+    #[test]
+    fn a_station_brings_its_own_profile_directory() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::create_dir(dir.path().join("mine")).unwrap();
+        let water = crate::profile::builtin::MATERIALS[0].1;
+        assert!(water.contains("material: water"));
+        let rain: Vec<String> = water
+            .lines()
+            .map(|l| {
+                if l.starts_with("aliases:") {
+                    "aliases: [rain]".into()
+                } else {
+                    l.replace("water", "rainwater")
+                }
+            })
+            .collect();
+        std::fs::write(dir.path().join("mine/rain.yaml"), rain.join("\n")).unwrap();
+        let text = GOOD.replace("material: water", "material: rain") + "profiles: mine\n";
+        let path = dir.path().join("station.yaml");
+        std::fs::write(&path, &text).unwrap();
+        let (s, lib) = StationFile::load_with_library(&path, ProfileLibrary::builtin().unwrap())
+            .unwrap_or_else(|d| panic!("{d}"));
+        assert_eq!(lib.material("rain").unwrap().id, "rainwater");
+        assert_eq!(s.profiles_dir(), Some(dir.path().join("mine")));
+        // Without its profiles the same station names an unknown material.
+        let bare = StationFile::parse(&path, &text).unwrap();
+        let err = bare.check_file(&ProfileLibrary::builtin().unwrap()).unwrap_err();
+        assert_eq!(err.0[0].issue.code, "unknown-material");
+        assert_eq!(err.0[0].issue.span.map(|s| s.line), Some(6));
     }
 
     #[test]
