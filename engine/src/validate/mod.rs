@@ -239,6 +239,7 @@ pub fn validate_paths(
     ctx: &ValidateContext<'_>,
 ) -> Result<ValidationReport, InputError> {
     let files = collect_yaml_files(paths)?;
+    tracing::debug!(files = files.len(), "validating");
     let mut report = ValidationReport::default();
     for path in files {
         let file = match read_text(&path) {
