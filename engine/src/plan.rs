@@ -19,8 +19,8 @@ use sha2::Digest;
 use crate::diagnostic::{did_you_mean, Diagnostics, Issue, Source};
 use crate::profile::{ContainerProfile, MaterialProfile, ProfileLibrary};
 use crate::recipe::units::{Dimension, Quantity, Term};
-use crate::recipe::{read_recipe, Recipe, Step};
-use crate::station_file::{default_tolerance_g, StationFile, Vessel};
+use crate::recipe::{read_recipe, PourSpec, Recipe, Step};
+use crate::station_file::{default_tolerance_g, SlotConfig, StationFile, Vessel};
 use crate::validate::yaml::{scalar_number, Scalar, Style};
 use crate::validate::{parse_text, read_text};
 
@@ -119,205 +119,27 @@ pub fn resolve(
 ) -> Result<Plan, Vec<Issue>> {
     let mut out = Vec::new();
     let parameters = parameter_values(recipe, overrides, &mut out);
-    let resolution_g = station.resolution_g();
-    let vessel = station.vessel(library);
-    let mut remaining_g: HashMap<String, f64> = HashMap::new();
-    let mut total_g = 0.0;
+    let mut r = Resolver {
+        library,
+        station,
+        parameters: &parameters,
+        vessel: station.vessel(library),
+        remaining_g: HashMap::new(),
+        total_g: 0.0,
+        out,
+    };
     let mut steps = Vec::new();
     for (index, step) in &recipe.steps {
-        let index = *index;
         let path = format!("steps[{index}]");
         let step = match step {
             Step::Tare { .. } => Some(PlanStep::Tare),
-            Step::Wait { duration, .. } => wait_seconds(duration, &parameters, &path, &mut out)
+            Step::Wait { duration, .. } => wait_seconds(duration, &parameters, &path, &mut r.out)
                 .map(|seconds| PlanStep::Wait { seconds }),
-            Step::Pour(p) => {
-                let n = out.len();
-                let material = library.material(&p.material.text);
-                if material.is_none() {
-                    out.push(
-                        Issue::new(
-                            "unknown-material",
-                            format!("unknown material '{}'", p.material.text),
-                        )
-                        .at(p.material.span)
-                        .at_path(format!("{path}.material"))
-                        .help_opt(
-                            library
-                                .suggest_material(&p.material.text)
-                                .map(|s| format!("did you mean '{s}'?")),
-                        ),
-                    );
-                }
-                let slot = station.slot(&p.from.text);
-                if slot.is_none() {
-                    let names: Vec<&str> = station.slots.keys().map(String::as_str).collect();
-                    out.push(
-                        Issue::new(
-                            "unknown-slot",
-                            format!("station '{}' has no slot '{}'", station.station, p.from.text),
-                        )
-                        .at(p.from.span)
-                        .at_path(format!("{path}.from"))
-                        .help(
-                            did_you_mean(&p.from.text, names.iter().copied())
-                                .unwrap_or_else(|| format!("its slots are {}", names.join(", "))),
-                        ),
-                    );
-                }
-                if let Some(into) = &p.into {
-                    if !into.text.eq_ignore_ascii_case(&station.vessel.name) {
-                        out.push(
-                            Issue::new(
-                                "unknown-vessel",
-                                format!(
-                                    "station '{}' has no vessel '{}'",
-                                    station.station, into.text
-                                ),
-                            )
-                            .at(into.span)
-                            .at_path(format!("{path}.into"))
-                            .help(format!("its receiving vessel is '{}'", station.vessel.name)),
-                        );
-                    }
-                }
-                let amount = quantity_value(&p.amount, &parameters, &path, "pour", &mut out);
-                let tolerance = p
-                    .tolerance
-                    .as_ref()
-                    .and_then(|t| quantity_value(t, &parameters, &path, "tolerance", &mut out));
-                let (Some(material), Some((slot_name, slot)), Some(vessel), Some(amount)) =
-                    (material, slot, vessel.as_ref(), amount)
-                else {
-                    continue;
-                };
-                if out.len() > n {
-                    continue;
-                }
-                let Some(source) = station.container(&slot.container, library) else { continue };
-                let density = material.density_g_per_ml();
-                let to_g = |q: &Quantity, v: f64| {
-                    if q.unit.dimension == Dimension::Volume {
-                        v * density
-                    } else {
-                        v
-                    }
-                };
-                let target_g = to_g(&p.amount, amount);
-                let tolerance_g = match (&p.tolerance, tolerance) {
-                    (Some(q), Some(v)) => to_g(q, v),
-                    _ => default_tolerance_g(resolution_g),
-                };
-                let at_amount = |i: Issue| i.at(p.amount.span).at_path(format!("{path}.pour"));
-                // The slot's contents: a recipe pours what the station says is there.
-                let fill_g = match &slot.contents {
-                    Some(c) => {
-                        let holds = library.material(&c.material).map(|m| m.id.as_str());
-                        if holds != Some(material.id.as_str()) {
-                            out.push(
-                                Issue::new(
-                                    "wrong-material",
-                                    format!(
-                                        "slot {slot_name} of station '{}' holds {}, not {}",
-                                        station.station, c.material, material.id
-                                    ),
-                                )
-                                .at(p.material.span)
-                                .at_path(format!("{path}.material")),
-                            );
-                            continue;
-                        }
-                        c.fill_g
-                    }
-                    None => {
-                        out.push(
-                            Issue::new(
-                                "empty-slot",
-                                format!(
-                                    "slot {slot_name} of station '{}' declares no contents",
-                                    station.station
-                                ),
-                            )
-                            .at(p.from.span)
-                            .at_path(format!("{path}.from")),
-                        );
-                        continue;
-                    }
-                };
-                let left = remaining_g.entry(slot_name.to_string()).or_insert(fill_g);
-                let source_fill_g = *left;
-                let full_g = source.capacity_ml * density;
-                if target_g > full_g {
-                    out.push(at_amount(Issue::new(
-                        "over-capacity",
-                        format!("{target_g:.1} g of {} is more than container {} holds when full ({full_g:.0} g)", material.id, source.id),
-                    )));
-                } else if target_g > *left + 1e-9 {
-                    out.push(at_amount(Issue::new(
-                        "not-enough",
-                        format!("{target_g:.1} g of {} is more than slot {slot_name} still holds ({:.1} g of the {fill_g} g it started with)", material.id, *left),
-                    )));
-                }
-                *left = (*left - target_g).max(0.0);
-                total_g += target_g;
-                if total_g > vessel.capacity_g {
-                    out.push(at_amount(Issue::new(
-                        "vessel-full",
-                        format!("after this pour the vessel would hold {total_g:.1} g, above its capacity {} g", vessel.capacity_g),
-                    )));
-                } else if total_g + vessel.empty_g > station.capacity_g() {
-                    out.push(at_amount(Issue::new(
-                        "balance-overload",
-                        format!("after this pour the balance would carry {:.1} g, above its capacity {} g", total_g + vessel.empty_g, station.capacity_g()),
-                    )));
-                }
-                if let Some(q) = &p.tolerance {
-                    let at_tol = |i: Issue| i.at(q.span).at_path(format!("{path}.tolerance"));
-                    if tolerance_g + 1e-12 < resolution_g {
-                        out.push(at_tol(Issue::new(
-                            "tolerance-too-fine",
-                            format!("tolerance {tolerance_g} g is finer than the balance reads ({resolution_g} g)"),
-                        )));
-                    } else if tolerance_g >= target_g {
-                        out.push(at_tol(Issue::new(
-                            "tolerance-too-coarse",
-                            format!("tolerance {tolerance_g} g is not smaller than the amount {target_g} g"),
-                        )));
-                    }
-                }
-                if let Some(size) = material.particle_size_mm() {
-                    let needed = MIN_OPENING_PARTICLE_DIAMETERS * size;
-                    if source.opening_diameter_mm < needed {
-                        out.push(
-                            Issue::new(
-                                "opening-too-narrow",
-                                format!(
-                                    "{} ({size} mm particles) jams in the {} mm opening of container {}; granules need at least {needed:.1} mm",
-                                    material.id, source.opening_diameter_mm, source.id
-                                ),
-                            )
-                            .at(p.from.span)
-                            .at_path(format!("{path}.from")),
-                        );
-                    }
-                }
-                Some(PlanStep::Pour(PourStep {
-                    index,
-                    target_g,
-                    tolerance_g,
-                    material: material.clone(),
-                    source_slot: slot_name.to_string(),
-                    source: source.clone(),
-                    source_pose: Pose::from_array(slot.pose),
-                    source_fill_g,
-                    vessel: vessel.clone(),
-                    line: p.span.line,
-                }))
-            }
+            Step::Pour(p) => r.pour(*index, p, &path).map(PlanStep::Pour),
         };
         steps.extend(step);
     }
-    if out.is_empty() {
+    if r.out.is_empty() {
         Ok(Plan {
             recipe_name: recipe.name.clone(),
             source_path: PathBuf::new(),
@@ -326,7 +148,221 @@ pub fn resolve(
             steps,
         })
     } else {
-        Err(out)
+        Err(r.out)
+    }
+}
+
+/// The state of resolving one recipe: what each slot still holds, what the vessel holds,
+/// and the problems found so far.
+struct Resolver<'a> {
+    library: &'a ProfileLibrary,
+    station: &'a StationFile,
+    parameters: &'a BTreeMap<String, f64>,
+    vessel: Option<Vessel>,
+    remaining_g: HashMap<String, f64>,
+    total_g: f64,
+    out: Vec<Issue>,
+}
+
+/// A pour's names, found in the library and the station.
+struct Found<'a> {
+    material: &'a MaterialProfile,
+    slot_name: &'a str,
+    slot: &'a SlotConfig,
+    source: &'a ContainerProfile,
+}
+
+impl<'a> Resolver<'a> {
+    fn pour(&mut self, index: usize, p: &PourSpec, path: &str) -> Option<PourStep> {
+        let errors_before = self.out.len();
+        let found = self.find(p, path);
+        let amount = quantity_value(&p.amount, self.parameters, path, "pour", &mut self.out);
+        let tolerance = p
+            .tolerance
+            .as_ref()
+            .and_then(|t| quantity_value(t, self.parameters, path, "tolerance", &mut self.out));
+        let (found, amount, vessel) = (found?, amount?, self.vessel.clone()?);
+        if self.out.len() > errors_before {
+            return None;
+        }
+        let fill_g = self.contents_g(&found, p, path)?;
+        let density = found.material.density_g_per_ml();
+        let to_g = |q: &Quantity, v: f64| match q.unit.dimension {
+            Dimension::Volume => v * density,
+            _ => v,
+        };
+        let target_g = to_g(&p.amount, amount);
+        let tolerance_g = match (&p.tolerance, tolerance) {
+            (Some(q), Some(v)) => to_g(q, v),
+            _ => default_tolerance_g(self.station.resolution_g()),
+        };
+        let source_fill_g = *self.remaining_g.entry(found.slot_name.to_string()).or_insert(fill_g);
+        self.check_amount(&found, p, path, target_g, fill_g, &vessel);
+        if let Some(q) = &p.tolerance {
+            self.check_tolerance(q, path, tolerance_g, target_g);
+        }
+        self.check_opening(&found, p, path);
+        Some(PourStep {
+            index,
+            target_g,
+            tolerance_g,
+            material: found.material.clone(),
+            source_slot: found.slot_name.to_string(),
+            source: found.source.clone(),
+            source_pose: Pose::from_array(found.slot.pose),
+            source_fill_g,
+            vessel,
+            line: p.span.line,
+        })
+    }
+
+    /// Looks up the material, the slot and its container, and the vessel named by `into`.
+    fn find(&mut self, p: &PourSpec, path: &str) -> Option<Found<'a>> {
+        let (library, station) = (self.library, self.station);
+        let material = library.material(&p.material.text);
+        if material.is_none() {
+            let help =
+                library.suggest_material(&p.material.text).map(|s| format!("did you mean '{s}'?"));
+            self.out.push(
+                Issue::new("unknown-material", format!("unknown material '{}'", p.material.text))
+                    .at(p.material.span)
+                    .at_path(format!("{path}.material"))
+                    .help_opt(help),
+            );
+        }
+        let slot = station.slot(&p.from.text);
+        if slot.is_none() {
+            let names: Vec<&str> = station.slots.keys().map(String::as_str).collect();
+            let help = did_you_mean(&p.from.text, names.iter().copied())
+                .unwrap_or_else(|| format!("its slots are {}", names.join(", ")));
+            let message = format!("station '{}' has no slot '{}'", station.station, p.from.text);
+            self.out.push(
+                Issue::new("unknown-slot", message)
+                    .at(p.from.span)
+                    .at_path(format!("{path}.from"))
+                    .help(help),
+            );
+        }
+        if let Some(into) =
+            p.into.as_ref().filter(|i| !i.text.eq_ignore_ascii_case(&station.vessel.name))
+        {
+            let message = format!("station '{}' has no vessel '{}'", station.station, into.text);
+            self.out.push(
+                Issue::new("unknown-vessel", message)
+                    .at(into.span)
+                    .at_path(format!("{path}.into"))
+                    .help(format!("its receiving vessel is '{}'", station.vessel.name)),
+            );
+        }
+        let (slot_name, slot) = slot?;
+        let source = station.container(&slot.container, library)?;
+        Some(Found { material: material?, slot_name, slot, source })
+    }
+
+    /// What the slot held at the start; a recipe pours only what the station says is there.
+    fn contents_g(&mut self, f: &Found<'_>, p: &PourSpec, path: &str) -> Option<f64> {
+        let station = &self.station.station;
+        let Some(c) = &f.slot.contents else {
+            let message =
+                format!("slot {} of station '{station}' declares no contents", f.slot_name);
+            self.out.push(
+                Issue::new("empty-slot", message).at(p.from.span).at_path(format!("{path}.from")),
+            );
+            return None;
+        };
+        let holds = self.library.material(&c.material).map(|m| m.id.as_str());
+        if holds != Some(f.material.id.as_str()) {
+            let message = format!(
+                "slot {} of station '{station}' holds {}, not {}",
+                f.slot_name, c.material, f.material.id
+            );
+            self.out.push(
+                Issue::new("wrong-material", message)
+                    .at(p.material.span)
+                    .at_path(format!("{path}.material")),
+            );
+            return None;
+        }
+        Some(c.fill_g)
+    }
+
+    /// The amount fits the source (full, and what is left of it) and the vessel and balance.
+    fn check_amount(
+        &mut self,
+        f: &Found<'_>,
+        p: &PourSpec,
+        path: &str,
+        target_g: f64,
+        fill_g: f64,
+        vessel: &Vessel,
+    ) {
+        let at = |code, message: String| {
+            Issue::new(code, message).at(p.amount.span).at_path(format!("{path}.pour"))
+        };
+        let (id, slot) = (&f.material.id, f.slot_name);
+        let full_g = f.source.capacity_ml * f.material.density_g_per_ml();
+        let left = self.remaining_g.entry(slot.to_string()).or_insert(fill_g);
+        if target_g > full_g {
+            let m = format!(
+                "{target_g:.1} g of {id} is more than container {} holds when full ({full_g:.0} g)",
+                f.source.id
+            );
+            self.out.push(at("over-capacity", m));
+        } else if target_g > *left + 1e-9 {
+            let m = format!(
+                "{target_g:.1} g of {id} is more than slot {slot} still holds ({:.1} g of the {fill_g} g it started with)",
+                *left
+            );
+            self.out.push(at("not-enough", m));
+        }
+        *left = (*left - target_g).max(0.0);
+        self.total_g += target_g;
+        let total_g = self.total_g;
+        let on_balance_g = total_g + vessel.empty_g;
+        let balance_g = self.station.capacity_g();
+        if total_g > vessel.capacity_g {
+            let m = format!(
+                "after this pour the vessel would hold {total_g:.1} g, above its capacity {} g",
+                vessel.capacity_g
+            );
+            self.out.push(at("vessel-full", m));
+        } else if on_balance_g > balance_g {
+            let m = format!("after this pour the balance would carry {on_balance_g:.1} g, above its capacity {balance_g} g");
+            self.out.push(at("balance-overload", m));
+        }
+    }
+
+    /// A tolerance no finer than the balance reads, and smaller than the amount.
+    fn check_tolerance(&mut self, q: &Quantity, path: &str, tolerance_g: f64, target_g: f64) {
+        let resolution_g = self.station.resolution_g();
+        let at = |code, message: String| {
+            Issue::new(code, message).at(q.span).at_path(format!("{path}.tolerance"))
+        };
+        if tolerance_g + 1e-12 < resolution_g {
+            let m = format!(
+                "tolerance {tolerance_g} g is finer than the balance reads ({resolution_g} g)"
+            );
+            self.out.push(at("tolerance-too-fine", m));
+        } else if tolerance_g >= target_g {
+            let m =
+                format!("tolerance {tolerance_g} g is not smaller than the amount {target_g} g");
+            self.out.push(at("tolerance-too-coarse", m));
+        }
+    }
+
+    /// Granules pass the source's opening without jamming.
+    fn check_opening(&mut self, f: &Found<'_>, p: &PourSpec, path: &str) {
+        let Some(size) = f.material.particle_size_mm() else { return };
+        let needed = MIN_OPENING_PARTICLE_DIAMETERS * size;
+        if f.source.opening_diameter_mm < needed {
+            let m = format!(
+                "{} ({size} mm particles) jams in the {} mm opening of container {}; granules need at least {needed:.1} mm",
+                f.material.id, f.source.opening_diameter_mm, f.source.id
+            );
+            self.out.push(
+                Issue::new("opening-too-narrow", m).at(p.from.span).at_path(format!("{path}.from")),
+            );
+        }
     }
 }
 
