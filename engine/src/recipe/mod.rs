@@ -596,9 +596,12 @@ impl StepContext<'_> {
                 Ok(Step::Tare { span: node.span })
             }
             [] => {
-                let first = &entries.first().map(|(k, _)| k);
-                let (span, name) =
-                    first.map_or((node.span, String::new()), |k| (k.span, k.text.clone()));
+                let Some((first, _)) = entries.first() else {
+                    return Err(Issue::new("invalid-step", "an empty mapping is not a step")
+                        .at(node.span)
+                        .help("write e.g. '- pour 15 g milk from B'"));
+                };
+                let (span, name) = (first.span, first.text.clone());
                 Err(Issue::new("unknown-step", format!("unknown step '{name}'")).at(span).help(
                     did_you_mean(&name, STEP_KINDS.iter().copied())
                         .unwrap_or_else(|| "steps are pour, wait and tare".into()),
