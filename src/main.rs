@@ -19,6 +19,8 @@ struct Cli {
 enum Command {
     /// Print a shell completion script.
     Completions(cmd::completions::Args),
+    /// Run a simulated balance speaking MT-SICS (TCP, pty or serial).
+    SimBalance(cmd::sim_balance::Args),
 }
 
 fn main() -> ExitCode {
@@ -26,6 +28,7 @@ fn main() -> ExitCode {
     init_logging();
     let outcome = match cli.command {
         Command::Completions(args) => cmd::completions::run(args, &mut Cli::command()),
+        Command::SimBalance(args) => cmd::sim_balance::run(args),
     };
     match outcome {
         Ok(code) => code,

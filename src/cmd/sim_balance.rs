@@ -1,0 +1,133 @@
+//! `quama-dose sim-balance`: a simulated balance speaking MT-SICS on TCP, on a
+//! pseudo-terminal it opens, or on an existing serial device (such as a `socat` pty link).
+//!
+//! Prints one line per endpoint on stdout (`tcp ADDR`, `pty PATH`, `serial PATH`,
+//! `control ADDR`), then `ready`, so a script or test can find them; runs until killed or
+//! until a serial line closes.
+
+use std::io::Write;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::Context;
+use quama_drivers::mtsics::feed::{follow_feed, serve_control};
+use quama_drivers::mtsics::server::run_physics;
+use quama_drivers::mtsics::{
+    open_pty, open_serial, serve_connection, serve_tcp, LagBalance, LagBalanceConfig, SerialSettings,
+    ServerConfig, SharedBalance,
+};
+use quama_drivers::WallClock;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Listen for MT-SICS clients on this TCP address (port 0 picks a free one).
+    #[arg(long, value_name = "ADDR")]
+    tcp: Option<String>,
+    /// Open a pseudo-terminal and serve MT-SICS on it; its path is printed.
+    #[arg(long)]
+    pty: bool,
+    /// Serve MT-SICS on this existing serial device or pty (e.g. a socat link).
+    #[arg(long, value_name = "PATH")]
+    serial: Option<String>,
+    /// Baud rate for --serial.
+    #[arg(long, default_value_t = 9600)]
+    baud: u32,
+    /// Take the pan load from this TCP feed of `<time_s> <pan_load_g>` lines.
+    #[arg(long, value_name = "HOST:PORT")]
+    feed: Option<String>,
+    /// Listen on this address for `load <grams>` and `status` lines.
+    #[arg(long, value_name = "ADDR")]
+    control: Option<String>,
+    /// Pan load at start, grams.
+    #[arg(long, default_value_t = 0.0)]
+    load_g: f64,
+    #[arg(long, default_value_t = 220.0)]
+    capacity_g: f64,
+    #[arg(long, default_value_t = 0.01)]
+    resolution_g: f64,
+    /// Time constant of the load cell, seconds.
+    #[arg(long, default_value_t = 0.25)]
+    time_constant_s: f64,
+    /// Interval of SIR lines, milliseconds.
+    #[arg(long, default_value_t = 100)]
+    stream_interval_ms: u64,
+    /// How long S, T and Z wait for stability, milliseconds.
+    #[arg(long, default_value_t = 5000)]
+    stable_timeout_ms: u64,
+}
+
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    if args.tcp.is_none() && !args.pty && args.serial.is_none() {
+        anyhow::bail!("sim-balance needs at least one of --tcp, --pty, --serial");
+    }
+    let valid = |v: f64| v.is_finite() && v > 0.0;
+    if !valid(args.capacity_g) || !valid(args.resolution_g) || !valid(args.time_constant_s) {
+        anyhow::bail!("--capacity-g, --resolution-g and --time-constant-s must be positive numbers");
+    }
+    let runtime = tokio::runtime::Runtime::new().context("starting the async runtime")?;
+    runtime.block_on(serve(args))
+}
+
+async fn serve(args: Args) -> anyhow::Result<ExitCode> {
+    let backend = LagBalance::new(LagBalanceConfig {
+        capacity_g: args.capacity_g,
+        resolution_g: args.resolution_g,
+        time_constant_s: args.time_constant_s,
+        ..LagBalanceConfig::default()
+    });
+    let balance = SharedBalance::new(Box::new(backend));
+    balance.set_pan_load_g(args.load_g);
+    let config = ServerConfig {
+        stable_timeout: Duration::from_millis(args.stable_timeout_ms),
+        stream_interval: Duration::from_millis(args.stream_interval_ms.max(1)),
+        ..ServerConfig::default()
+    };
+    tokio::spawn(run_physics(balance.clone(), WallClock::new(), Duration::from_millis(10)));
+    let mut out = std::io::stdout();
+    let mut endpoints: tokio::task::JoinSet<anyhow::Result<()>> = tokio::task::JoinSet::new();
+
+    if let Some(address) = &args.tcp {
+        let listener = tokio::net::TcpListener::bind(address).await.with_context(|| format!("binding {address}"))?;
+        writeln!(out, "tcp {}", listener.local_addr()?)?;
+        let balance = balance.clone();
+        endpoints.spawn(async move { Ok(serve_tcp(listener, balance, config).await?) }));
+    }
+    if let Some(address) = &args.control {
+        let listener = tokio::net::TcpListener::bind(address).await.with_context(|| format!("binding {address}"))?;
+        writeln!(out, "control {}", listener.local_addr()?)?;
+        let balance = balance.clone();
+        endpoints.spawn(async move { Ok(serve_control(listener, balance).await?) }));
+    }
+    if args.pty {
+        let pty = open_pty()?;
+        writeln!(out, "pty {}", pty.slave_path.display())?;
+        let balance = balance.clone();
+        endpoints.spawn(async move {
+            // The slave is held open by `pty`, so this serves until the process ends.
+            serve_connection(pty.master, balance, config).await?;
+            Ok(())
+        });
+    }
+    if let Some(path) = &args.serial {
+        let settings = SerialSettings { path: path.clone(), baud_rate: args.baud };
+        let link = open_serial(&settings).await?;
+        writeln!(out, "serial {path}")?;
+        let balance = balance.clone();
+        let path = path.clone();
+        endpoints.spawn(async move {
+            serve_connection(link, balance, config).await?;
+            anyhow::bail!("serial line {path} closed")
+        });
+    }
+    if let Some(address) = args.feed {
+        tokio::spawn(follow_feed(address, balance.clone(), Duration::from_millis(200)));
+    }
+    writeln!(out, "ready")?;
+    out.flush()?;
+
+    // The first endpoint to end ends the simulator.
+    if let Some(first) = endpoints.join_next().await {
+        first.context("an endpoint task failed")??;
+    }
+    Ok(ExitCode::SUCCESS)
+}
