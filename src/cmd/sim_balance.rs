@@ -13,8 +13,8 @@ use anyhow::Context;
 use quama_drivers::mtsics::feed::{follow_feed, serve_control};
 use quama_drivers::mtsics::server::run_physics;
 use quama_drivers::mtsics::{
-    open_pty, open_serial, serve_connection, serve_tcp, LagBalance, LagBalanceConfig, SerialSettings,
-    ServerConfig, SharedBalance,
+    open_pty, open_serial, serve_connection, serve_tcp, LagBalance, LagBalanceConfig,
+    SerialSettings, ServerConfig, SharedBalance,
 };
 use quama_drivers::WallClock;
 
@@ -62,7 +62,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     let valid = |v: f64| v.is_finite() && v > 0.0;
     if !valid(args.capacity_g) || !valid(args.resolution_g) || !valid(args.time_constant_s) {
-        anyhow::bail!("--capacity-g, --resolution-g and --time-constant-s must be positive numbers");
+        anyhow::bail!(
+            "--capacity-g, --resolution-g and --time-constant-s must be positive numbers"
+        );
     }
     let runtime = tokio::runtime::Runtime::new().context("starting the async runtime")?;
     runtime.block_on(serve(args))
@@ -87,24 +89,28 @@ async fn serve(args: Args) -> anyhow::Result<ExitCode> {
     let mut endpoints: tokio::task::JoinSet<anyhow::Result<()>> = tokio::task::JoinSet::new();
 
     if let Some(address) = &args.tcp {
-        let listener = tokio::net::TcpListener::bind(address).await.with_context(|| format!("binding {address}"))?;
+        let listener = tokio::net::TcpListener::bind(address)
+            .await
+            .with_context(|| format!("binding {address}"))?;
         writeln!(out, "tcp {}", listener.local_addr()?)?;
         let balance = balance.clone();
-        endpoints.spawn(async move { Ok(serve_tcp(listener, balance, config).await?) }));
+        endpoints.spawn(async move { Ok(serve_tcp(listener, balance, config).await?) });
     }
     if let Some(address) = &args.control {
-        let listener = tokio::net::TcpListener::bind(address).await.with_context(|| format!("binding {address}"))?;
+        let listener = tokio::net::TcpListener::bind(address)
+            .await
+            .with_context(|| format!("binding {address}"))?;
         writeln!(out, "control {}", listener.local_addr()?)?;
         let balance = balance.clone();
-        endpoints.spawn(async move { Ok(serve_control(listener, balance).await?) }));
+        endpoints.spawn(async move { Ok(serve_control(listener, balance).await?) });
     }
     if args.pty {
         let pty = open_pty()?;
-        writeln!(out, "pty {}", pty.slave_path.display())?;
+        writeln!(out, "pty {}", pty.slave_path().display())?;
         let balance = balance.clone();
         endpoints.spawn(async move {
-            // The slave is held open by `pty`, so this serves until the process ends.
-            serve_connection(pty.master, balance, config).await?;
+            // The pty holds its slave open, so this serves until the process ends.
+            serve_connection(pty, balance, config).await?;
             Ok(())
         });
     }

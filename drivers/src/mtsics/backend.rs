@@ -96,7 +96,14 @@ pub struct LagBalance {
 
 impl LagBalance {
     pub fn new(config: LagBalanceConfig) -> Self {
-        LagBalance { config, cell_g: 0.0, zero_g: 0.0, tare_g: 0.0, held_s: 0.0, hold_reference_g: 0.0 }
+        LagBalance {
+            config,
+            cell_g: 0.0,
+            zero_g: 0.0,
+            tare_g: 0.0,
+            held_s: 0.0,
+            hold_reference_g: 0.0,
+        }
     }
 
     fn round(&self, grams: f64) -> f64 {
@@ -131,7 +138,9 @@ impl BalanceBackend for LagBalance {
         let digit = self.config.resolution_g;
         let status = if self.cell_g > self.config.capacity_g + 9.0 * digit {
             WeightStatus::Overload
-        } else if self.cell_g < -self.config.zero_range_fraction * self.config.capacity_g - 9.0 * digit {
+        } else if self.cell_g
+            < -self.config.zero_range_fraction * self.config.capacity_g - 9.0 * digit
+        {
             WeightStatus::Underload
         } else if self.is_stable() {
             WeightStatus::Stable

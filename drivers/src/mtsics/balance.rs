@@ -45,7 +45,10 @@ pub enum Endpoint {
 }
 
 /// Connects a client to `endpoint`; TCP connects within the reply timeout.
-pub async fn connect(endpoint: &Endpoint, config: ClientConfig) -> Result<MtSicsClient<Box<dyn Link>>, MtSicsError> {
+pub async fn connect(
+    endpoint: &Endpoint,
+    config: ClientConfig,
+) -> Result<MtSicsClient<Box<dyn Link>>, MtSicsError> {
     let link: Box<dyn Link> = match endpoint {
         Endpoint::Tcp(address) => Box::new(connect_tcp(address, config.reply_timeout).await?),
         Endpoint::Serial(settings) => Box::new(open_serial(settings).await?),

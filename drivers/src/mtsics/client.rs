@@ -40,7 +40,10 @@ pub struct ClientConfig {
 
 impl Default for ClientConfig {
     fn default() -> Self {
-        ClientConfig { reply_timeout: Duration::from_secs(2), stable_timeout: Duration::from_secs(15) }
+        ClientConfig {
+            reply_timeout: Duration::from_secs(2),
+            stable_timeout: Duration::from_secs(15),
+        }
     }
 }
 
@@ -69,7 +72,13 @@ pub struct MtSicsClient<T> {
 
 impl<T: AsyncRead + AsyncWrite + Unpin + Send> MtSicsClient<T> {
     pub fn new(io: T, config: ClientConfig) -> Self {
-        MtSicsClient { io, decoder: LineDecoder::new(), config, streaming: false, needs_resync: false }
+        MtSicsClient {
+            io,
+            decoder: LineDecoder::new(),
+            config,
+            streaming: false,
+            needs_resync: false,
+        }
     }
 
     pub fn config(&self) -> &ClientConfig {
@@ -213,13 +222,23 @@ impl<T: AsyncRead + AsyncWrite + Unpin + Send> MtSicsClient<T> {
     }
 
     /// Sends `command` and waits for the first reply whose identifier is in `ids`.
-    async fn request(&mut self, command: &str, ids: &[&str], timeout: Duration) -> Result<Reply, MtSicsError> {
+    async fn request(
+        &mut self,
+        command: &str,
+        ids: &[&str],
+        timeout: Duration,
+    ) -> Result<Reply, MtSicsError> {
         self.prepare(command).await?;
         self.exchange(command, ids, timeout).await
     }
 
     /// Sends `command` as the link stands and waits for its reply.
-    async fn exchange(&mut self, command: &str, ids: &[&str], timeout: Duration) -> Result<Reply, MtSicsError> {
+    async fn exchange(
+        &mut self,
+        command: &str,
+        ids: &[&str],
+        timeout: Duration,
+    ) -> Result<Reply, MtSicsError> {
         self.send(command).await?;
         let result = self.await_reply(command, ids, Instant::now() + timeout).await;
         if matches!(result, Err(MtSicsError::Timeout { .. })) {
@@ -251,7 +270,12 @@ impl<T: AsyncRead + AsyncWrite + Unpin + Send> MtSicsClient<T> {
         flushed.map_err(|e| link_error(&format!("sending {command}"), &e))
     }
 
-    async fn await_reply(&mut self, command: &str, ids: &[&str], deadline: Instant) -> Result<Reply, MtSicsError> {
+    async fn await_reply(
+        &mut self,
+        command: &str,
+        ids: &[&str],
+        deadline: Instant,
+    ) -> Result<Reply, MtSicsError> {
         for _ in 0..MAX_STRAY_LINES {
             let line = self.read_line(command, deadline).await?;
             let reply = parse_reply(&line)?;
@@ -263,7 +287,10 @@ impl<T: AsyncRead + AsyncWrite + Unpin + Send> MtSicsClient<T> {
                 }
             }
         }
-        Err(MtSicsError::Unexpected { command: command.into(), line: format!("{MAX_STRAY_LINES} lines, none a reply") })
+        Err(MtSicsError::Unexpected {
+            command: command.into(),
+            line: format!("{MAX_STRAY_LINES} lines, none a reply"),
+        })
     }
 
     async fn read_line(&mut self, command: &str, deadline: Instant) -> Result<String, MtSicsError> {
@@ -281,7 +308,9 @@ impl<T: AsyncRead + AsyncWrite + Unpin + Send> MtSicsClient<T> {
                 }
                 Ok(Err(e)) => return Err(link_error(&format!("awaiting reply to {command}"), &e)),
                 Ok(Ok(0)) => {
-                    return Err(MtSicsError::Disconnected { context: format!("awaiting reply to {command}") })
+                    return Err(MtSicsError::Disconnected {
+                        context: format!("awaiting reply to {command}"),
+                    })
                 }
                 Ok(Ok(n)) => n,
             };
@@ -330,10 +359,19 @@ fn refusal(command: &str, status: Status) -> Option<MtSicsError> {
 }
 
 fn unexpected(command: &str, id: &str, status: Status, body: &Body) -> MtSicsError {
-    MtSicsError::Unexpected { command: command.into(), line: format!("{id} {} {body:?}", status.letter()) }
+    MtSicsError::Unexpected {
+        command: command.into(),
+        line: format!("{id} {} {body:?}", status.letter()),
+    }
 }
 
-fn grams_of(command: &str, id: &str, status: Status, value: f64, unit: &str) -> Result<f64, MtSicsError> {
+fn grams_of(
+    command: &str,
+    id: &str,
+    status: Status,
+    value: f64,
+    unit: &str,
+) -> Result<f64, MtSicsError> {
     to_grams(value, unit).ok_or_else(|| MtSicsError::UnknownUnit {
         unit: unit.into(),
         line: format!("{id} {} {value} {unit} (reply to {command})", status.letter()),
@@ -358,7 +396,9 @@ fn weighing(command: &str, reply: Reply) -> Result<Weighing, MtSicsError> {
             line: format!("{id} {} {body:?}", status.letter()),
             reason: format!("reply to {command} has no weight"),
         }),
-        _ => Err(refusal(command, status).unwrap_or_else(|| unexpected(command, &id, status, &body))),
+        _ => {
+            Err(refusal(command, status).unwrap_or_else(|| unexpected(command, &id, status, &body)))
+        }
     }
 }
 
@@ -377,7 +417,9 @@ fn done_status(command: &str, reply: Reply) -> Result<Status, MtSicsError> {
     };
     match status {
         Status::Done | Status::Stable | Status::Dynamic => Ok(status),
-        _ => Err(refusal(command, status).unwrap_or_else(|| unexpected(command, &id, status, &body))),
+        _ => {
+            Err(refusal(command, status).unwrap_or_else(|| unexpected(command, &id, status, &body)))
+        }
     }
 }
 

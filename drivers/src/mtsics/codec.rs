@@ -68,7 +68,10 @@ impl LineDecoder {
             }
             if let Some(&byte) = line.iter().find(|&&b| !(b == b'\t' || (0x20..0x7f).contains(&b)))
             {
-                return Err(MtSicsError::BadByte { byte, line: String::from_utf8_lossy(&line).into() });
+                return Err(MtSicsError::BadByte {
+                    byte,
+                    line: String::from_utf8_lossy(&line).into(),
+                });
             }
             // Checked above: every byte is printable ASCII.
             return Ok(Some(line.into_iter().map(char::from).collect()));

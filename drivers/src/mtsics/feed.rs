@@ -90,7 +90,10 @@ pub async fn follow_feed(address: String, balance: SharedBalance, retry: Duratio
 }
 
 /// Reads one line of at most [`MAX_LINE`] bytes; `Ok(false)` at EOF.
-async fn read_bounded_line<R: tokio::io::AsyncBufRead + Unpin>(reader: &mut R, line: &mut String) -> std::io::Result<bool> {
+async fn read_bounded_line<R: tokio::io::AsyncBufRead + Unpin>(
+    reader: &mut R,
+    line: &mut String,
+) -> std::io::Result<bool> {
     let mut limited = reader.take(MAX_LINE as u64);
     let n = limited.read_line(line).await?;
     if n == 0 {
@@ -124,9 +127,15 @@ pub fn control_reply(line: &str, balance: &SharedBalance) -> String {
 }
 
 /// Serves the control port forever.
-pub async fn serve_control(listener: TcpListener, balance: SharedBalance) -> Result<(), MtSicsError> {
+pub async fn serve_control(
+    listener: TcpListener,
+    balance: SharedBalance,
+) -> Result<(), MtSicsError> {
     loop {
-        let (stream, _) = listener.accept().await.map_err(|e| MtSicsError::io("accepting a control client", &e))?;
+        let (stream, _) = listener
+            .accept()
+            .await
+            .map_err(|e| MtSicsError::io("accepting a control client", &e))?;
         let balance = balance.clone();
         tokio::spawn(async move {
             let (read, mut write) = stream.into_split();

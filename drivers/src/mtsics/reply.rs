@@ -76,7 +76,10 @@ pub enum LineError {
 pub enum Body {
     Empty,
     /// A number and its unit, as sent (not yet converted).
-    Weight { value: f64, unit: String },
+    Weight {
+        value: f64,
+        unit: String,
+    },
     /// Quoted strings without their quotes, or bare tokens when nothing is quoted.
     Text(Vec<String>),
 }
@@ -90,7 +93,8 @@ pub enum Reply {
 
 /// Parses one line (terminator already removed).
 pub fn parse_reply(line: &str) -> Result<Reply, MtSicsError> {
-    let malformed = |reason: &str| MtSicsError::Malformed { line: line.into(), reason: reason.into() };
+    let malformed =
+        |reason: &str| MtSicsError::Malformed { line: line.into(), reason: reason.into() };
     let trimmed = line.trim();
     let (id, rest) = split_token(trimmed);
     match id {
@@ -168,9 +172,9 @@ fn parse_weight(rest: &str) -> Result<Option<Body>, String> {
         joined = format!("{}{}", tokens[0], tokens[1]);
         tokens = vec![joined.as_str(), tokens[2]];
     }
-    let starts_numeric = tokens
-        .first()
-        .is_some_and(|t| t.starts_with(|c: char| c.is_ascii_digit() || matches!(c, '-' | '+' | '.')));
+    let starts_numeric = tokens.first().is_some_and(|t| {
+        t.starts_with(|c: char| c.is_ascii_digit() || matches!(c, '-' | '+' | '.'))
+    });
     if !starts_numeric {
         return Ok(None);
     }
@@ -217,11 +221,20 @@ mod tests {
 
     #[test]
     fn parses_weights_with_any_spacing() {
-        assert_eq!(parse_reply("S S      12.34 g").unwrap(), weight("S", Status::Stable, 12.34, "g"));
-        assert_eq!(parse_reply("S D -0.0012 g").unwrap(), weight("S", Status::Dynamic, -0.0012, "g"));
+        assert_eq!(
+            parse_reply("S S      12.34 g").unwrap(),
+            weight("S", Status::Stable, 12.34, "g")
+        );
+        assert_eq!(
+            parse_reply("S D -0.0012 g").unwrap(),
+            weight("S", Status::Dynamic, -0.0012, "g")
+        );
         assert_eq!(parse_reply("SI S 1.5 kg").unwrap(), weight("SI", Status::Stable, 1.5, "kg"));
         assert_eq!(parse_reply("T S   100.00 g").unwrap(), weight("T", Status::Stable, 100.0, "g"));
-        assert_eq!(parse_reply("S S  -   1.23 g").unwrap(), weight("S", Status::Stable, -1.23, "g"));
+        assert_eq!(
+            parse_reply("S S  -   1.23 g").unwrap(),
+            weight("S", Status::Stable, -1.23, "g")
+        );
     }
 
     #[test]
@@ -262,15 +275,32 @@ mod tests {
         );
         assert_eq!(
             parse_reply("@ A B123").unwrap(),
-            Reply::Response { id: "@".into(), status: Status::Done, body: Body::Text(vec!["B123".into()]) }
+            Reply::Response {
+                id: "@".into(),
+                status: Status::Done,
+                body: Body::Text(vec!["B123".into()])
+            }
         );
     }
 
     #[test]
     fn rejects_malformed_lines() {
         for line in [
-            "", "S", "S Q 1 g", "s S 1 g", "S S 1.2.3 g", "S S 12", "S S 1 g extra", "S S nan g",
-            "S S inf g", "S S 1 9", "I4 A \"open", "I4 A \"a\" b", "ESX 1", "S SS 1 g", "!! A",
+            "",
+            "S",
+            "S Q 1 g",
+            "s S 1 g",
+            "S S 1.2.3 g",
+            "S S 12",
+            "S S 1 g extra",
+            "S S nan g",
+            "S S inf g",
+            "S S 1 9",
+            "I4 A \"open",
+            "I4 A \"a\" b",
+            "ESX 1",
+            "S SS 1 g",
+            "!! A",
         ] {
             assert!(
                 matches!(parse_reply(line), Err(MtSicsError::Malformed { .. })),

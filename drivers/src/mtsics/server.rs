@@ -20,7 +20,7 @@ use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use tokio::net::TcpListener;
 use tokio::time::Instant;
 
-use super::backend::{BalanceBackend, BackendReading, ZeroRefused};
+use super::backend::{BackendReading, BalanceBackend, ZeroRefused};
 use super::codec::LineDecoder;
 use super::error::MtSicsError;
 use crate::clock::StationClock;
@@ -181,9 +181,24 @@ fn immediate_weight(reading: BackendReading, resolution_g: f64) -> String {
 
 /// The commands `I0` lists, with their MT-SICS level.
 const COMMANDS: &[(u8, &str)] = &[
-    (0, "I0"), (0, "I1"), (0, "I2"), (0, "I3"), (0, "I4"), (0, "I5"), (0, "S"), (0, "SI"),
-    (0, "SIR"), (0, "Z"), (0, "ZI"), (0, "@"), (1, "T"), (1, "TI"), (1, "TA"), (1, "TAC"),
-    (1, "D"), (1, "DW"),
+    (0, "I0"),
+    (0, "I1"),
+    (0, "I2"),
+    (0, "I3"),
+    (0, "I4"),
+    (0, "I5"),
+    (0, "S"),
+    (0, "SI"),
+    (0, "SIR"),
+    (0, "Z"),
+    (0, "ZI"),
+    (0, "@"),
+    (1, "T"),
+    (1, "TI"),
+    (1, "TA"),
+    (1, "TAC"),
+    (1, "D"),
+    (1, "DW"),
 ];
 
 /// Turns one command line into an [`Action`]; commands that need no waiting act on the
@@ -303,7 +318,11 @@ enum Pending {
 }
 
 /// Serves one client (a TCP connection or a serial line) until it closes.
-pub async fn serve_connection<T>(io: T, balance: SharedBalance, config: ServerConfig) -> Result<(), MtSicsError>
+pub async fn serve_connection<T>(
+    io: T,
+    balance: SharedBalance,
+    config: ServerConfig,
+) -> Result<(), MtSicsError>
 where
     T: AsyncRead + AsyncWrite + Unpin,
 {
@@ -407,13 +426,19 @@ async fn execute<W: AsyncWrite + Unpin>(
                 write_lines(writer, &[line]).await?;
                 Ok(None)
             }
-            None => Ok(Some(Pending::Stable { command, deadline: Instant::now() + config.stable_timeout })),
+            None => Ok(Some(Pending::Stable {
+                command,
+                deadline: Instant::now() + config.stable_timeout,
+            })),
         },
         Action::Stream => Ok(Some(Pending::Stream { next: Instant::now() })),
     }
 }
 
-async fn write_lines<W: AsyncWrite + Unpin>(writer: &mut W, lines: &[String]) -> Result<(), MtSicsError> {
+async fn write_lines<W: AsyncWrite + Unpin>(
+    writer: &mut W,
+    lines: &[String],
+) -> Result<(), MtSicsError> {
     let mut bytes = Vec::new();
     for line in lines {
         bytes.extend_from_slice(line.as_bytes());
@@ -424,9 +449,14 @@ async fn write_lines<W: AsyncWrite + Unpin>(writer: &mut W, lines: &[String]) ->
 }
 
 /// Accepts TCP clients forever, each served on its own task.
-pub async fn serve_tcp(listener: TcpListener, balance: SharedBalance, config: ServerConfig) -> Result<(), MtSicsError> {
+pub async fn serve_tcp(
+    listener: TcpListener,
+    balance: SharedBalance,
+    config: ServerConfig,
+) -> Result<(), MtSicsError> {
     loop {
-        let (stream, peer) = listener.accept().await.map_err(|e| MtSicsError::io("accepting a client", &e))?;
+        let (stream, peer) =
+            listener.accept().await.map_err(|e| MtSicsError::io("accepting a client", &e))?;
         let balance = balance.clone();
         tokio::spawn(async move {
             if let Err(error) = serve_connection(stream, balance, config).await {

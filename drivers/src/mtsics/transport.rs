@@ -65,7 +65,8 @@ pub async fn open_serial(settings: &SerialSettings) -> Result<DuplexStream, MtSi
         .await
         .map_err(|e| MtSicsError::Io { context: context.clone(), message: e.to_string() })?
         .map_err(|e| MtSicsError::Io { context: context.clone(), message: e.to_string() })?;
-    let writer = port.try_clone_native().map_err(|e| MtSicsError::Io { context, message: e.to_string() })?;
+    let writer =
+        port.try_clone_native().map_err(|e| MtSicsError::Io { context, message: e.to_string() })?;
     Ok(bridge_blocking(port, writer))
 }
 
@@ -145,12 +146,54 @@ fn is_idle(error: &std::io::Error) -> bool {
 
 /// A pseudo-terminal opened by this process: the master as an async stream, and the slave's
 /// path for a client to open as if it were a balance's serial port.
+///
+/// The pty holds the slave open itself, so the master does not see a hang-up (and EOF) each
+/// time a client closes the slave; the stream stays usable across clients.
 #[derive(Debug)]
 pub struct Pty {
-    pub master: DuplexStream,
-    pub slave_path: PathBuf,
-    /// Kept open so the master does not see a hang-up each time a client closes the slave.
+    master: DuplexStream,
+    slave_path: PathBuf,
     _slave: File,
+}
+
+impl Pty {
+    pub fn slave_path(&self) -> &std::path::Path {
+        &self.slave_path
+    }
+}
+
+impl tokio::io::AsyncRead for Pty {
+    fn poll_read(
+        self: std::pin::Pin<&mut Self>,
+        cx: &mut std::task::Context<'_>,
+        buf: &mut tokio::io::ReadBuf<'_>,
+    ) -> std::task::Poll<std::io::Result<()>> {
+        std::pin::Pin::new(&mut self.get_mut().master).poll_read(cx, buf)
+    }
+}
+
+impl tokio::io::AsyncWrite for Pty {
+    fn poll_write(
+        self: std::pin::Pin<&mut Self>,
+        cx: &mut std::task::Context<'_>,
+        buf: &[u8],
+    ) -> std::task::Poll<std::io::Result<usize>> {
+        std::pin::Pin::new(&mut self.get_mut().master).poll_write(cx, buf)
+    }
+
+    fn poll_flush(
+        self: std::pin::Pin<&mut Self>,
+        cx: &mut std::task::Context<'_>,
+    ) -> std::task::Poll<std::io::Result<()>> {
+        std::pin::Pin::new(&mut self.get_mut().master).poll_flush(cx)
+    }
+
+    fn poll_shutdown(
+        self: std::pin::Pin<&mut Self>,
+        cx: &mut std::task::Context<'_>,
+    ) -> std::task::Poll<std::io::Result<()>> {
+        std::pin::Pin::new(&mut self.get_mut().master).poll_shutdown(cx)
+    }
 }
 
 /// Opens a pty pair in raw mode (no echo, no line editing, no CR/LF translation). Must be
@@ -165,7 +208,13 @@ pub fn open_pty() -> Result<Pty, MtSicsError> {
     // SAFETY: openpty writes two descriptors into the given ints; the name, termios and
     // window-size pointers may be null.
     let rc = unsafe {
-        libc::openpty(&mut master, &mut slave, std::ptr::null_mut(), std::ptr::null(), std::ptr::null())
+        libc::openpty(
+            &mut master,
+            &mut slave,
+            std::ptr::null_mut(),
+            std::ptr::null(),
+            std::ptr::null(),
+        )
     };
     if rc != 0 {
         return Err(fail("openpty"));
@@ -192,7 +241,13 @@ pub fn open_pty() -> Result<Pty, MtSicsError> {
         return Err(fail("ttyname_r"));
     }
     // SAFETY: NUL-terminated by ttyname_r above.
-    let slave_path = unsafe { std::ffi::CStr::from_ptr(name.as_ptr()) }.to_string_lossy().into_owned();
-    let writer = master_file.try_clone().map_err(|e| MtSicsError::io("cloning the pty master", &e))?;
-    Ok(Pty { master: bridge_blocking(master_file, writer), slave_path: slave_path.into(), _slave: slave_file })
+    let slave_path =
+        unsafe { std::ffi::CStr::from_ptr(name.as_ptr()) }.to_string_lossy().into_owned();
+    let writer =
+        master_file.try_clone().map_err(|e| MtSicsError::io("cloning the pty master", &e))?;
+    Ok(Pty {
+        master: bridge_blocking(master_file, writer),
+        slave_path: slave_path.into(),
+        _slave: slave_file,
+    })
 }
