@@ -41,7 +41,7 @@ impl LineDecoder {
 
     /// Whether bytes of an unfinished line are buffered.
     pub fn has_partial(&self) -> bool {
-        !self.buffer.is_empty()
+        self.buffer.iter().any(|&b| b != b'\r' && b != b'\n')
     }
 
     /// The next complete, non-empty line, `Ok(None)` until one is there.

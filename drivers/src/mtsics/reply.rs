@@ -117,6 +117,9 @@ pub fn parse_reply(line: &str) -> Result<Reply, MtSicsError> {
     }
     let status = Status::from_token(status_token).ok_or_else(|| malformed("unknown status"))?;
     let body = parse_body(rest).map_err(|reason| malformed(&reason))?;
+    if matches!(status, Status::Stable | Status::Dynamic) && matches!(body, Body::Text(_)) {
+        return Err(malformed("a stable or dynamic reply carries a weight or nothing"));
+    }
     Ok(Reply::Response { id: id.to_string(), status, body })
 }
 

@@ -465,3 +465,155 @@ pub async fn serve_tcp(
         });
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mtsics::backend::{LagBalance, LagBalanceConfig};
+    use tokio::io::{AsyncBufReadExt, BufReader};
+
+    fn settled(load_g: f64) -> SharedBalance {
+        let balance = SharedBalance::new(Box::new(LagBalance::new(LagBalanceConfig::default())));
+        balance.set_pan_load_g(load_g);
+        for _ in 0..300 {
+            balance.step(0.01);
+        }
+        balance
+    }
+
+    fn reply(line: &str, balance: &SharedBalance) -> Vec<String> {
+        match respond(line, balance) {
+            Action::Reply(lines) => lines,
+            other => panic!("{line}: {other:?}"),
+        }
+    }
+
+    #[test]
+    fn formats_weights_right_aligned_with_the_resolution() {
+        assert_eq!(weight_line("S", 'S', 12.5, 0.01), "S S      12.50 g");
+        assert_eq!(weight_line("S", 'D', -0.001, 0.001), "S D     -0.001 g");
+        assert_eq!(weight_line("T", 'S', 100.0, 0.1), "T S      100.0 g");
+    }
+
+    #[test]
+    fn answers_immediate_commands_as_real_balances_do() {
+        let balance = settled(12.5);
+        assert_eq!(reply("SI", &balance), ["S S      12.50 g"]);
+        assert_eq!(reply("TI", &balance), ["TI S      12.50 g"]);
+        assert_eq!(reply("SI", &balance), ["S S       0.00 g"]);
+        assert_eq!(reply("TA", &balance), ["TA A      12.50 g"]);
+        assert_eq!(reply("TAC", &balance), ["TAC A"]);
+        assert_eq!(reply("SI", &balance), ["S S      12.50 g"]);
+        assert_eq!(reply("ZI", &balance), ["ZI +"], "12.5 g is outside the 2 % zero range");
+        assert_eq!(reply("I4", &balance), ["I4 A \"QD00000001\""]);
+        assert_eq!(reply("I2", &balance), ["I2 A \"QD-SIM220 Simulated 220.00 g\""]);
+        assert_eq!(reply("si", &balance), ["ES"]);
+        assert_eq!(reply("XYZ", &balance), ["ES"]);
+        assert_eq!(reply("SI 5", &balance), ["SI L"]);
+        let listing = reply("I0", &balance);
+        assert_eq!(listing.first().map(String::as_str), Some("I0 B 0 \"I0\""));
+        assert!(listing.last().is_some_and(|l| l.starts_with("I0 A")));
+    }
+
+    #[test]
+    fn zero_now_says_whether_it_was_stable() {
+        let balance = settled(1.0);
+        assert_eq!(reply("ZI", &balance), ["ZI S"]);
+        assert_eq!(reply("SI", &balance), ["S S       0.00 g"]);
+        balance.set_pan_load_g(2.0);
+        balance.step(0.05);
+        assert_eq!(reply("ZI", &balance), ["ZI D"]);
+    }
+
+    #[test]
+    fn reset_clears_the_tare_and_reports_the_serial_number() {
+        let balance = settled(20.0);
+        reply("TI", &balance);
+        assert_eq!(respond("@", &balance), Action::Reset("I4 A \"QD00000001\"".into()));
+        assert_eq!(reply("SI", &balance), ["S S      20.00 g"]);
+    }
+
+    #[test]
+    fn flags_overload_and_underload() {
+        let balance = settled(500.0);
+        assert_eq!(reply("SI", &balance), ["S +"]);
+        assert_eq!(reply("TI", &balance), ["TI +"]);
+        assert_eq!(settle(StableCommand::Weigh, &balance, false).as_deref(), Some("S +"));
+        let balance = settled(-50.0);
+        assert_eq!(reply("SI", &balance), ["S -"]);
+        assert_eq!(settle(StableCommand::Zero, &balance, false).as_deref(), Some("Z -"));
+    }
+
+    async fn next_line<R: tokio::io::AsyncBufRead + Unpin>(reader: &mut R) -> String {
+        let mut line = String::new();
+        reader.read_line(&mut line).await.unwrap();
+        line
+    }
+
+    /// A balance whose physics runs on tokio's (paused) clock, served over a duplex.
+    fn served(config: ServerConfig) -> (SharedBalance, tokio::io::DuplexStream) {
+        let balance = settled(0.0);
+        let (client, server) = tokio::io::duplex(4096);
+        tokio::spawn(run_physics(balance.clone(), crate::WallClock::new(), Duration::from_millis(10)));
+        let served = balance.clone();
+        tokio::spawn(async move { serve_connection(server, served, config).await });
+        (balance, client)
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn stable_weight_waits_for_stability_and_queues_what_follows() {
+        let (balance, client) = served(ServerConfig::default());
+        let (read, mut write) = tokio::io::split(client);
+        let mut reader = BufReader::new(read);
+        balance.set_pan_load_g(30.0);
+        tokio::time::sleep(Duration::from_millis(30)).await;
+        assert!(!balance.reading().status.eq(&WeightStatus::Stable));
+        write.write_all(b"S\r\nSI\r\n").await.unwrap();
+        assert_eq!(next_line(&mut reader).await, "S S      30.00 g\r\n");
+        assert_eq!(next_line(&mut reader).await, "S S      30.00 g\r\n");
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn stable_commands_give_up_with_i_and_reset_aborts_them() {
+        let config = ServerConfig { stable_timeout: Duration::from_millis(50), ..ServerConfig::default() };
+        let (balance, client) = served(config);
+        let (read, mut write) = tokio::io::split(client);
+        let mut reader = BufReader::new(read);
+        balance.set_pan_load_g(100.0);
+        tokio::time::sleep(Duration::from_millis(30)).await;
+        write.write_all(b"T\r\n").await.unwrap();
+        assert_eq!(next_line(&mut reader).await, "T I\r\n");
+        balance.set_pan_load_g(0.0);
+        tokio::time::sleep(Duration::from_millis(30)).await;
+        write.write_all(b"Z\r\n").await.unwrap();
+        tokio::time::sleep(Duration::from_millis(10)).await;
+        write.write_all(b"SI\r\n@\r\n").await.unwrap();
+        // Z was pending (the load is still moving) and SI queued: @ drops both.
+        assert_eq!(next_line(&mut reader).await, "I4 A \"QD00000001\"\r\n");
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn streams_until_reset_and_answers_bad_bytes_with_et() {
+        let (balance, client) = served(ServerConfig::default());
+        let (read, mut write) = tokio::io::split(client);
+        let mut reader = BufReader::new(read);
+        balance.set_pan_load_g(5.0);
+        write.write_all(b"SIR\r\n").await.unwrap();
+        let mut lines = Vec::new();
+        for _ in 0..40 {
+            lines.push(next_line(&mut reader).await);
+        }
+        assert!(lines.iter().all(|l| l.starts_with("S S ") || l.starts_with("S D ")), "{lines:?}");
+        assert_eq!(lines.last().map(String::as_str), Some("S S       5.00 g\r\n"));
+        write.write_all(b"@\r\n").await.unwrap();
+        loop {
+            let line = next_line(&mut reader).await;
+            if line.starts_with("I4") {
+                break;
+            }
+            assert!(line.starts_with("S "), "{line:?}");
+        }
+        write.write_all(b"S\xfe\r\n").await.unwrap();
+        assert_eq!(next_line(&mut reader).await, "ET\r\n");
+    }
+}
