@@ -554,7 +554,11 @@ mod tests {
     fn served(config: ServerConfig) -> (SharedBalance, tokio::io::DuplexStream) {
         let balance = settled(0.0);
         let (client, server) = tokio::io::duplex(4096);
-        tokio::spawn(run_physics(balance.clone(), crate::WallClock::new(), Duration::from_millis(10)));
+        tokio::spawn(run_physics(
+            balance.clone(),
+            crate::WallClock::new(),
+            Duration::from_millis(10),
+        ));
         let served = balance.clone();
         tokio::spawn(async move { serve_connection(server, served, config).await });
         (balance, client)
@@ -575,7 +579,8 @@ mod tests {
 
     #[tokio::test(start_paused = true)]
     async fn stable_commands_give_up_with_i_and_reset_aborts_them() {
-        let config = ServerConfig { stable_timeout: Duration::from_millis(50), ..ServerConfig::default() };
+        let config =
+            ServerConfig { stable_timeout: Duration::from_millis(50), ..ServerConfig::default() };
         let (balance, client) = served(config);
         let (read, mut write) = tokio::io::split(client);
         let mut reader = BufReader::new(read);
