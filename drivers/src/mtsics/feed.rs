@@ -69,7 +69,7 @@ pub async fn follow_feed(address: String, balance: SharedBalance, retry: Duratio
                 loop {
                     line.clear();
                     match read_bounded_line(&mut lines, &mut line).await {
-                        Ok(true) => match parse_feed_line(&line) {
+                        Ok(true) => match parse_feed_line(line.trim_end()) {
                             Ok((time_s, load_g)) => {
                                 balance.apply_feed(time_s, load_g);
                             }
