@@ -5,8 +5,8 @@
 //! the weighing physics and the balance's own bookkeeping of zero and tare, so the pouring
 //! simulator's balance model can stand behind the same server. [`LagBalance`] is the
 //! stand-in: the load cell follows the pan load with one time constant, readings are rounded
-//! to the resolution, and "stable" means the reading has held within half a digit for a
-//! hold time, as real balances judge it. It carries no noise, so tests of the protocol are
+//! to the resolution, and "stable" means the reading has drifted by less than half a digit
+//! per hold time, for a hold time, as real balances judge it. It carries no noise, so tests of the protocol are
 //! exact.
 
 use crate::scale::WeightStatus;
@@ -59,7 +59,8 @@ pub struct LagBalanceConfig {
     pub resolution_g: f64,
     /// Time constant of the load cell's response, seconds.
     pub time_constant_s: f64,
-    /// How long the reading must hold within half a digit to count as stable, seconds.
+    /// How long the reading must drift by less than half a digit per this time to count as
+    /// stable, seconds (also the time it must have done so).
     pub stability_hold_s: f64,
     /// Zero-setting range, as a fraction of capacity either side of the power-on zero.
     pub zero_range_fraction: f64,
@@ -89,21 +90,13 @@ pub struct LagBalance {
     cell_g: f64,
     zero_g: f64,
     tare_g: f64,
-    /// Time the reading has held within half a digit, seconds.
+    /// Time the reading has drifted slowly enough to count as stable, seconds.
     held_s: f64,
-    hold_reference_g: f64,
 }
 
 impl LagBalance {
     pub fn new(config: LagBalanceConfig) -> Self {
-        LagBalance {
-            config,
-            cell_g: 0.0,
-            zero_g: 0.0,
-            tare_g: 0.0,
-            held_s: 0.0,
-            hold_reference_g: 0.0,
-        }
+        LagBalance { config, cell_g: 0.0, zero_g: 0.0, tare_g: 0.0, held_s: 0.0 }
     }
 
     fn round(&self, grams: f64) -> f64 {
@@ -125,12 +118,15 @@ impl BalanceBackend for LagBalance {
             return;
         }
         let alpha = 1.0 - (-dt_s / self.config.time_constant_s.max(1e-6)).exp();
-        self.cell_g += alpha * (pan_load_g - self.cell_g);
-        if (self.cell_g - self.hold_reference_g).abs() < 0.5 * self.config.resolution_g {
+        let moved_g = alpha * (pan_load_g - self.cell_g);
+        self.cell_g += moved_g;
+        // Judged on the rate, not on a reference value: under a constant load the rate only
+        // falls, so a reading once stable stays stable instead of flickering.
+        let drift_over_hold_g = moved_g.abs() / dt_s * self.config.stability_hold_s;
+        if drift_over_hold_g < 0.5 * self.config.resolution_g {
             self.held_s += dt_s;
         } else {
             self.held_s = 0.0;
-            self.hold_reference_g = self.cell_g;
         }
     }
 
@@ -209,6 +205,22 @@ mod tests {
         assert!((r.net_g - 6.32).abs() < 0.05, "{r:?}");
         settle(&mut b, 10.0, 3.0);
         assert_eq!(b.reading(), BackendReading { net_g: 10.0, status: WeightStatus::Stable });
+    }
+
+    #[test]
+    fn once_stable_stays_stable_under_a_constant_load() {
+        let mut b = LagBalance::new(LagBalanceConfig::default());
+        let mut became_stable = None;
+        for i in 0..1000 {
+            b.step(0.01, 3.21);
+            let stable = b.reading().status == WeightStatus::Stable;
+            match became_stable {
+                None if stable => became_stable = Some(i),
+                Some(_) => assert!(stable, "flickered back to dynamic at step {i}"),
+                None => {}
+            }
+        }
+        assert!(became_stable.is_some());
     }
 
     #[test]

@@ -173,11 +173,11 @@ impl<T: AsyncRead + AsyncWrite + Unpin + Send> MtSicsClient<T> {
         let reply = match self.await_reply("SIR", &["S", "SI", "SIR"], deadline).await {
             Ok(reply) => reply,
             Err(error) => {
-                if matches!(error, MtSicsError::Timeout { .. }) {
-                    self.needs_resync = true;
-                }
+                // A garbled line leaves the stream running; anything else ends it here, and
+                // the balance may still be streaming, so the next command resets first.
                 if !matches!(error, MtSicsError::Malformed { .. } | MtSicsError::BadByte { .. }) {
                     self.streaming = false;
+                    self.needs_resync = !matches!(error, MtSicsError::Disconnected { .. });
                 }
                 return Err(error);
             }
@@ -191,7 +191,6 @@ impl<T: AsyncRead + AsyncWrite + Unpin + Send> MtSicsClient<T> {
     pub async fn latest_streamed(&mut self) -> Result<Weighing, MtSicsError> {
         let mut latest = self.next_streamed().await?;
         loop {
-            // A zero timeout polls the read once: it takes what is there without waiting.
             match self.decoder.next_line() {
                 Ok(Some(line)) => {
                     if let Ok(reply @ Reply::Response { .. }) = parse_reply(&line) {
@@ -204,6 +203,7 @@ impl<T: AsyncRead + AsyncWrite + Unpin + Send> MtSicsClient<T> {
                 Ok(None) => {}
                 Err(_) => continue,
             }
+            // A zero timeout polls the read once: it takes what is there without waiting.
             let mut buf = [0u8; 1024];
             match tokio::time::timeout(Duration::ZERO, self.io.read(&mut buf)).await {
                 Ok(Ok(n)) if n > 0 => self.decoder.push(&buf[..n]),
