@@ -50,7 +50,7 @@ pub enum MtSicsError {
     Timeout { command: String, timeout_ms: u64 },
     #[error("connection to the balance closed ({context})")]
     Disconnected { context: String },
-    #[error("I/O error talking to the balance ({context}): {message}")]
+    #[error("MT-SICS I/O error ({context}): {message}")]
     Io { context: String, message: String },
 }
 
