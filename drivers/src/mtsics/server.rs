@@ -380,7 +380,8 @@ where
                     Some(Pending::Stream { next }) => {
                         let line = immediate_weight(balance.reading(), resolution(&balance));
                         write_lines(&mut writer, &[line]).await?;
-                        Some(Pending::Stream { next: next + config.stream_interval })
+                        // After a stall (a loaded machine) go on from now rather than burst.
+                        Some(Pending::Stream { next: (next + config.stream_interval).max(Instant::now()) })
                     }
                     None => None,
                 };
