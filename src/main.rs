@@ -31,6 +31,8 @@ enum Command {
     Validate(cmd::validate::Args),
     /// Write the JSON Schemas of recipes, materials, containers and stations.
     Schema(cmd::schema::Args),
+    /// Run a simulated balance speaking MT-SICS (TCP, pty or serial).
+    SimBalance(cmd::sim_balance::Args),
 }
 
 fn main() -> ExitCode {
@@ -44,6 +46,7 @@ fn main() -> ExitCode {
         Command::Report(args) => cmd::report::run(args),
         Command::Validate(args) => cmd::validate::run(args),
         Command::Schema(args) => cmd::schema::run(args),
+        Command::SimBalance(args) => cmd::sim_balance::run(args),
     };
     match outcome {
         Ok(code) => code,

@@ -8,3 +8,4 @@ pub mod report;
 pub mod run;
 pub mod schema;
 pub mod validate;
+pub mod sim_balance;
