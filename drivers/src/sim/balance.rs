@@ -29,6 +29,9 @@ pub struct BalanceModel {
     pub update_hz: f64,
     /// First-order lag of the weighing signal.
     pub time_constant_s: f64,
+    /// Moving-average window of the balance's digital filter (0 for none). With it the
+    /// step response is S-shaped and settles in finite time, as the captured balance does.
+    pub filter_window_s: f64,
     /// Standard deviation of the (correlated) noise.
     pub noise_sd_g: f64,
     /// Correlation time of the noise: large values make it a slow drift.
@@ -49,6 +52,7 @@ impl BalanceModel {
             resolution_g: 0.01,
             update_hz: 10.0,
             time_constant_s: 0.16,
+            filter_window_s: 0.0,
             noise_sd_g: 0.004,
             noise_corr_s: 0.5,
             capacity_g: 2200.0,
@@ -63,6 +67,7 @@ impl BalanceModel {
             resolution_g: 0.1,
             update_hz: 5.0,
             time_constant_s: 0.3,
+            filter_window_s: 0.0,
             noise_sd_g: 0.04,
             noise_corr_s: 0.3,
             capacity_g: 5000.0,
@@ -72,17 +77,23 @@ impl BalanceModel {
     }
 
     /// The captured A&D analytical balance (0.1 mg, about 5.2 frames/s), fitted to
-    /// reference/balance-step (see `drivers/tests/sim_balance.rs` for the fit).
+    /// reference/balance-step: a 0.45 s moving average after a 0.08 s lag fits the ten 5 g
+    /// additions best (frame RMSE 56 mg over the rises, against 150 mg or more for any pure
+    /// first-order lag); its equivalent first-order time constant is about 0.16 s, as the
+    /// capture's own analysis reports. See `drivers/tests/sim_balance.rs`.
     pub fn and_0_1mg() -> Self {
         BalanceModel {
             resolution_g: 0.0001,
             update_hz: 5.2,
-            time_constant_s: 0.16,
+            time_constant_s: 0.08,
+            filter_window_s: 0.45,
             noise_sd_g: 0.00015,
             noise_corr_s: 2.0,
             capacity_g: 220.0,
             stable_band_g: 0.0002,
-            stable_window_s: 0.58,
+            // The capture's flag needs about 0.58 s of agreeing frames, but its frames also
+            // ring after the impact, which this model leaves out; 0.8 s matches its latency.
+            stable_window_s: 0.8,
         }
     }
 
@@ -98,12 +109,21 @@ pub struct BalanceSim {
     rng: ChaCha8Rng,
     time_s: f64,
     filtered_g: f64,
+    /// Moving average: (duration, value) samples of the lagged signal, their weighted sum
+    /// and total duration.
+    window: VecDeque<(f64, f64)>,
+    window_sum_g_s: f64,
+    window_s: f64,
     noise_g: f64,
     zero_g: f64,
     tare_g: f64,
     next_frame_s: f64,
     /// Frames of the last stable window (and the latest), oldest first.
     frames: VecDeque<ScaleReading>,
+    /// Sliding-window minimum and maximum of weighed frames: (time, grams).
+    min_q: VecDeque<(f64, f64)>,
+    max_q: VecDeque<(f64, f64)>,
+    last_unweighed_s: f64,
     latest: ScaleReading,
 }
 
@@ -115,11 +135,17 @@ impl BalanceSim {
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0xba1a_4ce0),
             time_s: 0.0,
             filtered_g: 0.0,
+            window: VecDeque::new(),
+            window_sum_g_s: 0.0,
+            window_s: 0.0,
             noise_g: 0.0,
             zero_g: 0.0,
             tare_g: 0.0,
             next_frame_s: model.frame_period_s(),
             frames: VecDeque::new(),
+            min_q: VecDeque::new(),
+            max_q: VecDeque::new(),
+            last_unweighed_s: f64::MIN,
             latest: ScaleReading { time_s: 0.0, grams: 0.0, status: WeightStatus::Dynamic },
         }
     }
@@ -141,10 +167,40 @@ impl BalanceSim {
         }
         let tau = self.model.time_constant_s.max(1e-6);
         self.filtered_g += (pan_load_g - self.filtered_g) * (1.0 - (-dt_s / tau).exp());
+        self.push_window(dt_s);
         self.time_s += dt_s;
         while self.time_s + 1e-12 >= self.next_frame_s {
             self.emit_frame();
             self.next_frame_s += self.model.frame_period_s();
+        }
+    }
+
+    fn push_window(&mut self, dt_s: f64) {
+        let width = self.model.filter_window_s;
+        if width <= 0.0 {
+            return;
+        }
+        self.window.push_back((dt_s, self.filtered_g));
+        self.window_sum_g_s += dt_s * self.filtered_g;
+        self.window_s += dt_s;
+        while let Some(&(d, v)) = self.window.front() {
+            if self.window_s - d < width - 1e-12 {
+                break;
+            }
+            self.window.pop_front();
+            self.window_sum_g_s -= d * v;
+            self.window_s -= d;
+        }
+    }
+
+    /// The filter output: the moving average of the lagged signal, or the lagged signal.
+    /// Before the window has filled, the empty part counts as the starting (zero) load.
+    fn signal_g(&self) -> f64 {
+        let width = self.model.filter_window_s;
+        if width <= 0.0 {
+            self.filtered_g
+        } else {
+            self.window_sum_g_s / width.max(self.window_s)
         }
     }
 
@@ -153,7 +209,7 @@ impl BalanceSim {
         let rho = (-m.frame_period_s() / m.noise_corr_s.max(1e-6)).exp();
         let z: f64 = StandardNormal.sample(&mut self.rng);
         self.noise_g = rho * self.noise_g + (1.0 - rho * rho).sqrt() * m.noise_sd_g * z;
-        let gross = self.filtered_g + self.noise_g - self.zero_g;
+        let gross = self.signal_g() + self.noise_g - self.zero_g;
         let net = gross - self.tare_g;
         let res = m.resolution_g.max(1e-12);
         let grams = (net / res).round() * res;
@@ -179,26 +235,35 @@ impl BalanceSim {
         }
     }
 
-    /// Stable: the frames inside the window span it and agree within the band.
-    fn window_is_stable(&self) -> bool {
+    /// Stable: the frames inside the window span it, all carry a weight, and agree within
+    /// the band. Sliding minimum and maximum queues keep this O(1) per frame.
+    fn window_is_stable(&mut self) -> bool {
         let m = self.model;
-        let in_window: Vec<&ScaleReading> = self
-            .frames
-            .iter()
-            .filter(|f| f.time_s >= self.time_s - m.stable_window_s - 1e-9)
-            .collect();
-        let covered =
-            self.frames.front().is_some_and(|f| f.time_s < self.time_s - m.stable_window_s - 1e-9)
-                || in_window
-                    .first()
-                    .is_some_and(|f| self.time_s - f.time_s >= m.stable_window_s - 1e-9);
-        if !covered || in_window.len() < 2 || in_window.iter().any(|f| !f.has_weight()) {
-            return false;
+        let start = self.time_s - m.stable_window_s - 1e-9;
+        let Some(frame) = self.frames.back().copied() else { return false };
+        if frame.has_weight() {
+            while self.min_q.back().is_some_and(|f| f.1 >= frame.grams) {
+                self.min_q.pop_back();
+            }
+            self.min_q.push_back((frame.time_s, frame.grams));
+            while self.max_q.back().is_some_and(|f| f.1 <= frame.grams) {
+                self.max_q.pop_back();
+            }
+            self.max_q.push_back((frame.time_s, frame.grams));
+        } else {
+            self.last_unweighed_s = frame.time_s;
+            self.min_q.clear();
+            self.max_q.clear();
         }
-        let (lo, hi) = in_window.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), f| {
-            (lo.min(f.grams), hi.max(f.grams))
-        });
-        hi - lo <= m.stable_band_g + m.resolution_g * 1e-3
+        for q in [&mut self.min_q, &mut self.max_q] {
+            while q.front().is_some_and(|f| f.0 < start) {
+                q.pop_front();
+            }
+        }
+        let covered =
+            self.frames.front().is_some_and(|f| f.time_s < start) && self.last_unweighed_s < start;
+        let (Some(lo), Some(hi)) = (self.min_q.front(), self.max_q.front()) else { return false };
+        covered && hi.1 - lo.1 <= m.stable_band_g + m.resolution_g * 1e-3
     }
 
     /// The latest frame sent at or before `t_s` (the newest if `t_s` is later).
@@ -213,14 +278,14 @@ impl BalanceSim {
 
     /// Tare: the present gross load becomes the zero of net readings.
     pub fn tare(&mut self) {
-        let new_tare = self.filtered_g + self.noise_g - self.zero_g;
+        let new_tare = self.signal_g() + self.noise_g - self.zero_g;
         self.shift_frames(new_tare - self.tare_g);
         self.tare_g = new_tare;
     }
 
     /// Zero: clears the tare; the present load (normally the empty pan) reads zero.
     pub fn zero(&mut self) {
-        let new_zero = self.filtered_g + self.noise_g;
+        let new_zero = self.signal_g() + self.noise_g;
         self.shift_frames(new_zero - self.zero_g + self.tare_g);
         self.zero_g = new_zero;
         self.tare_g = 0.0;
@@ -232,6 +297,9 @@ impl BalanceSim {
         let res = self.model.resolution_g.max(1e-12);
         for f in self.frames.iter_mut() {
             f.grams = ((f.grams - delta_g) / res).round() * res;
+        }
+        for f in self.min_q.iter_mut().chain(self.max_q.iter_mut()) {
+            f.1 = ((f.1 - delta_g) / res).round() * res;
         }
         self.latest.grams = ((self.latest.grams - delta_g) / res).round() * res;
     }

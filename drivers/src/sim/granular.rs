@@ -33,12 +33,14 @@ use super::material::{GranularPhysics, G_MM_PER_S2};
 pub const AVALANCHE_RATE_DEG_PER_S: f64 = 20.0;
 /// Agitation below this (in g) does not disturb the pile.
 pub const AGITATION_THRESHOLD_G: f64 = 0.05;
-/// Lowering of the repose angles per g of agitation.
-pub const AGITATION_DROP_DEG_PER_G: f64 = 20.0;
+/// Lowering of the static repose angle per g of agitation.
+pub const AGITATION_DROP_DEG_PER_G: f64 = 8.0;
 /// Agitation at which the static/dynamic gap has closed (the bed flows like a fluid).
-pub const AGITATION_FLUID_G: f64 = 0.6;
+pub const AGITATION_FLUID_G: f64 = 1.0;
+/// How far below the dynamic angle an agitated surface creeps, per g.
+pub const CREEP_FLOOR_DEG_PER_G: f64 = 30.0;
 /// Creep rate of an agitated surface, per g, per degree above its floor (1/s/g).
-pub const CREEP_RATE_PER_S_PER_G: f64 = 0.25;
+pub const CREEP_RATE_PER_S_PER_G: f64 = 1.0;
 /// Time for grains above the lip to slide off.
 pub const SPILL_TIME_S: f64 = 0.05;
 /// Beverloo constants.
@@ -231,7 +233,7 @@ impl GranularState {
             }
             _ => {
                 // Agitated creep towards a floor below the dynamic angle.
-                let floor = dynamic_eff - AGITATION_DROP_DEG_PER_G * gamma;
+                let floor = dynamic_eff - CREEP_FLOOR_DEG_PER_G * gamma;
                 if gamma > 0.0 && beta > floor {
                     self.rel_tilt_deg += CREEP_RATE_PER_S_PER_G * gamma * (beta - floor) * dt_s;
                 }

@@ -34,7 +34,7 @@ pub const WET_ONSET_HEADS: f64 = 0.3;
 /// Head at which a running stream breaks off.
 pub const STOP_HEADS: f64 = 0.1;
 /// Length of outer wall below the lip that the film covers besides the lip itself.
-pub const FILM_RUN_MM: f64 = 3.0;
+pub const FILM_RUN_MM: f64 = 10.0;
 
 /// The state of a liquid in the held container.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -44,7 +44,7 @@ pub struct LiquidState {
     lip_wet: bool,
     film_thickness_mm: f64,
     film_width_mm: f64,
-    head_mm: f64,
+    head_mm: Option<f64>,
     outflow_g_per_s: f64,
 }
 
@@ -67,7 +67,7 @@ impl LiquidState {
             lip_wet: false,
             film_thickness_mm: 0.0,
             film_width_mm: 10.0,
-            head_mm: f64::NEG_INFINITY,
+            head_mm: None,
             outflow_g_per_s: 0.0,
         }
     }
@@ -80,8 +80,9 @@ impl LiquidState {
         self.flowing
     }
 
-    /// Head above the lowest lip point at the last step (negative below it).
-    pub fn head_mm(&self) -> f64 {
+    /// Head above the lowest lip point at the last step (negative below it; none before
+    /// the first step).
+    pub fn head_mm(&self) -> Option<f64> {
         self.head_mm
     }
 
@@ -107,6 +108,24 @@ impl LiquidState {
 
     pub fn stop_head_mm(&self) -> f64 {
         STOP_HEADS * self.physics.capillary_length_mm()
+    }
+
+    /// Steady flow (g/s) of a running pour at this tilt and source mass: the blended
+    /// weir/film law at the head above the stop head (zero below it).
+    pub fn steady_flow_g_per_s(
+        &self,
+        geometry: &ContainerGeometry,
+        table: &LipTable,
+        tilt_deg: f64,
+        source_g: f64,
+    ) -> f64 {
+        let head = table.head_mm(tilt_deg, source_g / self.physics.density_g_per_ml);
+        let (qi, qv) = self.flow_limits_mm3_per_s(geometry, tilt_deg, head - self.stop_head_mm());
+        if qi > 0.0 && qv > 0.0 {
+            qi * qv / (qi + qv) * self.physics.density_g_per_ml / 1000.0
+        } else {
+            0.0
+        }
     }
 
     /// Inertial and viscous volume flows (mm^3/s) over the lip for an effective head.
@@ -165,7 +184,7 @@ impl LiquidState {
         let rho_g_per_mm3 = self.physics.density_g_per_ml / 1000.0;
         let volume_ml = *source_g / self.physics.density_g_per_ml;
         let head = table.head_mm(tilt_deg, volume_ml);
-        self.head_mm = head;
+        self.head_mm = Some(head);
         let stop = self.stop_head_mm();
         if !self.flowing && head > self.onset_head_mm() && *source_g > 0.0 {
             self.flowing = true;

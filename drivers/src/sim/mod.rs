@@ -156,6 +156,12 @@ impl SimConfig {
         if !(b.noise_sd_g.is_finite() && b.noise_sd_g >= 0.0 && b.stable_band_g >= 0.0) {
             return bad("balance noise and stable band must be >= 0".into());
         }
+        if !(b.filter_window_s.is_finite() && (0.0..=10.0).contains(&b.filter_window_s)) {
+            return bad(format!(
+                "balance.filter_window_s {} must be in [0, 10]",
+                b.filter_window_s
+            ));
+        }
         self.arm.check(&self.home_pose).map_err(|e| SimError::Config(format!("home pose: {e}")))
     }
 }

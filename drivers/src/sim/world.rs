@@ -311,7 +311,7 @@ impl World {
         let tilt_deg = (rot * Vector3::z()).z.clamp(-1.0, 1.0).acos().to_degrees();
         let (source_g, film_g, head_mm) = self.held.as_ref().map_or((0.0, 0.0, None), |h| {
             let head = match &h.contents {
-                Contents::Liquid(l) => Some(l.head_mm()).filter(|v| v.is_finite()),
+                Contents::Liquid(l) => l.head_mm(),
                 Contents::Granular(_) => None,
             };
             (h.mass_g(), h.film_g(), head)
