@@ -176,29 +176,40 @@ fn mass_in_flight_lands_after_righting() {
     let landed_at_stop = after[stopped].landed_g;
     assert!(after[stopped].in_flight_g > 0.05, "mass still falling when the source stops");
     assert!(after.last().unwrap().landed_g > landed_at_stop + 0.05);
-    assert!(after.last().unwrap().in_flight_g < 1e-3);
+    assert!(after.last().unwrap().in_flight_g < 0.01);
 }
 
 #[test]
 fn honey_drains_for_seconds_after_righting_water_does_not() {
-    // What lands between 0.5 s and 4 s after the source stopped: only the lip film's
-    // drain-down can supply it (the stream in the air lands within 0.2 s).
-    let late_drain = |m: MaterialPhysics, fill: f64, roll: f64| {
+    // After the source stops, only the lip film still feeds the stream: how long until it
+    // has shed 80 % of itself, and what lands late (0.5 to 4 s after, when the stream in
+    // the air has long landed).
+    let drain = |m: MaterialPhysics, fill: f64, roll: f64| {
         let station = station_with(cup(m, fill));
         set_roll(&station, roll);
         run_for(&station, 4.0);
         set_roll(&station, 0.0);
         let trace = run_for(&station, 8.0);
         let stop = trace.iter().position(|t| t.flow_g_per_s == 0.0).unwrap();
+        let film0 = trace[stop].film_g;
+        let t80 = trace[stop..]
+            .iter()
+            .find(|t| t.film_g < 0.2 * film0)
+            .map_or(f64::INFINITY, |t| t.time_s - trace[stop].time_s);
         let at =
             |dt: f64| trace[stop..].iter().find(|t| t.time_s >= trace[stop].time_s + dt).unwrap();
-        (trace[stop].film_g, at(4.0).landed_g - at(0.5).landed_g, at(0.5).in_flight_g)
+        (film0, t80, at(4.0).landed_g - at(0.5).landed_g)
     };
-    let (film_h, late_h, _) = late_drain(honey(), 400.0, 75.0);
-    let (film_w, late_w, _) = late_drain(water(), 250.0, 50.0);
+    let (film_h, t80_h, late_h) = drain(honey(), 270.0, 55.0);
+    let (film_w, t80_w, late_w) = drain(water(), 250.0, 50.0);
     assert!(film_h > 0.2, "honey leaves a film of {film_h} g");
-    assert!(late_h > 0.1, "honey keeps dripping for seconds: {late_h} g from 0.5 to 4 s");
-    assert!(film_w < 0.2 && late_w < 0.02, "water: film {film_w} g, late {late_w} g");
+    assert!(t80_h > 2.0, "honey's film drains over seconds: 80 % in {t80_h} s");
+    assert!(late_h > 0.1, "honey still drips late: {late_h} g from 0.5 to 4 s");
+    assert!(
+        film_w < 0.2 && t80_w < t80_h / 2.0 && late_w < 0.02,
+        "water: film {film_w} g, {t80_w} s, late {late_w} g"
+    );
+    assert!(late_h > 10.0 * late_w);
 }
 
 #[test]

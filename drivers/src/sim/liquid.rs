@@ -34,7 +34,7 @@ pub const WET_ONSET_HEADS: f64 = 0.3;
 /// Head at which a running stream breaks off.
 pub const STOP_HEADS: f64 = 0.1;
 /// Length of outer wall below the lip that the film covers besides the lip itself.
-pub const FILM_RUN_MM: f64 = 10.0;
+pub const FILM_RUN_MM: f64 = 5.0;
 
 /// The state of a liquid in the held container.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -66,7 +66,7 @@ impl LiquidState {
             flowing: false,
             lip_wet: false,
             film_thickness_mm: 0.0,
-            film_width_mm: 10.0,
+            film_width_mm: 1.0,
             head_mm: None,
             outflow_g_per_s: 0.0,
         }
@@ -203,8 +203,9 @@ impl LiquidState {
             let excess_g = h_eff * table.area_mm2(tilt_deg) * rho_g_per_mm3;
             from_source_g = (q_mm3 * rho_g_per_mm3 * dt_s).min(excess_g).min(*source_g).max(0.0);
             *source_g -= from_source_g;
-            // The film keeps its volume when the wetted width changes.
-            let w = Self::wetted_width_mm(geometry, tilt_deg, h_eff);
+            // A wetted lip stays wet: the film spreads over the widest wetted width so far
+            // and keeps its volume (it does not gather into the narrowing last trickle).
+            let w = Self::wetted_width_mm(geometry, tilt_deg, h_eff).max(self.film_width_mm);
             self.film_thickness_mm *= self.film_width_mm / w;
             self.film_width_mm = w;
         }
