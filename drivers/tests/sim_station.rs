@@ -44,7 +44,14 @@ fn same_seed_same_trajectory_other_seed_differs() {
         let station = SimStation::new(SimConfig { seed, ..SimConfig::default() }).unwrap();
         station.hold(source).unwrap();
         let trace = pour(&station, 75.0, 2.0);
-        (trace, station.reading())
+        // Balance frames over the same run (their noise is seeded too).
+        let frames: Vec<f64> = (0..200)
+            .map(|_| {
+                station.advance_to(station.now_s() + 0.1);
+                station.reading().grams
+            })
+            .collect();
+        (trace, frames)
     };
     for source in [water_cup(200.0), coix_cup(150.0)] {
         let (a, ra) = run(7, source.clone());
