@@ -231,7 +231,7 @@ impl World {
         let axis = rot * Vector3::z();
         let tilt_deg = axis.z.clamp(-1.0, 1.0).acos().to_degrees();
         self.flow_g_per_s = 0.0;
-        if let Some(mut held) = self.held.take() {
+        if let Some(held) = self.held.as_mut() {
             let table = held.table();
             let release = lip_release(&pose, &rot, &axis, &held.source.geometry);
             match &mut held.contents {
@@ -271,7 +271,6 @@ impl World {
                     self.flow_g_per_s = lost / dt;
                 }
             }
-            self.held = Some(held);
         }
         let landing = self.stream.land_until(t_end, dt, &self.cfg.vessel);
         self.pan_load_g = self.stream.landed_g() + landing.impact_g;
