@@ -241,7 +241,25 @@ fn calibrated_against_the_captured_a_and_d_balance() {
     let (n_lat_cap, n_lat_sim) = (lat_cap.len(), lat_sim.len());
     let (lat_cap, lat_sim) = (median(lat_cap), median(lat_sim));
 
+    // Quiet noise: frame-to-frame spread on the plateaus, once settled (1.3 s after onset).
+    let frame_noise = |series: &[(f64, f64, bool)]| {
+        let d: Vec<f64> = adds
+            .iter()
+            .flat_map(|&(a, r)| {
+                let t0 = series[a].0 + 1.3;
+                (a..r - 1).filter(move |&k| series[k].0 > t0).map(|k| series[k + 1].1 - series[k].1)
+            })
+            .collect();
+        (d.iter().map(|x| x * x).sum::<f64>() / d.len() as f64 / 2.0).sqrt()
+    };
+    let (noise_cap, noise_sim) = (frame_noise(&cap_series), frame_noise(&sim_series));
+
     println!("balance calibration, A&D capture vs BalanceModel::and_0_1mg():");
+    println!(
+        "  quiet frame noise           capture {:.2} mg, model {:.2} mg",
+        noise_cap * 1000.0,
+        noise_sim * 1000.0
+    );
     println!(
         "  frame RMSE over additions   {:.1} mg ({n_add} frames; 5.2 Hz frame grid)",
         rmse_add * 1000.0
@@ -266,6 +284,12 @@ fn calibrated_against_the_captured_a_and_d_balance() {
     assert!((settle_sim - settle_cap).abs() < 0.25, "settle {settle_sim} vs {settle_cap}");
     assert!((lat_sim - lat_cap).abs() < 0.4, "stable latency {lat_sim} vs {lat_cap}");
     assert!(n_lat_sim >= 5, "the model should flag most plateaus stable");
+    // The capture's plateaus also creep and ring after the impact, which the model leaves
+    // out; its own noise is a slow drift that keeps the stable flag as the capture's does.
+    assert!(
+        noise_sim > noise_cap / 4.0 && noise_sim < noise_cap * 2.0,
+        "noise {noise_sim} vs {noise_cap}"
+    );
 }
 
 fn run_constant(

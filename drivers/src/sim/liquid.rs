@@ -146,15 +146,12 @@ impl LiquidState {
                 (qi, qv)
             }
             None => {
-                let rho = geometry.lip_radius_mm() * sin_t;
-                let root = (2.0 * rho).sqrt();
-                let qi = WEIR_CD * 2.0 / 3.0
-                    * sqrt_2g
-                    * (3.0 * std::f64::consts::PI / 8.0)
-                    * root
-                    * h
-                    * h;
-                let qv = G_MM_PER_S2 * sin_t / (3.0 * nu) * (32.0 / 35.0) * root * h.powf(3.5);
+                // Lip points sit rho (1 - cos phi) above the lowest one, rho = R sin(theta).
+                let r = geometry.lip_radius_mm();
+                let rho = r * sin_t;
+                let (f, g) = lip_integrals(h / rho);
+                let qi = WEIR_CD * 2.0 / 3.0 * sqrt_2g * r * rho.powf(1.5) * f;
+                let qv = G_MM_PER_S2 * sin_t / (3.0 * nu) * r * rho.powi(3) * g;
                 (qi, qv)
             }
         }
@@ -164,9 +161,11 @@ impl LiquidState {
         match geometry.spout {
             Some(s) => s.width_mm,
             None => {
-                let rho = geometry.lip_radius_mm() * tilt_deg.to_radians().sin().abs().max(0.02);
-                (2.0 * (2.0 * rho * head_eff_mm.max(0.0)).sqrt())
-                    .clamp(1.0, 2.0 * geometry.lip_radius_mm())
+                // The arc where the lip is under the surface: cos(phi_w) = 1 - h / rho.
+                let r = geometry.lip_radius_mm();
+                let rho = r * tilt_deg.to_radians().sin().abs().max(0.02);
+                let u = (head_eff_mm.max(0.0) / rho).min(2.0);
+                (2.0 * r * (1.0 - u).acos()).max(1.0)
             }
         }
     }
@@ -240,6 +239,55 @@ impl LiquidState {
         self.film_thickness_mm = d;
         (explicit - d) * w * l * rho_g_per_mm3
     }
+}
+
+/// Largest u = h / rho tabulated; beyond it the integrals are taken directly.
+const LIP_U_MAX: f64 = 4.0;
+const LIP_U_STEPS: usize = 2000;
+/// Below this u the closed forms of the parabolic lip are exact to 0.1 %.
+const LIP_U_SMALL: f64 = 0.005;
+
+/// F(u) = integral over the lip angle of (u - 1 + cos phi)^1.5 and G(u) the same with
+/// exponent 3 (positive part): the weir and film integrals over a tilted circular lip in
+/// units of rho. Small u: the parabolic closed forms sqrt(2) 3pi/8 u^2 and
+/// sqrt(2) 32/35 u^3.5; otherwise a table built once.
+pub fn lip_integrals(u: f64) -> (f64, f64) {
+    if u <= 0.0 {
+        return (0.0, 0.0);
+    }
+    if u < LIP_U_SMALL {
+        let s2 = std::f64::consts::SQRT_2;
+        return (s2 * 3.0 * std::f64::consts::PI / 8.0 * u * u, s2 * 32.0 / 35.0 * u.powf(3.5));
+    }
+    if u >= LIP_U_MAX {
+        return lip_integrals_direct(u);
+    }
+    static TABLE: std::sync::OnceLock<Vec<(f64, f64)>> = std::sync::OnceLock::new();
+    let table = TABLE.get_or_init(|| {
+        (0..=LIP_U_STEPS)
+            .map(|i| lip_integrals_direct(i as f64 * LIP_U_MAX / LIP_U_STEPS as f64))
+            .collect()
+    });
+    let x = u / LIP_U_MAX * LIP_U_STEPS as f64;
+    let i = (x.floor() as usize).min(LIP_U_STEPS - 1);
+    let f = x - i as f64;
+    let (a, b) = (table[i], table[i + 1]);
+    (a.0 + f * (b.0 - a.0), a.1 + f * (b.1 - a.1))
+}
+
+fn lip_integrals_direct(u: f64) -> (f64, f64) {
+    // Integrate over the wetted arc only, where the integrand is smooth.
+    let phi_w = if u >= 2.0 { std::f64::consts::PI } else { (1.0 - u).acos() };
+    const N: usize = 400;
+    let d_phi = 2.0 * phi_w / N as f64;
+    let (mut f, mut g) = (0.0, 0.0);
+    for k in 0..N {
+        let phi = -phi_w + (k as f64 + 0.5) * d_phi;
+        let d = (u - 1.0 + phi.cos()).max(0.0);
+        f += d.powf(1.5) * d_phi;
+        g += d * d * d * d_phi;
+    }
+    (f, g)
 }
 
 fn film_length_mm(geometry: &ContainerGeometry) -> f64 {
