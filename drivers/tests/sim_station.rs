@@ -65,7 +65,12 @@ fn same_seed_same_trajectory_other_seed_differs() {
 
 #[test]
 fn mass_is_conserved_for_liquids_and_granules() {
-    for source in [water_cup(220.0), coix_cup(150.0)] {
+    let honey = SourceContainer {
+        geometry: ContainerGeometry::spouted_jug(),
+        material: MaterialPhysics::Liquid(LiquidPhysics::honey()),
+        fill_g: 500.0,
+    };
+    for source in [water_cup(220.0), coix_cup(150.0), honey] {
         let station = SimStation::new(SimConfig::default()).unwrap();
         let start = source.fill_g;
         station.hold(source).unwrap();
@@ -82,6 +87,11 @@ fn mass_is_conserved_for_liquids_and_granules() {
             moved = moved.max(accounted);
         }
         assert!(moved > 5.0, "the pour should move mass, moved {moved} g");
+        // Released, the container takes its lip film back; the books still balance.
+        let back = station.release().unwrap();
+        station.advance_to(station.now_s() + 2.0);
+        let t = station.truth();
+        assert!((start - back.fill_g - (t.landed_g + t.in_flight_g + t.spilled_g)).abs() < 1e-9);
     }
 }
 
