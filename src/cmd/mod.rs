@@ -7,5 +7,5 @@ pub mod eval;
 pub mod report;
 pub mod run;
 pub mod schema;
-pub mod validate;
 pub mod sim_balance;
+pub mod validate;

@@ -25,10 +25,13 @@ pub struct PdGains {
 }
 
 impl Default for PdGains {
-    /// Tuned on container A with water, honey and coix at 10/20/30 g (see `eval`'s
-    /// `tune-pd`): the gains with the lowest mean absolute error over the grid.
+    /// Tuned by `quama-dose eval tune-pd`: a grid of kp {0.5, 1, 2, 4} x kd {0, 0.5, 1, 2} x
+    /// max rate {10, 20, 40} on container A with water, honey and coix at 10/20/30 g, 3
+    /// trials per cell on seed 1000 (apart from the evaluation's seed 1); these gains gave
+    /// the lowest mean of the liquid and granular MAE. No limit on pour time was imposed, so
+    /// the tuned PD pours water slowly (about 30 s).
     fn default() -> Self {
-        PdGains { kp_deg_per_s_per_g: 1.5, kd_deg_per_g: 2.0, max_rate_deg_per_s: 15.0 }
+        PdGains { kp_deg_per_s_per_g: 0.5, kd_deg_per_g: 2.0, max_rate_deg_per_s: 20.0 }
     }
 }
 
