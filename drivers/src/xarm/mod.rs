@@ -1,1 +1,5 @@
 //! UFACTORY xArm over the controller's own TCP protocol (command channel and report stream).
+pub mod codes;
+pub mod frame;
+pub mod params;
+pub mod report;
