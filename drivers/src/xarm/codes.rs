@@ -31,6 +31,33 @@ pub mod reg {
     pub const FEEDBACK_PUSH: u8 = 0xFF;
 }
 
+/// A register's name, for messages.
+pub fn reg_name(r: u8) -> &'static str {
+    match r {
+        reg::GET_VERSION => "get version",
+        reg::GET_ROBOT_SN => "get serial numbers",
+        reg::SYSTEM_CONTROL => "system control",
+        reg::MOTION_ENABLE => "motion enable",
+        reg::SET_STATE => "set state",
+        reg::GET_STATE => "get state",
+        reg::GET_CMD_COUNT => "get command count",
+        reg::GET_ERROR_WARNING => "get error and warning",
+        reg::CLEAN_ERROR => "clean error",
+        reg::CLEAN_WARNING => "clean warning",
+        reg::SET_MODE => "set mode",
+        reg::MOVE_LINE => "move line",
+        reg::MOVE_JOINTS => "move joints",
+        reg::MOVE_HOME => "go home",
+        reg::SERVO_JOINTS => "servo joints",
+        reg::SERVO_CARTESIAN => "servo cartesian",
+        reg::GET_TCP_POSE => "get TCP pose",
+        reg::GET_JOINT_ANGLES => "get joint angles",
+        reg::GET_TCP_POSE_AA => "get TCP pose (axis-angle)",
+        reg::SET_FEEDBACK_TYPE => "set feedback type",
+        _ => "other register",
+    }
+}
+
 /// Protocol identifiers (bytes 2..4 of a frame).
 pub mod pid {
     pub const HEARTBEAT: u16 = 1;
@@ -110,6 +137,8 @@ pub mod mode {
     pub const POSITION: u8 = 0;
     /// Servo streaming: each target replaces the last, no queue.
     pub const SERVO: u8 = 1;
+    /// Online Cartesian planning: each move line replans from where the arm is.
+    pub const ONLINE_CARTESIAN: u8 = 7;
 }
 
 /// Feedback-type bits (register 254).
