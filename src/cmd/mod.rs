@@ -2,3 +2,4 @@
 //! and an exit code.
 
 pub mod completions;
+pub mod sim_xarm;
