@@ -2,7 +2,9 @@
 
 Usage: xarm_sdk_move.py X Y Z ROLL PITCH YAW [SPEED]
 
-Connects to 127.0.0.1 (the SDK then uses /tmp/xarmcontroller_uds_502 when it exists),
+Connects to 127.0.0.1 (the SDK then uses /tmp/xarmcontroller_uds_502 when it exists;
+with XARM_UDS_DIR set, the SDK's literal /tmp is replaced by that directory so that tests
+can run side by side without sharing /tmp's socket names),
 enables, sets mode 0 and state 0, moves with set_position(..., wait=True) and reads the
 pose back with get_position. A watchdog thread ends the process with exit code 3 if the
 whole sequence takes longer than WATCHDOG_S, so a misbehaving server can never hang the
@@ -24,8 +26,25 @@ def watchdog():
     os._exit(3)
 
 
+def redirect_uds(uds_dir):
+    """Points the SDK's hard-coded /tmp/xarmcontroller_uds_<port> at `uds_dir`."""
+    import types
+    import xarm.core.comm.socket_port as socket_port
+
+    prefix = "/tmp/xarmcontroller_uds_"
+
+    def join(path, *rest):
+        if path.startswith(prefix):
+            path = os.path.join(uds_dir, path[len("/tmp/"):])
+        return os.path.join(path, *rest)
+
+    socket_port.os = types.SimpleNamespace(path=types.SimpleNamespace(join=join, exists=os.path.exists))
+
+
 def main():
     threading.Thread(target=watchdog, daemon=True).start()
+    if os.environ.get("XARM_UDS_DIR"):
+        redirect_uds(os.environ["XARM_UDS_DIR"])
     target = [float(v) for v in sys.argv[1:7]]
     speed = float(sys.argv[7]) if len(sys.argv) > 7 else 200.0
     from xarm.wrapper import XArmAPI

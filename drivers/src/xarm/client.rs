@@ -146,7 +146,9 @@ impl<S: AsyncRead + AsyncWrite + Unpin> XArmClient<S> {
         // A write cut off half-way leaves the stream unusable: that counts as lost.
         match tokio::time::timeout_at(deadline, self.io.write_all(&bytes)).await {
             Ok(Ok(())) => {}
-            Ok(Err(e)) => return Err(XArmError::Disconnected(format!("sending {}: {e}", reg_name(req.reg)))),
+            Ok(Err(e)) => {
+                return Err(XArmError::Disconnected(format!("sending {}: {e}", reg_name(req.reg))))
+            }
             Err(_) => {
                 return Err(XArmError::Disconnected(format!(
                     "sending {} stalled for {} ms",
@@ -368,7 +370,12 @@ pub struct ReportReader<R> {
 impl<R: AsyncRead + Unpin> ReportReader<R> {
     /// `timeout` bounds the wait for each packet (the SDK gives up after four 1 s waits).
     pub fn new(io: R, kind: ReportKind, timeout: Duration) -> Self {
-        ReportReader { io, decoder: ReportDecoder::new(kind), buf: Vec::with_capacity(1024), timeout }
+        ReportReader {
+            io,
+            decoder: ReportDecoder::new(kind),
+            buf: Vec::with_capacity(1024),
+            timeout,
+        }
     }
 
     /// The next packet.
@@ -390,11 +397,10 @@ impl<R: AsyncRead + Unpin> ReportReader<R> {
                 self.buf.drain(..used);
                 return Ok(report);
             }
-            let n = self
-                .io
-                .read(&mut chunk)
-                .await
-                .map_err(|e| XArmError::Disconnected(format!("reading the report stream: {e}")))?;
+            let n =
+                self.io.read(&mut chunk).await.map_err(|e| {
+                    XArmError::Disconnected(format!("reading the report stream: {e}"))
+                })?;
             if n == 0 {
                 return Err(XArmError::Disconnected("the report stream was closed".into()));
             }

@@ -57,8 +57,8 @@ impl FromStr for XArmAddress {
         if s.starts_with('/') {
             return Ok(XArmAddress::Unix(PathBuf::from(s)));
         }
-        let has_port = s.rsplit_once(':').is_some_and(|(_, p)| p.parse::<u16>().is_ok())
-            && !s.ends_with(']');
+        let has_port =
+            s.rsplit_once(':').is_some_and(|(_, p)| p.parse::<u16>().is_ok()) && !s.ends_with(']');
         Ok(XArmAddress::Tcp(if has_port { s.to_string() } else { format!("{s}:502") }))
     }
 }
@@ -205,7 +205,8 @@ impl XArm {
         let mut out = b;
         for i in 0..6 {
             let max = if i < 3 { self.config.max_step_mm } else { self.config.max_step_deg };
-            let d = if i < 3 { b[i] - a[i] } else { (b[i] - a[i] + 180.0).rem_euclid(360.0) - 180.0 };
+            let d =
+                if i < 3 { b[i] - a[i] } else { (b[i] - a[i] + 180.0).rem_euclid(360.0) - 180.0 };
             out[i] = a[i] + d.clamp(-max, max);
         }
         Pose::from_array(out)
@@ -213,7 +214,9 @@ impl XArm {
 
     async fn send(&mut self, target: Pose) -> Result<(), XArmError> {
         if target.to_array().iter().any(|v| !v.is_finite()) {
-            return Err(XArmError::InvalidArgument(format!("pose target {target:?} is not finite")));
+            return Err(XArmError::InvalidArgument(format!(
+                "pose target {target:?} is not finite"
+            )));
         }
         if self.needs_restart {
             self.restart().await?;

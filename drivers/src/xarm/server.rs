@@ -244,9 +244,8 @@ fn bind_uds(path: &Path) -> std::io::Result<UnixListener> {
         }
         std::fs::remove_file(path)?;
     }
-    UnixListener::bind(path).map_err(|e| {
-        std::io::Error::new(e.kind(), format!("binding {}: {e}", path.display()))
-    })
+    UnixListener::bind(path)
+        .map_err(|e| std::io::Error::new(e.kind(), format!("binding {}: {e}", path.display())))
 }
 
 async fn accept_tcp(listener: TcpListener, shared: Arc<Shared>, kind: Option<ReportKind>) {
@@ -344,7 +343,11 @@ where
     }
 }
 
-async fn write<W: AsyncWrite + Unpin>(wr: &mut W, bytes: &[u8], limit: Duration) -> Result<(), String> {
+async fn write<W: AsyncWrite + Unpin>(
+    wr: &mut W,
+    bytes: &[u8],
+    limit: Duration,
+) -> Result<(), String> {
     match tokio::time::timeout(limit, wr.write_all(bytes)).await {
         Ok(Ok(())) => Ok(()),
         Ok(Err(e)) => Err(format!("write: {e}")),
