@@ -5,7 +5,9 @@
 use std::time::Duration;
 
 use quama_drivers::xarm::codes::reg;
-use quama_drivers::xarm::frame::{decode_request, FeedbackKind, FeedbackPush, FrameError, Reply, Request};
+use quama_drivers::xarm::frame::{
+    decode_request, FeedbackKind, FeedbackPush, FrameError, Reply, Request,
+};
 use quama_drivers::xarm::{
     ClientConfig, ControllerConfig, FollowerConfig, KinematicFollower, ReportKind, ReportReader,
     ServerConfig, SimController, SimXArmServer, Timeouts, XArmClient, XArmError,
@@ -15,7 +17,10 @@ use tokio::net::TcpStream;
 
 fn quick() -> ClientConfig {
     let t = Duration::from_millis(300);
-    ClientConfig { timeouts: Timeouts { default: t, motion_enable: t, moves: t }, ..Default::default() }
+    ClientConfig {
+        timeouts: Timeouts { default: t, motion_enable: t, moves: t },
+        ..Default::default()
+    }
 }
 
 /// A client wired to a scripted fake controller.
@@ -124,11 +129,14 @@ async fn wrong_register_pid_or_length_are_frame_errors() {
         let (mut client, mut peer) = pair();
         let fake = tokio::spawn(async move {
             let req = read_request(&mut peer).await;
-            let bytes = match case {
-                0 => Reply { tid: req.tid, pid: req.pid, reg: 14, status: 0, data: vec![2] }.encode(),
-                1 => Reply { tid: req.tid, pid: 3, reg: req.reg, status: 0, data: vec![2] }.encode(),
-                _ => reply_to(&req, 0, &[2, 2]),
-            };
+            let bytes =
+                match case {
+                    0 => Reply { tid: req.tid, pid: req.pid, reg: 14, status: 0, data: vec![2] }
+                        .encode(),
+                    1 => Reply { tid: req.tid, pid: 3, reg: req.reg, status: 0, data: vec![2] }
+                        .encode(),
+                    _ => reply_to(&req, 0, &[2, 2]),
+                };
             peer.write_all(&bytes).await.unwrap();
             peer
         });
@@ -213,9 +221,9 @@ async fn the_server_drops_garbage_connections_and_keeps_serving() {
     let server = server().await;
     let addr = server.command_tcp_addr().unwrap();
     let garbage: [&[u8]; 4] = [
-        &[0, 1, 0, 9, 0, 1, 13],               // unknown protocol id
-        &[0, 1, 0, 2, 0, 0],                   // length 0
-        &[0, 1, 0, 2, 0xff, 0xff, 1, 2, 3],    // length beyond the limit
+        &[0, 1, 0, 9, 0, 1, 13],              // unknown protocol id
+        &[0, 1, 0, 2, 0, 0],                  // length 0
+        &[0, 1, 0, 2, 0xff, 0xff, 1, 2, 3],   // length beyond the limit
         b"GET / HTTP/1.1\r\nHost: x\r\n\r\n", // another protocol altogether
     ];
     for bytes in garbage {

@@ -1,6 +1,7 @@
 """Drive a (simulated) xArm with the vendor's own SDK and print what it saw as JSON.
 
 Usage: xarm_sdk_move.py X Y Z ROLL PITCH YAW [SPEED]
+Environment: XARM_UDS_DIR, XARM_REPORT_TYPE (rich, normal or real), XARM_PEER_WATCHDOG_S.
 
 Connects to 127.0.0.1 (the SDK then uses /tmp/xarmcontroller_uds_502 when it exists;
 with XARM_UDS_DIR set, the SDK's literal /tmp is replaced by that directory so that tests
@@ -49,7 +50,8 @@ def main():
     speed = float(sys.argv[7]) if len(sys.argv) > 7 else 200.0
     from xarm.wrapper import XArmAPI
 
-    arm = XArmAPI("127.0.0.1", is_radian=False)
+    report_type = os.environ.get("XARM_REPORT_TYPE", "rich")
+    arm = XArmAPI("127.0.0.1", is_radian=False, report_type=report_type)
     out = {"version": arm.version, "connected": arm.connected}
     out["motion_enable"] = arm.motion_enable(enable=True)
     out["set_mode"] = arm.set_mode(0)

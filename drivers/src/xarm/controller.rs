@@ -272,6 +272,13 @@ impl SimController {
         }
         let origin = Origin { conn, tid: req.tid, pid: req.pid, reg: req.reg };
         let outcome = self.dispatch(origin, &req.params);
+        tracing::trace!(
+            conn,
+            tid = req.tid,
+            reg = req.reg,
+            state = self.state,
+            "simulated xArm request"
+        );
         let (extra_status, data) = match outcome {
             Ok(data) => (0, data),
             Err(BadParams) => {
@@ -562,7 +569,9 @@ impl SimController {
                 speeds: [0.0; 8],
                 counter: self.counter,
                 world_offset: [0.0; 6],
-                is_simulation: true,
+                // The SDK skips motion enable on a "simulation robot": say hardware, so
+                // that peers behave as they would with a real arm.
+                is_simulation: false,
                 orientation_aa: axis_angle(&pose),
             }),
         }
