@@ -20,7 +20,7 @@ enum Command {
     /// Print a shell completion script.
     Completions(cmd::completions::Args),
     /// Run a simulated xArm controller (vendor protocol on TCP and the SDK's Unix sockets).
-    SimXarm(cmd::sim_xarm::Args),
+    SimXarm(Box<cmd::sim_xarm::Args>),
 }
 
 fn main() -> ExitCode {
@@ -28,7 +28,7 @@ fn main() -> ExitCode {
     init_logging();
     let outcome = match cli.command {
         Command::Completions(args) => cmd::completions::run(args, &mut Cli::command()),
-        Command::SimXarm(args) => cmd::sim_xarm::run(args),
+        Command::SimXarm(args) => cmd::sim_xarm::run(*args),
     };
     match outcome {
         Ok(code) => code,

@@ -35,7 +35,7 @@ fn mutate(rng: &mut ChaCha8Rng, mut bytes: Vec<u8>) -> Vec<u8> {
 }
 
 fn valid_samples() -> Vec<Vec<u8>> {
-    let ml = MoveLine::to(WirePose([300.0, 0.0, 200.0, 3.14, 0.0, 0.0]), 100.0, 2000.0);
+    let ml = MoveLine::to(WirePose([300.0, 0.0, 200.0, 3.0, 0.0, 0.0]), 100.0, 2000.0);
     vec![
         Request { tid: 3, pid: 2, reg: 21, params: ml.encode() }.encode(),
         Request { tid: 4, pid: 3, reg: 11, params: vec![8, 1] }.encode(),

@@ -564,7 +564,7 @@ impl SimController {
                     0.1,
                     self.config.max_speed_mm_s as f32,
                 ],
-                joint_limits: [0.0, 0.01, 20.0, 0.01, 3.14],
+                joint_limits: [0.0, 0.01, 20.0, 0.01, std::f32::consts::PI],
                 temperatures_c: [30; 7],
                 speeds: [0.0; 8],
                 counter: self.counter,

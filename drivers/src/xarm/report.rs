@@ -322,7 +322,7 @@ mod tests {
             mode: 1,
             cmd_count: 3,
             joints_rad: [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.0],
-            tcp_pose: WirePose([300.0, 0.0, 200.0, 3.14, 0.0, 0.0]),
+            tcp_pose: WirePose([300.0, 0.0, 200.0, 3.0, 0.0, 0.0]),
             brake_bits: 0x3F,
             enable_bits: 0x3F,
             collision_sensitivity: 3,
