@@ -408,3 +408,27 @@ impl<R: AsyncRead + Unpin> ReportReader<R> {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn timeouts_follow_the_register() {
+        let t = Timeouts::default();
+        assert_eq!(t.for_register(reg::GET_STATE), Duration::from_secs(2));
+        assert_eq!(t.for_register(reg::MOTION_ENABLE), Duration::from_secs(5));
+        assert_eq!(t.for_register(reg::MOVE_LINE), Duration::from_secs(10));
+        assert_eq!(t.for_register(reg::SERVO_CARTESIAN), Duration::from_secs(2));
+    }
+
+    #[tokio::test]
+    async fn tids_count_from_1_and_wrap_past_65535_to_1() {
+        let (ours, _theirs) = tokio::io::duplex(64);
+        let mut client = XArmClient::new(ours, ClientConfig::default());
+        assert_eq!(client.take_tid(), 1);
+        client.next_tid = u16::MAX;
+        assert_eq!(client.take_tid(), u16::MAX);
+        assert_eq!(client.take_tid(), 1);
+    }
+}

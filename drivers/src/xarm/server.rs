@@ -390,3 +390,19 @@ async fn tick(shared: Arc<Shared>, pose_tx: watch::Sender<PoseSample>) {
         pose_tx.send_replace(sample);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn socket_names_are_the_sdks() {
+        // xarm/core/comm/socket_port.py: '/tmp/xarmcontroller_uds_{}'.format(server_port)
+        let tmp = Path::new("/tmp");
+        assert_eq!(uds_path(tmp, COMMAND_PORT), Path::new("/tmp/xarmcontroller_uds_502"));
+        assert_eq!(
+            uds_path(tmp, ReportKind::Rich.port()),
+            Path::new("/tmp/xarmcontroller_uds_30002")
+        );
+    }
+}
