@@ -152,6 +152,24 @@ async fn open(config: &XArmConfig) -> Result<Box<dyn Transport>, XArmError> {
     }
 }
 
+/// The version, asked again while the controller answers an empty or partial string (as
+/// the SDK does right after boot).
+async fn read_version(
+    client: &mut XArmClient<Box<dyn Transport>>,
+) -> Result<VersionInfo, XArmError> {
+    let mut attempts = 0;
+    loop {
+        match client.version().await {
+            Err(XArmError::Frame(e)) if attempts < 10 => {
+                tracing::debug!("xArm: version not readable yet: {e}");
+                attempts += 1;
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+            other => return other,
+        }
+    }
+}
+
 impl XArm {
     /// Connects, enables and starts the arm.
     pub async fn connect(config: XArmConfig) -> Result<Self, XArmError> {
@@ -162,7 +180,7 @@ impl XArm {
     /// As [`XArm::connect`] over an already open stream.
     pub async fn start(io: Box<dyn Transport>, config: XArmConfig) -> Result<Self, XArmError> {
         let mut client = XArmClient::new(io, config.client);
-        let version = client.version().await?;
+        let version = read_version(&mut client).await?;
         let (error, warning) = client.error_warning().await?;
         if error != 0 {
             return Err(XArmError::controller(error));
