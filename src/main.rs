@@ -33,6 +33,8 @@ enum Command {
     Schema(cmd::schema::Args),
     /// Run a simulated balance speaking MT-SICS (TCP, pty or serial).
     SimBalance(cmd::sim_balance::Args),
+    /// Run a simulated xArm controller (vendor protocol on TCP and the SDK's Unix sockets).
+    SimXarm(Box<cmd::sim_xarm::Args>),
 }
 
 fn main() -> ExitCode {
@@ -47,6 +49,7 @@ fn main() -> ExitCode {
         Command::Validate(args) => cmd::validate::run(args),
         Command::Schema(args) => cmd::schema::run(args),
         Command::SimBalance(args) => cmd::sim_balance::run(args),
+        Command::SimXarm(args) => cmd::sim_xarm::run(*args),
     };
     match outcome {
         Ok(code) => code,

@@ -9,3 +9,4 @@ pub mod run;
 pub mod schema;
 pub mod sim_balance;
 pub mod validate;
+pub mod sim_xarm;
