@@ -22,6 +22,7 @@
 
 pub mod audit;
 pub mod control;
+pub mod demo_record;
 pub mod diagnostic;
 pub mod eval;
 pub mod executor;
