@@ -262,9 +262,10 @@ impl<'a> Executor<'a> {
                 pose,
             });
             let decision = controller.act(&history, &context);
+            // On stop, this tick's command is the executor's own: back to upright.
             let action = match decision {
-                Decision::Move(target) => Some(clamp_tilt(target, spec.max_tilt_deg)),
-                Decision::Stop => None,
+                Decision::Move(target) => clamp_tilt(target, spec.max_tilt_deg),
+                Decision::Stop => context.start_pose,
             };
             observer.on_tick(&TickRecord {
                 phase: Phase::Pour,
@@ -273,13 +274,15 @@ impl<'a> Executor<'a> {
                 reading_g: reading.grams,
                 stable: reading.is_stable(),
                 pose,
-                action,
+                action: Some(action),
             });
-            let Some(target) = action else { return Ok(()) };
-            self.station.arm.command_pose(target).await.map_err(arm_fault)?;
-            history.actions.push(target);
+            self.station.arm.command_pose(action).await.map_err(arm_fault)?;
+            history.actions.push(action);
             next_tick_s += self.config.period_s;
             self.sleep_until(next_tick_s).await?;
+            if decision == Decision::Stop {
+                return Ok(());
+            }
         }
     }
 
@@ -299,11 +302,11 @@ impl<'a> Executor<'a> {
             let (distance_mm, distance_deg) = pose.distance(&target);
             let arrived =
                 distance_mm <= self.config.arrive_mm && distance_deg <= self.config.arrive_deg;
-            let action = (!arrived).then_some(target);
-            self.record(phase, spec, progress, &reading, pose, action, observer);
             if arrived {
+                // The next phase records this instant as its first tick.
                 return Ok(());
             }
+            self.record(phase, spec, progress, &reading, pose, Some(target), observer);
             if now_s > deadline_s {
                 return Err(AbortReason::ArmFault {
                     message: format!(
