@@ -30,6 +30,16 @@ fn twenty_second_pour(c: &mut Criterion) {
             fill_fraction: 0.8,
             seed: 7,
         };
+        let once = runtime.block_on(async {
+            let mut pd = PdController::default();
+            let sim = SimConfig::default();
+            run_trial(&library, &trial, &sim, executor, &mut pd, &mut NoObserver).await
+        });
+        let once = once.expect("trial runs").result;
+        eprintln!(
+            "{material}: poured {:.1} s of station time, {:.1} g, whole step {:.1} s",
+            once.pour_s, once.final_g, once.duration_s
+        );
         group.bench_function(material, |b| {
             b.iter(|| {
                 runtime.block_on(async {

@@ -181,7 +181,8 @@ impl<'a> Executor<'a> {
         observer: &mut dyn StepObserver,
     ) -> PourResult {
         let start_s = self.station.clock.now_s();
-        let mut progress = Progress { baseline_g: Some(spec.baseline_g), last_reading: None };
+        let mut progress =
+            Progress { baseline_g: Some(spec.baseline_g), last_reading: None, pour_start_s: None };
         let run = self.pour_phases(spec, controller, observer, &mut progress).await;
         let (final_g, settled, pour_s, outcome) = match run {
             Ok(done) => {
@@ -191,9 +192,10 @@ impl<'a> Executor<'a> {
                 (done.final_g, done.settled, done.pour_s, outcome)
             }
             Err(reason) => {
+                let pour_s = progress.pour_start_s.map_or(0.0, |t| self.now_s() - t);
                 self.right_after_fault(spec, observer, &mut progress).await;
                 let dispensed_g = spec.already_dispensed_g + progress.net_g().unwrap_or(0.0);
-                (dispensed_g, false, 0.0, StepOutcome::Aborted { reason })
+                (dispensed_g, false, pour_s, StepOutcome::Aborted { reason })
             }
         };
         let signed_error_g = final_g - spec.target_g;
@@ -221,6 +223,7 @@ impl<'a> Executor<'a> {
         let upright = spec.pour_pose.with_roll_deg(0.0);
         self.move_to(upright, Phase::Approach, spec, observer, progress).await?;
         let pour_start_s = self.station.clock.now_s();
+        progress.pour_start_s = Some(pour_start_s);
         self.pour_loop(spec, controller, observer, progress).await?;
         let pour_s = self.station.clock.now_s() - pour_start_s;
         self.move_to(upright, Phase::Right, spec, observer, progress).await?;
@@ -327,7 +330,7 @@ impl<'a> Executor<'a> {
         &mut self,
         observer: &mut dyn StepObserver,
     ) -> Result<ScaleReading, AbortReason> {
-        let mut progress = Progress { baseline_g: None, last_reading: None };
+        let mut progress = Progress { baseline_g: None, last_reading: None, pour_start_s: None };
         let deadline_s = self.station.clock.now_s() + self.config.baseline_timeout_s;
         loop {
             self.check_interrupt()?;
@@ -392,7 +395,8 @@ impl<'a> Executor<'a> {
         }
     }
 
-    /// After a fault: command upright (best effort, bounded) and note what was dispensed.
+    /// After a fault: rights the container using the arm alone (the fault may be the
+    /// scale's), bounded by the move timeout, and notes the last readable weight.
     async fn right_after_fault(
         &mut self,
         spec: &PourSpec,
@@ -400,12 +404,41 @@ impl<'a> Executor<'a> {
         progress: &mut Progress,
     ) {
         let upright = spec.pour_pose.with_roll_deg(0.0);
-        let interrupt = self.interrupt.take();
-        if let Err(err) = self.move_to(upright, Phase::Right, spec, observer, progress).await {
-            tracing::error!("could not right the container after a fault: {err}");
-            let _ = self.station.arm.stop().await;
+        let deadline_s = self.now_s() + self.config.move_timeout_s;
+        loop {
+            let pose = match self.station.arm.pose().await {
+                Ok(pose) => pose,
+                Err(err) => {
+                    tracing::error!("cannot read the arm to right the container: {err}");
+                    let _ = self.station.arm.stop().await;
+                    return;
+                }
+            };
+            if let Ok(reading) = self.station.scale.read().await {
+                if reading.has_weight() {
+                    progress.last_reading = Some(reading.grams);
+                }
+                self.record(Phase::Right, spec, progress, &reading, pose, Some(upright), observer);
+            }
+            let (distance_mm, distance_deg) = pose.distance(&upright);
+            if distance_mm <= self.config.arrive_mm && distance_deg <= self.config.arrive_deg {
+                return;
+            }
+            let now_s = self.now_s();
+            if now_s > deadline_s {
+                tracing::error!("the container did not reach upright after a fault");
+                let _ = self.station.arm.stop().await;
+                return;
+            }
+            if let Err(err) = self.station.arm.command_pose(upright).await {
+                tracing::error!("cannot right the container: {err}");
+                let _ = self.station.arm.stop().await;
+                return;
+            }
+            if self.sleep_until(now_s + self.config.period_s).await.is_err() {
+                return;
+            }
         }
-        self.interrupt = interrupt;
     }
 
     async fn observe(&mut self, progress: &mut Progress) -> Result<(ScaleReading, Pose), Fault> {
@@ -472,6 +505,8 @@ struct Done {
 struct Progress {
     baseline_g: Option<f64>,
     last_reading: Option<f64>,
+    /// When the pouring phase began (station time), once it has.
+    pour_start_s: Option<f64>,
 }
 
 impl Progress {
@@ -489,4 +524,77 @@ fn arm_fault(err: quama_drivers::ArmError) -> AbortReason {
 fn clamp_tilt(mut pose: Pose, max_tilt_deg: f64) -> Pose {
     pose.roll_deg = pose.roll_deg.clamp(0.0, max_tilt_deg);
     pose
+}
+
+#[cfg(test)]
+mod tests {
+    use async_trait::async_trait;
+    use quama_drivers::sim::{
+        ContainerGeometry, LiquidPhysics, MaterialPhysics, SimConfig, SourceContainer,
+    };
+    use quama_drivers::{Scale, ScaleError};
+
+    use super::*;
+    use crate::control::pd::PdController;
+    use crate::sim_station::single_source;
+
+    /// The simulator's balance, disconnecting after `reads_left` readings.
+    struct FailingScale {
+        inner: Box<dyn Scale>,
+        reads_left: usize,
+    }
+
+    #[async_trait]
+    impl Scale for FailingScale {
+        async fn read(&mut self) -> Result<ScaleReading, ScaleError> {
+            if self.reads_left == 0 {
+                return Err(ScaleError::Disconnected("cable pulled".into()));
+            }
+            self.reads_left -= 1;
+            self.inner.read().await
+        }
+        async fn tare(&mut self) -> Result<(), ScaleError> {
+            self.inner.tare().await
+        }
+        async fn zero(&mut self) -> Result<(), ScaleError> {
+            self.inner.zero().await
+        }
+    }
+
+    #[tokio::test]
+    async fn a_scale_lost_mid_pour_aborts_the_step_with_the_container_righted() {
+        let source = SourceContainer {
+            geometry: ContainerGeometry::cup_70mm(),
+            material: MaterialPhysics::Liquid(LiquidPhysics::water()),
+            fill_g: 200.0,
+        };
+        let config = SimConfig::default();
+        let pour_pose = config.home_pose;
+        let (sim, mut station) = single_source(config, source).unwrap();
+        station.sources.pick("A").await.unwrap();
+        // Enough readings to start pouring, not to finish a 30 g pour.
+        station.scale =
+            Box::new(FailingScale { inner: Box::new(sim.sim.scale()), reads_left: 120 });
+        let mut executor = Executor::new(&mut station, ExecutorConfig::default());
+        let baseline_g = executor.take_baseline(&mut NoObserver).await.unwrap().grams;
+        let spec = PourSpec {
+            target_g: 30.0,
+            tolerance_g: 1.0,
+            pour_pose,
+            max_tilt_deg: 120.0,
+            granular: false,
+            already_dispensed_g: 0.0,
+            baseline_g,
+        };
+        let mut pd = PdController::default();
+        let result = executor.pour(&spec, &mut pd, &mut NoObserver).await;
+        let StepOutcome::Aborted { reason } = &result.outcome else {
+            panic!("not aborted: {:?}", result.outcome)
+        };
+        assert!(matches!(reason, AbortReason::ScaleFault { .. }), "reason: {reason}");
+        let truth = sim.sim.truth();
+        assert!(truth.tilt_deg.abs() < 1.0, "left tilted at {} deg", truth.tilt_deg);
+        assert!(truth.landed_g > 0.0, "the pour never started");
+        assert!(result.final_g <= truth.landed_g + 0.05, "reported more than landed");
+    }
 }
