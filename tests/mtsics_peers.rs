@@ -259,6 +259,8 @@ fn sim_balance(args: &[&str]) -> (Peer, BalanceControl, Vec<String>) {
         "quama-dose sim-balance",
         Command::new(env!("CARGO_BIN_EXE_quama-dose"))
             .arg("sim-balance")
+            // The noise-free balance: these tests check exact protocol numbers.
+            .arg("--lag")
             .args(args)
             .args(["--control", "127.0.0.1:0"]),
     );

@@ -8,5 +8,5 @@ pub mod report;
 pub mod run;
 pub mod schema;
 pub mod sim_balance;
-pub mod validate;
 pub mod sim_xarm;
+pub mod validate;

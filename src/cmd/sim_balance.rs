@@ -13,10 +13,12 @@ use anyhow::Context;
 use quama_drivers::mtsics::feed::{follow_feed, serve_control};
 use quama_drivers::mtsics::server::run_physics;
 use quama_drivers::mtsics::{
-    open_pty, open_serial, serve_connection, serve_tcp, LagBalance, LagBalanceConfig,
-    SerialSettings, ServerConfig, SharedBalance,
+    open_pty, open_serial, serve_connection, serve_tcp, BalanceBackend, LagBalance,
+    LagBalanceConfig, SerialSettings, ServerConfig, SharedBalance, SimBalanceBackend,
 };
 use quama_drivers::WallClock;
+use quama_engine::sim_station::balance_model;
+use quama_engine::station_file::SimBalanceProfile;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -41,12 +43,25 @@ pub struct Args {
     /// Pan load at start, grams.
     #[arg(long, default_value_t = 0.0)]
     load_g: f64,
-    #[arg(long, default_value_t = 220.0)]
+    /// The simulator's balance model served (its lag, noise, frame rate, readability and
+    /// stable flag): the station file's profile names.
+    #[arg(long, default_value = "lab-0.01g", value_parser = parse_model)]
+    model: SimBalanceProfile,
+    /// Seed of the balance's noise.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Serve the noise-free first-order-lag balance instead of the simulator's (protocol
+    /// tests that need exact numbers).
+    #[arg(long)]
+    lag: bool,
+    /// Capacity of the --lag balance, grams.
+    #[arg(long, default_value_t = 220.0, requires = "lag")]
     capacity_g: f64,
-    #[arg(long, default_value_t = 0.01)]
+    /// Readability of the --lag balance, grams.
+    #[arg(long, default_value_t = 0.01, requires = "lag")]
     resolution_g: f64,
-    /// Time constant of the load cell, seconds.
-    #[arg(long, default_value_t = 0.25)]
+    /// Time constant of the --lag balance's load cell, seconds.
+    #[arg(long, default_value_t = 0.25, requires = "lag")]
     time_constant_s: f64,
     /// Interval of SIR lines, milliseconds.
     #[arg(long, default_value_t = 100)]
@@ -70,14 +85,30 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     runtime.block_on(serve(args))
 }
 
+fn parse_model(name: &str) -> Result<SimBalanceProfile, String> {
+    serde_json::from_value(serde_json::Value::String(name.into())).map_err(|_| {
+        format!("unknown balance model {name:?}: lab-0.001g, lab-0.01g, kitchen-0.1g, kitchen-1g")
+    })
+}
+
+fn backend(args: &Args) -> Box<dyn BalanceBackend> {
+    if args.lag {
+        return Box::new(LagBalance::new(LagBalanceConfig {
+            capacity_g: args.capacity_g,
+            resolution_g: args.resolution_g,
+            time_constant_s: args.time_constant_s,
+            ..LagBalanceConfig::default()
+        }));
+    }
+    let name = serde_json::to_value(args.model)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_owned))
+        .unwrap_or_default();
+    Box::new(SimBalanceBackend::new(balance_model(args.model), args.seed, format!("QD-SIM {name}")))
+}
+
 async fn serve(args: Args) -> anyhow::Result<ExitCode> {
-    let backend = LagBalance::new(LagBalanceConfig {
-        capacity_g: args.capacity_g,
-        resolution_g: args.resolution_g,
-        time_constant_s: args.time_constant_s,
-        ..LagBalanceConfig::default()
-    });
-    let balance = SharedBalance::new(Box::new(backend));
+    let balance = SharedBalance::new(backend(&args));
     balance.set_pan_load_g(args.load_g);
     let config = ServerConfig {
         stable_timeout: Duration::from_millis(args.stable_timeout_ms),

@@ -11,7 +11,8 @@
 //! - [`transport`]: TCP, serial ports (`serialport`) and pseudo-terminals as byte streams.
 //! - [`backend`], [`server`], [`feed`]: the simulated balance (`quama-dose sim-balance`):
 //!   weighing physics behind a trait, a spec-conformant MT-SICS server, and the pan-load
-//!   feed and control port through which other processes put weight on its pan.
+//!   feed and control port through which other processes put weight on its pan;
+//!   [`sim_backend`] puts the pouring simulator's balance behind that server.
 //!
 //! ```no_run
 //! # async fn demo() -> Result<(), quama_drivers::mtsics::MtSicsError> {
@@ -29,6 +30,7 @@ pub mod error;
 pub mod feed;
 pub mod reply;
 pub mod server;
+pub mod sim_backend;
 pub mod transport;
 
 pub use backend::{BalanceBackend, LagBalance, LagBalanceConfig};
@@ -37,4 +39,5 @@ pub use client::{ClientConfig, MtSicsClient, Weighing};
 pub use error::MtSicsError;
 pub use reply::{parse_reply, Reply};
 pub use server::{serve_connection, serve_tcp, ServerConfig, SharedBalance};
+pub use sim_backend::SimBalanceBackend;
 pub use transport::{open_pty, open_serial, SerialSettings};

@@ -276,6 +276,22 @@ impl BalanceSim {
         self.latest
     }
 
+    /// The tare in use: grams subtracted from the gross load (0 without one).
+    pub fn tare_g(&self) -> f64 {
+        self.tare_g
+    }
+
+    /// The load the cell senses now, grams above the power-on zero (noise included).
+    pub fn cell_load_g(&self) -> f64 {
+        self.signal_g() + self.noise_g
+    }
+
+    /// Drops the tare: net readings become gross again.
+    pub fn clear_tare(&mut self) {
+        self.shift_frames(-self.tare_g);
+        self.tare_g = 0.0;
+    }
+
     /// Tare: the present gross load becomes the zero of net readings.
     pub fn tare(&mut self) {
         let new_tare = self.signal_g() + self.noise_g - self.zero_g;
