@@ -96,32 +96,47 @@ pub fn sim_config(
     library: &ProfileLibrary,
     seed: u64,
 ) -> Result<SimConfig, SimStationError> {
-    let ArmConfig::Sim(arm) = &station.arm else {
+    let ArmConfig::Sim(_) = &station.arm else {
         return Err(SimStationError::NotSimulated {
             station: station.station.clone(),
             part: "arm",
         });
     };
-    let BalanceConfig::Sim(balance) = &station.balance else {
+    let BalanceConfig::Sim(_) = &station.balance else {
         return Err(SimStationError::NotSimulated {
             station: station.station.clone(),
             part: "balance",
         });
     };
+    world_config(station, library, seed)
+}
+
+/// The simulated world of any station file, hardware or not: its vessel, and the arm's
+/// limits and the balance model where the file gives simulated ones (the simulator's
+/// defaults otherwise). `sim-xarm` uses it to stand in for a hardware station's bench.
+pub fn world_config(
+    station: &StationFile,
+    library: &ProfileLibrary,
+    seed: u64,
+) -> Result<SimConfig, SimStationError> {
     let vessel = station.vessel(library).ok_or_else(|| SimStationError::Invalid {
         station: station.station.clone(),
         message: "its vessel names no known container".into(),
     })?;
-    let mut config =
-        SimConfig { seed, balance: balance_model(balance.profile), ..SimConfig::default() };
-    if let Some(v) = arm.max_speed_mm_s {
-        config.arm.max_speed_mm_per_s = [v; 3];
+    let mut config = SimConfig { seed, ..SimConfig::default() };
+    if let BalanceConfig::Sim(balance) = &station.balance {
+        config.balance = balance_model(balance.profile);
     }
-    if let Some(a) = arm.max_accel_mm_s2 {
-        config.arm.max_accel_mm_per_s2 = [a; 3];
-    }
-    if let Some(r) = arm.max_roll_rate_deg_s {
-        config.arm.max_speed_deg_per_s[0] = r;
+    if let ArmConfig::Sim(arm) = &station.arm {
+        if let Some(v) = arm.max_speed_mm_s {
+            config.arm.max_speed_mm_per_s = [v; 3];
+        }
+        if let Some(a) = arm.max_accel_mm_s2 {
+            config.arm.max_accel_mm_per_s2 = [a; 3];
+        }
+        if let Some(r) = arm.max_roll_rate_deg_s {
+            config.arm.max_speed_deg_per_s[0] = r;
+        }
     }
     config.vessel = VesselModel {
         rim_height_mm: vessel.container.lip_height_mm(),
@@ -131,6 +146,24 @@ pub fn sim_config(
     };
     config.home_pose = vessel.pose.with_roll_deg(0.0);
     Ok(config)
+}
+
+/// The source container of a station file's slot, with its contents, as the simulator
+/// holds it; `None` when the slot is unknown, empty, or names unknown profiles.
+pub fn slot_source(
+    station: &StationFile,
+    library: &ProfileLibrary,
+    slot: &str,
+) -> Option<SourceContainer> {
+    let (_, config) = station.slot(slot)?;
+    let container = station.container(&config.container, library)?;
+    let contents = config.contents.as_ref()?;
+    let material = library.material(&contents.material)?;
+    Some(SourceContainer {
+        geometry: container_geometry(container),
+        material: material_physics(material),
+        fill_g: contents.fill_g,
+    })
 }
 
 /// Builds the simulated station of a station file: the world, and every slot's container
@@ -145,23 +178,11 @@ pub fn build(
         station: station.station.clone(),
         message: e.to_string(),
     })?;
-    let mut slots = BTreeMap::new();
-    for (name, slot) in &station.slots {
-        let (Some(container), Some(contents)) =
-            (station.container(&slot.container, library), &slot.contents)
-        else {
-            continue;
-        };
-        let Some(material) = library.material(&contents.material) else { continue };
-        slots.insert(
-            name.clone(),
-            SourceContainer {
-                geometry: container_geometry(container),
-                material: material_physics(material),
-                fill_g: contents.fill_g,
-            },
-        );
-    }
+    let slots = station
+        .slots
+        .keys()
+        .filter_map(|name| Some((name.clone(), slot_source(station, library, name)?)))
+        .collect();
     Ok(assemble(sim, slots))
 }
 

@@ -132,13 +132,25 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
         Ok(plan) => plan,
         Err(d) => return Ok(print_diagnostics(&d)),
     };
-    let (sim, mut station) = match sim_station::build(&station_file, &library, params.seed) {
-        Ok(pair) => pair,
-        Err(sim_station::SimStationError::NotSimulated { station, part }) => bail!(
-            "station '{station}' has a hardware {part}; this build drives only simulated \
-             stations from `run` so far (the hardware drivers are not wired into `run` yet)"
-        ),
-        Err(e) => bail!("{e}"),
+    let hardware = station_file.is_hardware();
+    let (sim, mut station) = if hardware {
+        let connecting = crate::station::connect(&station_file);
+        let station = tokio::time::timeout(crate::station::CONNECT_TIMEOUT, connecting)
+            .await
+            .map_err(|_| {
+                anyhow::anyhow!(
+                    "station '{}': no connection within {} s",
+                    station_file.station,
+                    crate::station::CONNECT_TIMEOUT.as_secs()
+                )
+            })?
+            .with_context(|| format!("connecting to station '{}'", station_file.station))?;
+        (None, station)
+    } else {
+        match sim_station::build(&station_file, &library, params.seed) {
+            Ok((sim, station)) => (Some(sim), station),
+            Err(e) => bail!("{e}"),
+        }
     };
 
     // The audit trail, new or reopened.
@@ -167,7 +179,10 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
             let (writer, state) = AuditWriter::reopen_for_resume(audit, ctx, context::now())
                 .with_context(|| format!("cannot resume from {}", audit.display()))?;
             let sim_state = sim_state_path(audit);
-            sim.restore(&sim_state).map_err(|e| anyhow::anyhow!("restoring the station: {e}"))?;
+            if let Some(sim) = &sim {
+                sim.restore(&sim_state)
+                    .map_err(|e| anyhow::anyhow!("restoring the station: {e}"))?;
+            }
             let interrupted = match &state.interrupted {
                 Some(i) => Some(interrupted_pour(audit, i.index)?),
                 None => None,
@@ -204,7 +219,7 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
     let live = !args.quiet && args.format == Format::Human;
     let mut observer = CliObserver {
         recorder,
-        sim: sim.clone(),
+        sim,
         sim_state: sim_state.clone(),
         display: Display::new(live, plan.steps.len()),
         pace: args.sim_speed.filter(|f| f.is_finite() && *f > 0.0).map(|factor| Pace {
@@ -225,7 +240,7 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
         &interrupt,
     )
     .await;
-    observer.sim.save(&observer.sim_state).map_err(|e| anyhow::anyhow!(e))?;
+    observer.save_sim().map_err(|e| anyhow::anyhow!(e))?;
     let completed = report.steps.iter().filter(|s| !s.skipped && s.aborted().is_none()).count();
     let outcome =
         if report.stopped.is_some() { RunOutcome::Aborted } else { RunOutcome::Completed };
@@ -241,7 +256,7 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
                 "recipe": plan.recipe_name,
                 "recipe_path": plan.source_path,
                 "station": station_file.station,
-                "simulated": true,
+                "simulated": !hardware,
                 "audit": audit_path,
                 "audit_head_sha256": head,
                 "all_within_tolerance": report.all_within_tolerance(),
@@ -321,7 +336,11 @@ fn run_start(
         recipe: FileHash::of_bytes(plan.source_path.display().to_string(), &recipe_bytes),
         parameters: serde_json::to_value(params)?,
         station: StationInfo {
-            description: format!("{} (simulated, seed {})", station.station, params.seed),
+            description: if station.is_hardware() {
+                format!("{} (hardware)", station.station)
+            } else {
+                format!("{} (simulated, seed {})", station.station, params.seed)
+            },
             file: station_hash,
         },
         profiles,
@@ -365,7 +384,8 @@ fn recorded_recipe_hash(audit: &Path) -> anyhow::Result<String> {
 /// The run's observers: audit trail, persisted simulator state, and the terminal.
 struct CliObserver {
     recorder: AuditRecorder,
-    sim: SimHandle,
+    /// The simulated station whose state is persisted; none on hardware.
+    sim: Option<SimHandle>,
     sim_state: PathBuf,
     display: Display,
     pace: Option<Pace>,
@@ -390,10 +410,19 @@ impl Pace {
     }
 }
 
+impl CliObserver {
+    fn save_sim(&self) -> Result<(), String> {
+        match &self.sim {
+            Some(sim) => sim.save(&self.sim_state),
+            None => Ok(()),
+        }
+    }
+}
+
 impl RunObserver for CliObserver {
     fn step_started(&mut self, step: &StepStarted) -> Result<(), String> {
         self.recorder.step_started(step)?;
-        self.sim.save(&self.sim_state)?;
+        self.save_sim()?;
         self.display.step_started(step);
         Ok(())
     }
@@ -402,7 +431,7 @@ impl RunObserver for CliObserver {
         // State first: on a crash between the two, the audit's evidence is never ahead of
         // the station's.
         if matches!(tick.phase, Phase::Pour | Phase::Right | Phase::Settle) {
-            self.sim.save(&self.sim_state)?;
+            self.save_sim()?;
         }
         self.recorder.tick(index, tick)?;
         self.display.tick(tick);
@@ -414,7 +443,7 @@ impl RunObserver for CliObserver {
 
     fn step_finished(&mut self, step: &StepReport) -> Result<(), String> {
         self.recorder.step_finished(step)?;
-        self.sim.save(&self.sim_state)?;
+        self.save_sim()?;
         self.display.step_finished(step);
         Ok(())
     }

@@ -1,18 +1,27 @@
 //! `quama-dose sim-xarm`: a simulated xArm controller speaking the vendor protocol on TCP
 //! and on the Unix sockets the vendor SDK looks for, until Ctrl-C, SIGTERM or (with
 //! `--exit-on-stdin-eof`) the end of standard input.
+//!
+//! Two backends: a plain kinematic follower (the default), or with `--world` (implied by
+//! `--station`, `--slot`, `--container`, `--feed-listen`) the pouring simulator's whole
+//! world: the vessel of the built-in station or of `--station FILE`, and a container in the
+//! gripper (`--slot A` from the station file, or `--container A --material water --fill-g
+//! 250`). `--feed-listen` then publishes the pan load as `<time_s> <pan_load_g>` lines, which
+//! `sim-balance --feed` weighs.
 
 use std::io::Write;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::Context;
+use anyhow::{anyhow, Context};
+use quama_drivers::sim::{SimStation, SourceContainer};
 use quama_drivers::xarm::{
-    ControllerConfig, FollowerConfig, KinematicFollower, ReportKind, ServerConfig, SimController,
-    SimXArmServer,
+    Boundary, ControllerConfig, FollowerConfig, KinematicFollower, ReportKind, ServerConfig,
+    SimController, SimXArmServer, WorldArm,
 };
 use quama_drivers::Pose;
+use quama_engine::{sim_station, ProfileLibrary, StationFile};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -43,6 +52,47 @@ pub struct Args {
     /// Exit when standard input closes (lets a parent process stop the server by dying).
     #[arg(long)]
     exit_on_stdin_eof: bool,
+    /// Drive the pouring simulator's world (arm, held container, stream, vessel) instead of
+    /// the plain follower; the arm starts upright above the vessel (--start-pose ignored).
+    #[arg(long)]
+    world: bool,
+    /// Take the world's vessel (and with --slot its source container) from this station
+    /// file; the built-in simulated station otherwise.
+    #[arg(long, value_name = "FILE")]
+    station: Option<PathBuf>,
+    /// Put this slot's container, with the contents the station file gives it, in the
+    /// gripper.
+    #[arg(long, value_name = "SLOT", conflicts_with = "container")]
+    slot: Option<String>,
+    /// Put this container profile in the gripper (with --material and --fill-g).
+    #[arg(long, value_name = "ID", requires_all = ["material", "fill_g"])]
+    container: Option<String>,
+    /// Material profile in the --container.
+    #[arg(long, value_name = "ID", requires = "container")]
+    material: Option<String>,
+    /// Mass of material in the --container, grams.
+    #[arg(long, requires = "container")]
+    fill_g: Option<f64>,
+    /// A directory of extra material and container profiles.
+    #[arg(long, value_name = "DIR")]
+    profiles: Option<PathBuf>,
+    /// Seed of the world.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Publish the pan load, `<time_s> <pan_load_g>` lines at about 100 Hz, to every client
+    /// of this TCP address (port 0 picks a free one).
+    #[arg(long, value_name = "ADDR")]
+    feed_listen: Option<SocketAddr>,
+}
+
+impl Args {
+    fn wants_world(&self) -> bool {
+        self.world
+            || self.station.is_some()
+            || self.slot.is_some()
+            || self.container.is_some()
+            || self.feed_listen.is_some()
+    }
 }
 
 fn parse_pose(s: &str) -> Result<Pose, String> {
@@ -77,20 +127,127 @@ async fn serve(args: Args) -> anyhow::Result<ExitCode> {
     if !args.no_uds {
         config.uds_dir = Some(args.uds_dir.clone());
     }
-    let controller_config = ControllerConfig { start_pose: args.start_pose, ..Default::default() };
-    let backend = KinematicFollower::new(args.start_pose, FollowerConfig::default());
-    let controller = SimController::new(controller_config, Box::new(backend));
+    let (controller, world) = if args.wants_world() {
+        let station = world(&args)?;
+        let arm = station.config().arm;
+        let controller_config = ControllerConfig {
+            start_pose: station.config().home_pose,
+            // The world's arm refuses what lies outside its workspace; the controller says so
+            // first, with the error code a real controller gives.
+            boundary: Boundary { min_mm: arm.workspace_min_mm, max_mm: arm.workspace_max_mm },
+            ..Default::default()
+        };
+        let backend = WorldArm::new(station.clone());
+        (SimController::new(controller_config, Box::new(backend)), Some(station))
+    } else {
+        let controller_config =
+            ControllerConfig { start_pose: args.start_pose, ..Default::default() };
+        let backend = KinematicFollower::new(args.start_pose, FollowerConfig::default());
+        (SimController::new(controller_config, Box::new(backend)), None)
+    };
     let server = SimXArmServer::start(config, controller)
         .await
         .context("starting the simulated xArm controller")?;
-    announce(&server)?;
+    let feed = match (&args.feed_listen, world) {
+        (Some(address), Some(station)) => {
+            let listener = tokio::net::TcpListener::bind(address)
+                .await
+                .with_context(|| format!("binding the pan-load feed on {address}"))?;
+            let bound = listener.local_addr()?;
+            tokio::spawn(publish_pan_load(listener, station));
+            Some(bound)
+        }
+        _ => None,
+    };
+    announce(&server, feed)?;
     wait_for_exit(args.exit_on_stdin_eof).await?;
     server.shutdown();
     Ok(ExitCode::SUCCESS)
 }
 
-fn announce(server: &SimXArmServer) -> anyhow::Result<()> {
+/// The simulated world of the options, with its container in the gripper.
+fn world(args: &Args) -> anyhow::Result<SimStation> {
+    let mut library = ProfileLibrary::builtin().map_err(|d| anyhow!("{d:?}"))?;
+    if let Some(dir) = &args.profiles {
+        library = library.with_dir(dir).map_err(|d| anyhow!("{}: {d:?}", dir.display()))?;
+    }
+    let (station_file, library) = match &args.station {
+        Some(path) => StationFile::load_with_library(path, library).map_err(|d| {
+            let lines: Vec<String> = d.iter().map(|x| x.render_human()).collect();
+            anyhow!("{}:\n{}", path.display(), lines.join("\n"))
+        })?,
+        None => (StationFile::builtin_default().map_err(|d| anyhow!("{d:?}"))?, library),
+    };
+    let config = sim_station::world_config(&station_file, &library, args.seed)?;
+    let station = SimStation::new(config).context("building the simulated world")?;
+    let source = match (&args.slot, &args.container) {
+        (Some(slot), _) => {
+            Some(sim_station::slot_source(&station_file, &library, slot).with_context(|| {
+                format!(
+                    "station '{}' has no slot {slot} with a known container and contents",
+                    station_file.station
+                )
+            })?)
+        }
+        (None, Some(container)) => {
+            let profile = library
+                .container(container)
+                .with_context(|| format!("unknown container profile '{container}'"))?;
+            let material = args.material.as_deref().unwrap_or_default();
+            let material_profile = library
+                .material(material)
+                .with_context(|| format!("unknown material profile '{material}'"))?;
+            Some(SourceContainer {
+                geometry: sim_station::container_geometry(profile),
+                material: sim_station::material_physics(material_profile),
+                fill_g: args.fill_g.unwrap_or_default(),
+            })
+        }
+        (None, None) => None,
+    };
+    if let Some(source) = source {
+        station.hold(source).context("putting the container in the gripper")?;
+    }
+    Ok(station)
+}
+
+/// Period of the pan-load feed (about 100 Hz).
+const FEED_PERIOD: std::time::Duration = std::time::Duration::from_millis(10);
+
+/// Serves the pan-load feed: every client gets a line per period until it goes away.
+async fn publish_pan_load(listener: tokio::net::TcpListener, station: SimStation) {
+    loop {
+        let Ok((stream, peer)) = listener.accept().await else { continue };
+        let _ = stream.set_nodelay(true);
+        let station = station.clone();
+        tokio::spawn(async move {
+            use tokio::io::AsyncWriteExt;
+            let mut stream = stream;
+            let mut ticks = tokio::time::interval(FEED_PERIOD);
+            ticks.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+            loop {
+                ticks.tick().await;
+                let truth = station.truth();
+                let line = feed_line(truth.time_s, truth.pan_load_g);
+                if stream.write_all(line.as_bytes()).await.is_err() {
+                    tracing::debug!(%peer, "pan-load feed client left");
+                    return;
+                }
+            }
+        });
+    }
+}
+
+/// One feed line, as `sim-balance --feed` parses it.
+fn feed_line(time_s: f64, pan_load_g: f64) -> String {
+    format!("{time_s:.4} {pan_load_g:.5}\n")
+}
+
+fn announce(server: &SimXArmServer, feed: Option<SocketAddr>) -> anyhow::Result<()> {
     let mut out = std::io::stdout().lock();
+    if let Some(addr) = feed {
+        writeln!(out, "sim-xarm: feed tcp {addr}")?;
+    }
     if let Some(addr) = server.command_tcp_addr() {
         writeln!(out, "sim-xarm: command tcp {addr}")?;
     }
@@ -125,4 +282,16 @@ async fn wait_for_exit(on_stdin_eof: bool) -> anyhow::Result<()> {
         _ = stdin_closed => {}
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use quama_drivers::mtsics::feed::parse_feed_line;
+
+    #[test]
+    fn feed_lines_parse_as_sim_balance_reads_them() {
+        assert_eq!(parse_feed_line(feed_line(12.345, 7.25).trim_end()), Ok((12.345, 7.25)));
+        assert_eq!(parse_feed_line(feed_line(0.0, -0.001).trim_end()), Ok((0.0, -0.001)));
+    }
 }

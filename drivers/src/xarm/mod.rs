@@ -9,7 +9,8 @@
 //! - [`device`]: [`XArm`], the [`crate::Arm`] trait over TCP or a Unix socket.
 //! - [`controller`], [`backend`], [`server`]: the simulated controller behind `quama-dose
 //!   sim-xarm`: protocol logic with the time passed in, a swappable [`ArmBackend`] (a small
-//!   kinematic follower for now) and the socket server that paces both in real time.
+//!   kinematic follower, or [`WorldArm`]: the pouring simulator's whole world) and the
+//!   socket server that paces both in real time.
 //!
 //! Every figure of the protocol comes from the SDK `xarm-python-sdk` 1.18.4; see
 //! `shared/reference/XARM_PROTOCOL.md`.
@@ -24,6 +25,7 @@ pub mod frame;
 pub mod params;
 pub mod report;
 pub mod server;
+pub mod world_backend;
 
 pub use backend::{ArmBackend, FollowerConfig, KinematicFollower, MotionLimits};
 pub use client::{ClientConfig, ReportReader, Timeouts, XArmClient};
@@ -32,3 +34,4 @@ pub use device::{CommandStyle, XArm, XArmAddress, XArmConfig};
 pub use error::XArmError;
 pub use report::{Report, ReportKind};
 pub use server::{PoseSample, ServerConfig, SimXArmServer};
+pub use world_backend::WorldArm;

@@ -89,6 +89,11 @@ pub struct XarmConfig {
     pub accel_mm_s2: f64,
     /// Tool centre point relative to the flange, mm.
     pub tool_offset_mm: [f64; 3],
+    /// The slot whose container the operator has loaded into the gripper. The xArm has no
+    /// gripper protocol here, so it holds one source container at a time: pours from any
+    /// other slot stop and ask the operator to load that one (and change this field).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub held: Option<String>,
 }
 
 /// The balance under the receiving vessel.
@@ -408,6 +413,11 @@ impl StationFile {
         self.balance.capacity_g()
     }
 
+    /// Whether the arm or the balance is real hardware (then the station is not simulated).
+    pub fn is_hardware(&self) -> bool {
+        !matches!((&self.arm, &self.balance), (ArmConfig::Sim(_), BalanceConfig::Sim(_)))
+    }
+
     /// The slot named `name` (case-insensitive), with its canonical name.
     pub fn slot(&self, name: &str) -> Option<(&str, &SlotConfig)> {
         self.slots.iter().find(|(k, _)| k.eq_ignore_ascii_case(name)).map(|(k, v)| (k.as_str(), v))
@@ -467,6 +477,19 @@ impl StationFile {
                         "out-of-range",
                         format!("acceleration {} mm/s2 is outside 0 to 50000", x.accel_mm_s2),
                     );
+                }
+                if let Some(held) = &x.held {
+                    if self.slot(held).is_none() {
+                        let known: Vec<&str> = self.slots.keys().map(String::as_str).collect();
+                        bad(
+                            &["arm", "xarm", "held"],
+                            "unknown-slot",
+                            format!(
+                                "held slot '{held}' is not one of the station's slots ({})",
+                                known.join(", ")
+                            ),
+                        );
+                    }
                 }
             }
             ArmConfig::Sim(s) => {
@@ -767,6 +790,13 @@ mod tests {
         assert_eq!(s.resolution_g(), 0.01);
         let s = station(&GOOD.replace("arm: {sim: {}}", "arm: {xarm: {address: \"unix:/tmp/xarm.sock\", speed_mm_s: 100, accel_mm_s2: 1000, tool_offset_mm: [0, 0, 100]}}")).unwrap();
         assert!(matches!(s.arm, ArmConfig::Xarm(_)));
+        let held = |slot: &str| {
+            GOOD.replace("arm: {sim: {}}", &format!("arm: {{xarm: {{address: \"127.0.0.1:502\", speed_mm_s: 100, accel_mm_s2: 1000, tool_offset_mm: [0, 0, 0], held: {slot}}}}}"))
+        };
+        let s = station(&held("A")).unwrap();
+        assert!(matches!(&s.arm, ArmConfig::Xarm(x) if x.held.as_deref() == Some("A")));
+        let e = station(&held("Q")).unwrap_err();
+        assert!(e.iter().any(|d| d.issue.code == "unknown-slot"), "{e:?}");
         let s = station(&GOOD.replace(
             "{sim: {profile: lab-0.01g}}",
             "{mtsics: {tcp: \"10.0.0.5:4001\", resolution_g: 0.001, capacity_g: 620}}",

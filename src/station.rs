@@ -1,0 +1,162 @@
+//! Hardware stations for `quama-dose run --station FILE`: the engine's [`Station`] built from
+//! a station file's xArm and MT-SICS or CAN balance. This lives in the binary because the
+//! engine knows nothing of TCP, serial ports or CAN; it sees only the traits.
+//!
+//! One [`WallClock`] is cloned into the balance and the run loop, so readings and ticks share
+//! a time base. There is no gripper protocol in our notes, so the arm holds one source
+//! container at a time, the one the operator loaded: [`HeldSource`] lets a pour use the slot
+//! the station file marks as `held` and stops any other with what the operator must do.
+
+use std::time::Duration;
+
+use anyhow::{bail, Context};
+use async_trait::async_trait;
+use quama_drivers::can::{
+    open_bus, CanBackend as DriverCanBackend, CanLoadCell, CanLoadCellConfig, NodeId, Scaling,
+};
+use quama_drivers::mtsics::{self, ClientConfig, Endpoint, MtSicsBalance, ReadMode};
+use quama_drivers::xarm::{XArm, XArmAddress, XArmConfig};
+use quama_drivers::{Scale, WallClock};
+use quama_engine::station::{SourceHandler, Station};
+use quama_engine::station_file::{
+    ArmConfig, BalanceConfig, CanBackend, CanConfig, MtsicsConfig, StationFile,
+};
+
+/// Connects to the station file's arm and balance.
+pub async fn connect(file: &StationFile) -> anyhow::Result<Station> {
+    let ArmConfig::Xarm(arm) = &file.arm else {
+        bail!("station '{}' has a simulated arm: run it without --station hardware", file.station)
+    };
+    let clock = WallClock::new();
+    let address: XArmAddress = arm.address.parse()?;
+    let config = XArmConfig {
+        speed_mm_s: arm.speed_mm_s,
+        acc_mm_s2: arm.accel_mm_s2,
+        ..XArmConfig::new(address.clone())
+    };
+    let xarm = XArm::connect(config).await.with_context(|| format!("xArm at {address}"))?;
+    let scale = connect_balance(file, &clock).await?;
+    Ok(Station {
+        arm: Box::new(xarm),
+        scale,
+        clock: Box::new(clock),
+        sources: Box::new(HeldSource { held: arm.held.clone() }),
+    })
+}
+
+async fn connect_balance(file: &StationFile, clock: &WallClock) -> anyhow::Result<Box<dyn Scale>> {
+    match &file.balance {
+        BalanceConfig::Sim(_) => bail!(
+            "station '{}' pairs an xArm with a simulated balance; give it a real balance",
+            file.station
+        ),
+        BalanceConfig::Mtsics(m) => connect_mtsics(m, clock).await,
+        BalanceConfig::Can(c) => connect_can(c, clock).await,
+    }
+}
+
+async fn connect_mtsics(m: &MtsicsConfig, clock: &WallClock) -> anyhow::Result<Box<dyn Scale>> {
+    let endpoint = match (&m.tcp, &m.serial) {
+        (Some(address), _) => Endpoint::Tcp(address.clone()),
+        (None, Some(serial)) => Endpoint::Serial(mtsics::SerialSettings {
+            path: serial.port.clone(),
+            baud_rate: serial.baud,
+        }),
+        (None, None) => bail!("the MT-SICS balance needs `tcp` or `serial`"),
+    };
+    let client = mtsics::connect(&endpoint, ClientConfig::default())
+        .await
+        .with_context(|| format!("MT-SICS balance at {endpoint:?}"))?;
+    Ok(Box::new(MtSicsBalance::new(client, clock.clone(), ReadMode::Poll)))
+}
+
+/// The driver's CAN backend of a station file's CAN section.
+fn can_backend(c: &CanConfig) -> anyhow::Result<DriverCanBackend> {
+    let need = |v: &Option<String>, what: &str| {
+        v.clone().with_context(|| format!("the CAN load cell's backend needs `{what}`"))
+    };
+    Ok(match c.backend {
+        CanBackend::Socketcan => {
+            DriverCanBackend::Socketcan { interface: need(&c.interface, "interface")? }
+        }
+        CanBackend::Slcan => DriverCanBackend::Slcan {
+            port: need(&c.port, "port")?,
+            bitrate_bps: c.bitrate.context("the slcan backend needs `bitrate`")?,
+            tty_baud: 115_200,
+            listen_only: false,
+        },
+        CanBackend::Socketcand => DriverCanBackend::Socketcand {
+            address: need(&c.address, "address")?,
+            channel: need(&c.channel, "channel")?,
+            connect_timeout_s: 5.0,
+        },
+    })
+}
+
+async fn connect_can(c: &CanConfig, clock: &WallClock) -> anyhow::Result<Box<dyn Scale>> {
+    let scaling = match (c.grams_per_count(), c.decimal_digits) {
+        (Some(g), _) => Scaling::CountsPerGram(1.0 / g),
+        (None, Some(d)) => Scaling::DecimalDigits(d),
+        (None, None) => {
+            bail!("the CAN load cell needs counts_per_gram, scale_g_per_count or decimal_digits")
+        }
+    };
+    let node = NodeId::new(c.node_id).map_err(|e| anyhow::anyhow!("node_id: {e}"))?;
+    let bus = open_bus(&can_backend(c)?, None).await.context("opening the CAN bus")?;
+    let clock = clock.clone();
+    let cell = CanLoadCell::start(bus, CanLoadCellConfig::new(node, scaling), move || {
+        quama_drivers::StationClock::now_s(&clock)
+    })
+    .await
+    .context("starting the CAN load cell")?;
+    Ok(Box::new(cell))
+}
+
+/// The one container the operator loaded into the gripper.
+struct HeldSource {
+    /// The slot the station file marks as held.
+    held: Option<String>,
+}
+
+#[async_trait]
+impl SourceHandler for HeldSource {
+    async fn pick(&mut self, slot: &str) -> Result<(), String> {
+        match &self.held {
+            Some(held) if held.eq_ignore_ascii_case(slot) => Ok(()),
+            Some(held) => Err(format!(
+                "this xArm has no gripper control: it holds the container of slot {held}, but \
+                 the step pours from slot {slot}. Load slot {slot}'s container into the \
+                 gripper, set `held: {slot}` in the station file's arm section, and run again"
+            )),
+            None => Err(format!(
+                "this xArm has no gripper control: load slot {slot}'s container into the \
+                 gripper, set `held: {slot}` in the station file's arm section, and run again"
+            )),
+        }
+    }
+
+    async fn put_back(&mut self) -> Result<(), String> {
+        // The container stays in the gripper: only the operator can take it out.
+        Ok(())
+    }
+}
+
+/// How long connecting may take before `run` gives up (each driver also bounds its own).
+pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(20);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[tokio::test]
+    async fn picks_only_the_held_slot_and_says_what_to_load() {
+        let mut source = HeldSource { held: Some("A".into()) };
+        assert_eq!(source.pick("a").await, Ok(()));
+        assert_eq!(source.put_back().await, Ok(()));
+        let refused = source.pick("B").await.unwrap_err();
+        assert!(refused.contains("holds the container of slot A"), "{refused}");
+        assert!(refused.contains("held: B"), "{refused}");
+        let mut none = HeldSource { held: None };
+        assert!(none.pick("A").await.unwrap_err().contains("load slot A's container"));
+    }
+}
