@@ -369,7 +369,10 @@ impl<'a> Executor<'a> {
                 return Err(AbortReason::ScaleRange);
             }
             window.push_back((now_s, reading.grams));
-            while window.front().is_some_and(|(t, _)| now_s - t > self.config.settle_window_s) {
+            // Keep the newest reading at least a window old: on a wall clock ticks are not
+            // exactly a period apart, so dropping everything older than the window would
+            // leave a window that never quite spans it, and settling would always time out.
+            while window.get(1).is_some_and(|(t, _)| now_s - t >= self.config.settle_window_s) {
                 window.pop_front();
             }
             let spans_window = window
@@ -486,4 +489,59 @@ fn arm_fault(err: quama_drivers::ArmError) -> AbortReason {
 fn clamp_tilt(mut pose: Pose, max_tilt_deg: f64) -> Pose {
     pose.roll_deg = pose.roll_deg.clamp(0.0, max_tilt_deg);
     pose
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::pd::PdController;
+    use crate::sim_station::single_source;
+    use async_trait::async_trait;
+    use quama_drivers::sim::{
+        ContainerGeometry, LiquidPhysics, MaterialPhysics, SimConfig, SourceContainer,
+    };
+    use quama_drivers::{ClockError, StationClock};
+
+    /// The simulator's clock, but every sleep overshoots by a few milliseconds, as a wall
+    /// clock's does under I/O latency.
+    struct LateClock(Box<dyn StationClock>);
+
+    #[async_trait]
+    impl StationClock for LateClock {
+        fn now_s(&self) -> f64 {
+            self.0.now_s()
+        }
+
+        async fn sleep_until(&mut self, t_s: f64) -> Result<(), ClockError> {
+            self.0.sleep_until(t_s + 0.0037).await
+        }
+    }
+
+    #[tokio::test]
+    async fn settles_on_a_clock_whose_ticks_run_late() {
+        let config = SimConfig::default();
+        let pour_pose = config.home_pose;
+        let source = SourceContainer {
+            geometry: ContainerGeometry::cup_70mm(),
+            material: MaterialPhysics::Liquid(LiquidPhysics::water()),
+            fill_g: 200.0,
+        };
+        let (sim, mut station) = single_source(config, source).unwrap();
+        station.sources.pick("A").await.unwrap();
+        station.clock = Box::new(LateClock(Box::new(sim.sim.clock())));
+        let mut executor = Executor::new(&mut station, ExecutorConfig::default());
+        let baseline_g = executor.take_baseline(&mut NoObserver).await.unwrap().grams;
+        let spec = PourSpec {
+            target_g: 5.0,
+            tolerance_g: 1.0,
+            pour_pose,
+            max_tilt_deg: 90.0,
+            granular: false,
+            already_dispensed_g: 0.0,
+            baseline_g,
+        };
+        let result = executor.pour(&spec, &mut PdController::default(), &mut NoObserver).await;
+        assert!(result.settled, "never settled: {result:?}");
+        assert_eq!(result.outcome, StepOutcome::WithinTolerance, "{result:?}");
+    }
 }
