@@ -293,14 +293,36 @@ impl<'a> Executor<'a> {
         progress: &mut Progress,
     ) -> Result<(), Fault> {
         let deadline_s = self.station.clock.now_s() + self.config.move_timeout_s;
+        let mut scale_lost = false;
         loop {
-            let (reading, pose) = self.observe(progress).await?;
+            // Righting must not depend on the balance: it may be what failed. Once it fails
+            // here, the arm is driven on its own pose, and those ticks are not recorded
+            // (there is no reading to record, and none is made up).
+            let observed = if scale_lost {
+                None
+            } else {
+                match self.observe(progress).await {
+                    Ok(pair) => Some(pair),
+                    Err(error) if phase == Phase::Right => {
+                        tracing::warn!("righting without the balance: {error}");
+                        scale_lost = true;
+                        None
+                    }
+                    Err(error) => return Err(error),
+                }
+            };
+            let pose = match observed {
+                Some((_, pose)) => pose,
+                None => self.station.arm.pose().await.map_err(arm_fault)?,
+            };
             let now_s = self.station.clock.now_s();
             let (distance_mm, distance_deg) = pose.distance(&target);
             let arrived =
                 distance_mm <= self.config.arrive_mm && distance_deg <= self.config.arrive_deg;
             let action = (!arrived).then_some(target);
-            self.record(phase, spec, progress, &reading, pose, action, observer);
+            if let Some((reading, _)) = &observed {
+                self.record(phase, spec, progress, reading, pose, action, observer);
+            }
             if arrived {
                 return Ok(());
             }
@@ -500,7 +522,7 @@ mod tests {
     use quama_drivers::sim::{
         ContainerGeometry, LiquidPhysics, MaterialPhysics, SimConfig, SourceContainer,
     };
-    use quama_drivers::{ClockError, StationClock};
+    use quama_drivers::{ClockError, Scale, ScaleError, ScaleReading, StationClock};
 
     /// The simulator's clock, but every sleep overshoots by a few milliseconds, as a wall
     /// clock's does under I/O latency.
@@ -543,5 +565,69 @@ mod tests {
         let result = executor.pour(&spec, &mut PdController::default(), &mut NoObserver).await;
         assert!(result.settled, "never settled: {result:?}");
         assert_eq!(result.outcome, StepOutcome::WithinTolerance, "{result:?}");
+    }
+
+    /// The simulator's balance, dead (every read fails) once it has read `fail_above_g`.
+    struct DyingScale {
+        inner: Box<dyn Scale>,
+        fail_above_g: f64,
+        dead: bool,
+    }
+
+    #[async_trait]
+    impl Scale for DyingScale {
+        async fn read(&mut self) -> Result<ScaleReading, ScaleError> {
+            if self.dead {
+                return Err(ScaleError::Disconnected("the balance went away".into()));
+            }
+            let reading = self.inner.read().await?;
+            self.dead = reading.grams > self.fail_above_g;
+            Ok(reading)
+        }
+
+        async fn tare(&mut self) -> Result<(), ScaleError> {
+            self.inner.tare().await
+        }
+
+        async fn zero(&mut self) -> Result<(), ScaleError> {
+            self.inner.zero().await
+        }
+    }
+
+    #[tokio::test]
+    async fn a_balance_lost_mid_pour_aborts_and_the_container_is_righted() {
+        let config = SimConfig::default();
+        let pour_pose = config.home_pose;
+        let source = SourceContainer {
+            geometry: ContainerGeometry::cup_70mm(),
+            material: MaterialPhysics::Liquid(LiquidPhysics::water()),
+            fill_g: 200.0,
+        };
+        let (sim, mut station) = single_source(config, source).unwrap();
+        station.sources.pick("A").await.unwrap();
+        let inner = std::mem::replace(&mut station.scale, Box::new(sim.sim.scale()));
+        station.scale = Box::new(DyingScale { inner, fail_above_g: 2.0, dead: false });
+        let mut executor = Executor::new(&mut station, ExecutorConfig::default());
+        let baseline_g = executor.take_baseline(&mut NoObserver).await.unwrap().grams;
+        let spec = PourSpec {
+            target_g: 10.0,
+            tolerance_g: 0.5,
+            pour_pose,
+            max_tilt_deg: 90.0,
+            granular: false,
+            already_dispensed_g: 0.0,
+            baseline_g,
+        };
+        let result = executor.pour(&spec, &mut PdController::default(), &mut NoObserver).await;
+        assert!(
+            matches!(
+                result.outcome,
+                StepOutcome::Aborted { reason: AbortReason::ScaleFault { .. } }
+            ),
+            "{result:?}"
+        );
+        let pose = sim.sim.with_world(|w| w.arm().pose());
+        assert!(pose.roll_deg.abs() <= 0.5, "left tilted: {pose:?}");
+        assert!(sim.sim.truth().tilt_deg <= 0.5, "{:?}", sim.sim.truth());
     }
 }
