@@ -1,0 +1,356 @@
+//! End to end through the wire protocols: `quama-dose sim-xarm` (the simulator's whole world,
+//! water in container A, publishing its pan load) and `quama-dose sim-balance` (weighing that
+//! feed, speaking MT-SICS) run as separate processes; `quama-dose run --station FILE` pours
+//! through them as it would through a real xArm and balance.
+//!
+//! - A 10 g water pour over the wire lands within the step's tolerance of the target and of
+//!   the same recipe on the in-process simulated station.
+//! - Killing `sim-balance` mid-pour aborts the step with a typed reason (`scale_fault`), the
+//!   container is righted (the pose read back from `sim-xarm` over its protocol), the step is
+//!   started once, and `audit verify` passes.
+//!
+//! Every process is killed when its handle drops, and every wait is bounded.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdin, Command, ExitStatus, Stdio};
+use std::sync::mpsc::{Receiver, RecvTimeoutError};
+use std::time::{Duration, Instant};
+
+use quama_drivers::xarm::{ClientConfig, XArmClient};
+use quama_engine::audit::{AuditLog, RecordBody};
+
+/// Longest wait for a process line or for startup.
+const WATCHDOG: Duration = Duration::from_secs(30);
+/// Longest a whole `run` may take (the pour is about 30 s of real time, settling included).
+const RUN_WATCHDOG: Duration = Duration::from_secs(180);
+/// The step's tolerance, grams (the recipe's `within`).
+const TOLERANCE_G: f64 = 0.1;
+const TARGET_G: f64 = 10.0;
+
+fn bin() -> &'static str {
+    env!("CARGO_BIN_EXE_quama-dose")
+}
+
+/// A child process killed when dropped, with its stdout lines on a channel.
+struct Peer {
+    name: String,
+    child: Child,
+    lines: Receiver<String>,
+    /// Held open: `sim-xarm --exit-on-stdin-eof` exits when it closes (the test died).
+    _stdin: Option<ChildStdin>,
+}
+
+impl Peer {
+    fn spawn(name: &str, command: &mut Command) -> Peer {
+        let mut child = command
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
+        let stdout = child.stdout.take().expect("stdout is piped");
+        let (tx, lines) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                if tx.send(line).is_err() {
+                    return;
+                }
+            }
+        });
+        let stdin = child.stdin.take();
+        Peer { name: name.into(), child, lines, _stdin: stdin }
+    }
+
+    /// Stdout lines up to and including one that `is_last` accepts, within the watchdog.
+    fn lines_until(&mut self, is_last: impl Fn(&str) -> bool) -> Vec<String> {
+        let deadline = Instant::now() + WATCHDOG;
+        let mut out = Vec::new();
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.lines.recv_timeout(left) {
+                Ok(line) => {
+                    let last = is_last(&line);
+                    out.push(line);
+                    if last {
+                        return out;
+                    }
+                }
+                Err(RecvTimeoutError::Timeout) => {
+                    panic!("{} not ready within {WATCHDOG:?}: {out:?}", self.name)
+                }
+                Err(RecvTimeoutError::Disconnected) => {
+                    panic!("{} exited: {:?} after {out:?}", self.name, self.child.try_wait())
+                }
+            }
+        }
+    }
+
+    fn kill(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Drop for Peer {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}
+
+/// The address after `prefix` in one of `lines`.
+fn field(lines: &[String], prefix: &str) -> String {
+    lines
+        .iter()
+        .find_map(|l| l.strip_prefix(prefix).map(|rest| rest.trim().to_string()))
+        .unwrap_or_else(|| panic!("no `{prefix}` line in {lines:?}"))
+}
+
+/// The wire station: both simulators running, and a station file pointing at them.
+struct WireStation {
+    xarm: Peer,
+    balance: Peer,
+    /// The xArm's address as the station file gives it.
+    xarm_address: String,
+    station_file: PathBuf,
+}
+
+/// Starts `sim-xarm` (world mode, 250 g of water in container A) and `sim-balance` weighing
+/// its pan load; with `unix`, the xArm is reached over its Unix socket, else over TCP.
+fn start_wire_station(dir: &Path, unix: bool) -> WireStation {
+    let uds_dir = dir.join("uds");
+    std::fs::create_dir_all(&uds_dir).unwrap();
+    let mut xarm = Peer::spawn(
+        "quama-dose sim-xarm",
+        Command::new(bin()).arg("sim-xarm").args([
+            "--tcp",
+            "127.0.0.1:0",
+            "--rich-tcp",
+            "127.0.0.1:0",
+            "--normal-tcp",
+            "127.0.0.1:0",
+            "--real-tcp",
+            "127.0.0.1:0",
+            "--uds-dir",
+            &uds_dir.to_string_lossy(),
+            "--container",
+            "A",
+            "--material",
+            "water",
+            "--fill-g",
+            "250",
+            "--feed-listen",
+            "127.0.0.1:0",
+            "--exit-on-stdin-eof",
+        ]),
+    );
+    let lines = xarm.lines_until(|l| l == "sim-xarm: ready");
+    let feed = field(&lines, "sim-xarm: feed tcp ");
+    let xarm_address = if unix {
+        let command_socket = lines
+            .iter()
+            .filter_map(|l| l.strip_prefix("sim-xarm: unix "))
+            .find(|p| p.ends_with("_502"))
+            .unwrap_or_else(|| panic!("no command socket in {lines:?}"))
+            .to_string();
+        format!("unix:{command_socket}")
+    } else {
+        field(&lines, "sim-xarm: command tcp ")
+    };
+    let mut balance = Peer::spawn(
+        "quama-dose sim-balance",
+        Command::new(bin()).arg("sim-balance").args([
+            "--tcp",
+            "127.0.0.1:0",
+            "--feed",
+            &feed,
+            "--model",
+            "lab-0.01g",
+        ]),
+    );
+    let lines = balance.lines_until(|l| l == "ready");
+    let mtsics = field(&lines, "tcp ");
+    // The built-in station's vessel and slot A (as sim-xarm's world has them).
+    let station = format!(
+        "station: wire\n\
+         arm: {{xarm: {{address: \"{xarm_address}\", speed_mm_s: 200, accel_mm_s2: 2000, \
+         tool_offset_mm: [0, 0, 0], held: A}}}}\n\
+         balance: {{mtsics: {{tcp: \"{mtsics}\", resolution_g: 0.01, capacity_g: 2200}}}}\n\
+         vessel: {{container: beaker-600, capacity_g: 500, empty_g: 110, \
+         pose: [400, 0, 180, 0, 0, 0]}}\n\
+         slots:\n  A: {{pose: [250, -250, 120, 0, 0, 0], container: A, \
+         contents: {{material: water, fill_g: 250}}}}\n"
+    );
+    let station_file = dir.join("wire-station.yaml");
+    std::fs::write(&station_file, station).unwrap();
+    WireStation { xarm, balance, xarm_address, station_file }
+}
+
+fn write_recipe(dir: &Path) -> PathBuf {
+    let path = dir.join("one-pour.yaml");
+    let text = format!(
+        "recipe: one water pour\nsteps:\n  - pour {TARGET_G} g water from A within {TOLERANCE_G} g\n"
+    );
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// Starts `quama-dose run` on `recipe` (JSON summary on stdout).
+fn spawn_run(recipe: &Path, station: Option<&Path>, audit_dir: &Path) -> Peer {
+    let mut command = Command::new(bin());
+    command.args(["run", "--quiet", "--format", "json", "--audit-dir"]).arg(audit_dir).arg(recipe);
+    if let Some(station) = station {
+        command.arg("--station").arg(station);
+    }
+    Peer::spawn("quama-dose run", &mut command)
+}
+
+/// Waits for the run to end (bounded) and parses its JSON summary.
+fn finish_run(run: &mut Peer) -> (ExitStatus, serde_json::Value) {
+    let deadline = Instant::now() + RUN_WATCHDOG;
+    let mut out = String::new();
+    loop {
+        match run.lines.recv_timeout(Duration::from_millis(100)) {
+            Ok(line) => {
+                out.push_str(&line);
+                out.push('\n');
+            }
+            Err(RecvTimeoutError::Disconnected) => break,
+            Err(RecvTimeoutError::Timeout) => {}
+        }
+        assert!(Instant::now() < deadline, "run ran past {RUN_WATCHDOG:?}; printed {out}");
+    }
+    let deadline = Instant::now() + WATCHDOG;
+    let status = loop {
+        if let Some(status) = run.child.try_wait().unwrap() {
+            break status;
+        }
+        assert!(Instant::now() < deadline, "run did not exit after closing its stdout");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let json = serde_json::from_str(&out)
+        .unwrap_or_else(|e| panic!("run printed no JSON summary ({e}): {out}"));
+    (status, json)
+}
+
+/// The single pour step's report.
+fn pour_of(summary: &serde_json::Value) -> &serde_json::Value {
+    let steps = summary["report"]["steps"].as_array().expect("steps");
+    assert_eq!(steps.len(), 1, "{summary}");
+    &steps[0]["pour"]
+}
+
+fn file_ending(dir: &Path, suffix: &str) -> Option<PathBuf> {
+    std::fs::read_dir(dir)
+        .ok()?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .find(|p| p.to_string_lossy().ends_with(suffix))
+}
+
+fn audit_verifies(audit: &Path) {
+    let verify = Command::new(bin()).args(["audit", "verify"]).arg(audit).output().unwrap();
+    assert!(
+        verify.status.success(),
+        "audit verify failed: {}{}",
+        String::from_utf8_lossy(&verify.stdout),
+        String::from_utf8_lossy(&verify.stderr)
+    );
+}
+
+#[test]
+fn a_pour_over_the_wire_matches_the_in_process_station() {
+    let dir = tempfile::tempdir().unwrap();
+    let recipe = write_recipe(dir.path());
+    let wire = start_wire_station(dir.path(), false);
+
+    let mut run = spawn_run(&recipe, Some(&wire.station_file), &dir.path().join("audit-wire"));
+    let (status, over_wire) = finish_run(&mut run);
+    assert_eq!(over_wire["simulated"], false, "{over_wire}");
+    assert!(status.success(), "the wire pour failed: {over_wire}");
+    audit_verifies(over_wire["audit"].as_str().map(Path::new).expect("audit path"));
+
+    let mut run = spawn_run(&recipe, None, &dir.path().join("audit-sim"));
+    let (status, in_process) = finish_run(&mut run);
+    assert_eq!(in_process["simulated"], true);
+    assert!(status.success(), "the in-process pour failed: {in_process}");
+
+    let wire_g = pour_of(&over_wire)["final_g"].as_f64().expect("final_g");
+    let sim_g = pour_of(&in_process)["final_g"].as_f64().expect("final_g");
+    let wire_s = over_wire["report"]["steps"][0]["duration_s"].as_f64().unwrap_or(f64::NAN);
+    let sim_s = in_process["report"]["steps"][0]["duration_s"].as_f64().unwrap_or(f64::NAN);
+    eprintln!(
+        "wire: {wire_g:.3} g in {wire_s:.1} s; in process: {sim_g:.3} g in {sim_s:.1} s; \
+         difference {:.3} g (tolerance {TOLERANCE_G} g)",
+        wire_g - sim_g
+    );
+    assert_eq!(pour_of(&over_wire)["outcome"]["outcome"], "within_tolerance", "{over_wire}");
+    assert!((wire_g - TARGET_G).abs() <= TOLERANCE_G + 1e-9, "wire: {wire_g} g");
+    assert!((sim_g - TARGET_G).abs() <= TOLERANCE_G + 1e-9, "in process: {sim_g} g");
+    assert!((wire_g - sim_g).abs() <= TOLERANCE_G + 1e-9, "wire {wire_g} g vs {sim_g} g");
+    drop(wire);
+}
+
+#[test]
+fn killing_sim_balance_mid_pour_aborts_rights_the_container_and_keeps_the_audit() {
+    let dir = tempfile::tempdir().unwrap();
+    let recipe = write_recipe(dir.path());
+    let mut wire = start_wire_station(dir.path(), true);
+    let audit_dir = dir.path().join("audit");
+    let mut run = spawn_run(&recipe, Some(&wire.station_file), &audit_dir);
+
+    // Kill the balance once the pour has put a few grams on it.
+    let deadline = Instant::now() + RUN_WATCHDOG;
+    loop {
+        assert!(Instant::now() < deadline, "the pour never got going");
+        assert!(run.child.try_wait().unwrap().is_none(), "the run ended before the kill");
+        let poured_g = file_ending(&audit_dir, ".trace.jsonl")
+            .and_then(|p| std::fs::read_to_string(p).ok())
+            .and_then(|t| {
+                let last = t.lines().rev().find(|l| l.ends_with('}'))?.to_string();
+                serde_json::from_str::<serde_json::Value>(&last).ok()
+            })
+            .and_then(|row| row["reading_g"].as_f64())
+            .unwrap_or(0.0);
+        if poured_g > 3.0 {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    wire.balance.kill();
+
+    let (status, summary) = finish_run(&mut run);
+    assert_eq!(status.code(), Some(1), "an aborted step exits 1: {summary}");
+    let pour = pour_of(&summary);
+    assert_eq!(pour["outcome"]["outcome"], "aborted", "{summary}");
+    assert_eq!(pour["outcome"]["reason"]["kind"], "scale_fault", "{summary}");
+    let dispensed_g = pour["final_g"].as_f64().expect("final_g");
+    assert!(dispensed_g > 3.0 && dispensed_g < TARGET_G, "dispensed {dispensed_g} g");
+
+    // The container is upright: asked of sim-xarm over its own protocol.
+    let address = wire.xarm_address.strip_prefix("unix:").expect("a unix address").to_string();
+    let pose = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap()
+        .block_on(async move {
+            let stream = tokio::time::timeout(WATCHDOG, tokio::net::UnixStream::connect(address))
+                .await
+                .expect("sim-xarm accepts within the watchdog")
+                .expect("sim-xarm's command socket");
+            let mut client = XArmClient::new(stream, ClientConfig::default());
+            client.tcp_pose().await.expect("pose from sim-xarm").to_pose()
+        });
+    assert!(pose.roll_deg.abs() <= 0.5, "the container was left tilted: {pose:?}");
+
+    // The trail verifies; the step was started once and poured once.
+    let audit = PathBuf::from(summary["audit"].as_str().expect("audit path"));
+    audit_verifies(&audit);
+    let log = AuditLog::read(&audit).expect("readable trail");
+    let starts = log
+        .records
+        .iter()
+        .filter(|(_, r)| matches!(&r.body, RecordBody::StepStart(s) if s.index == 0))
+        .count();
+    assert_eq!(starts, 1, "the step was started {starts} times");
+    let _ = &wire.xarm;
+}
