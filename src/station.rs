@@ -148,6 +148,52 @@ pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(20);
 mod tests {
     use super::*;
 
+    fn can(backend: CanBackend) -> CanConfig {
+        CanConfig {
+            backend,
+            interface: None,
+            port: None,
+            address: None,
+            channel: None,
+            bitrate: None,
+            node_id: 5,
+            counts_per_gram: Some(100.0),
+            scale_g_per_count: None,
+            decimal_digits: None,
+            capacity_g: 1000.0,
+            resolution_g: None,
+        }
+    }
+
+    #[test]
+    fn can_sections_map_to_driver_backends_or_name_what_is_missing() {
+        let socketcand = CanConfig {
+            address: Some("127.0.0.1:29536".into()),
+            channel: Some("vcan0".into()),
+            ..can(CanBackend::Socketcand)
+        };
+        assert!(matches!(
+            can_backend(&socketcand).unwrap(),
+            DriverCanBackend::Socketcand { address, channel, .. }
+                if address == "127.0.0.1:29536" && channel == "vcan0"
+        ));
+        let slcan = CanConfig {
+            port: Some("/dev/ttyACM0".into()),
+            bitrate: Some(500_000),
+            ..can(CanBackend::Slcan)
+        };
+        assert!(matches!(
+            can_backend(&slcan).unwrap(),
+            DriverCanBackend::Slcan { bitrate_bps: 500_000, .. }
+        ));
+        let error = can_backend(&can(CanBackend::Socketcan)).unwrap_err();
+        assert!(error.to_string().contains("`interface`"), "{error}");
+        let error =
+            can_backend(&CanConfig { port: Some("/dev/x".into()), ..can(CanBackend::Slcan) })
+                .unwrap_err();
+        assert!(error.to_string().contains("bitrate"), "{error}");
+    }
+
     #[tokio::test]
     async fn picks_only_the_held_slot_and_says_what_to_load() {
         let mut source = HeldSource { held: Some("A".into()) };

@@ -354,3 +354,56 @@ fn killing_sim_balance_mid_pour_aborts_rights_the_container_and_keeps_the_audit(
     assert_eq!(starts, 1, "the step was started {starts} times");
     let _ = &wire.xarm;
 }
+
+#[test]
+fn a_station_that_does_not_answer_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let recipe = write_recipe(dir.path());
+    // A port nobody listens on.
+    let closed = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap();
+    let station = format!(
+        "station: nowhere\n\
+         arm: {{xarm: {{address: \"{closed}\", speed_mm_s: 200, accel_mm_s2: 2000, \
+         tool_offset_mm: [0, 0, 0], held: A}}}}\n\
+         balance: {{mtsics: {{tcp: \"{closed}\", resolution_g: 0.01, capacity_g: 2200}}}}\n\
+         vessel: {{container: beaker-600, capacity_g: 500, pose: [400, 0, 180, 0, 0, 0]}}\n\
+         slots:\n  A: {{pose: [250, -250, 120, 0, 0, 0], container: A, \
+         contents: {{material: water, fill_g: 250}}}}\n"
+    );
+    let station_file = dir.path().join("nowhere.yaml");
+    std::fs::write(&station_file, station).unwrap();
+    let stderr_path = dir.path().join("run.stderr");
+    let child = Command::new(bin())
+        .args(["run", "--quiet", "--audit-dir"])
+        .arg(dir.path().join("audit"))
+        .arg(&recipe)
+        .arg("--station")
+        .arg(&station_file)
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&stderr_path).unwrap())
+        .spawn()
+        .expect("quama-dose runs");
+    let mut run = KillOnDrop(child);
+    let deadline = Instant::now() + WATCHDOG;
+    let status = loop {
+        if let Some(status) = run.0.try_wait().unwrap() {
+            break status;
+        }
+        assert!(Instant::now() < deadline, "run hung on a station that does not answer");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let message = std::fs::read_to_string(&stderr_path).unwrap();
+    assert!(!status.success());
+    assert!(message.contains("connecting to station 'nowhere'"), "{message}");
+    assert!(message.contains(&format!("xArm at {closed}")), "{message}");
+}
+
+/// A child process killed when dropped.
+struct KillOnDrop(Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}

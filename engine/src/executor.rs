@@ -394,7 +394,10 @@ impl<'a> Executor<'a> {
             // Keep the newest reading at least a window old: on a wall clock ticks are not
             // exactly a period apart, so dropping everything older than the window would
             // leave a window that never quite spans it, and settling would always time out.
-            while window.get(1).is_some_and(|(t, _)| now_s - t >= self.config.settle_window_s) {
+            while window
+                .get(1)
+                .is_some_and(|(t, _)| now_s - t >= self.config.settle_window_s - 1e-9)
+            {
                 window.pop_front();
             }
             let spans_window = window

@@ -289,6 +289,55 @@ mod tests {
     use super::*;
     use quama_drivers::mtsics::feed::parse_feed_line;
 
+    #[derive(Debug, clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        args: Args,
+    }
+
+    fn args(line: &[&str]) -> Args {
+        use clap::Parser;
+        Cli::try_parse_from(std::iter::once("sim-xarm").chain(line.iter().copied()))
+            .expect("valid options")
+            .args
+    }
+
+    fn station_file() -> String {
+        concat!(env!("CARGO_MANIFEST_DIR"), "/recipes/stations/sim-default.yaml").to_string()
+    }
+
+    #[test]
+    fn the_world_holds_the_container_the_options_name() {
+        let plain = args(&[]);
+        assert!(!plain.wants_world());
+
+        let station = world(&args(&["--container", "A", "--material", "water", "--fill-g", "250"]))
+            .expect("a world");
+        assert!((station.truth().source_g - 250.0).abs() < 1e-9, "{:?}", station.truth());
+        assert_eq!(station.config().home_pose, Pose::new(400.0, 0.0, 180.0, 0.0, 0.0, 0.0));
+
+        let file = station_file();
+        let station = world(&args(&["--station", &file, "--slot", "b"])).expect("a world");
+        // Slot B of the built-in station: 300 g of milk.
+        assert!((station.truth().source_g - 300.0).abs() < 1e-9, "{:?}", station.truth());
+
+        let empty = world(&args(&["--world"])).expect("a world");
+        assert_eq!(empty.truth().source_g, 0.0);
+    }
+
+    #[test]
+    fn unknown_slots_and_profiles_are_clear_errors() {
+        let file = station_file();
+        let error = world(&args(&["--station", &file, "--slot", "Q"])).unwrap_err();
+        assert!(error.to_string().contains("no slot Q"), "{error:#}");
+        let error = world(&args(&["--container", "A", "--material", "lava", "--fill-g", "10"]))
+            .unwrap_err();
+        assert!(error.to_string().contains("unknown material profile 'lava'"), "{error:#}");
+        let error = world(&args(&["--container", "A", "--material", "water", "--fill-g", "1e6"]))
+            .unwrap_err();
+        assert!(format!("{error:#}").contains("capacity"), "{error:#}");
+    }
+
     #[test]
     fn feed_lines_parse_as_sim_balance_reads_them() {
         assert_eq!(parse_feed_line(feed_line(12.345, 7.25).trim_end()), Ok((12.345, 7.25)));
