@@ -279,7 +279,7 @@ fn a_pour_over_the_wire_matches_the_in_process_station() {
     let wire_s = over_wire["report"]["steps"][0]["duration_s"].as_f64().unwrap_or(f64::NAN);
     let sim_s = in_process["report"]["steps"][0]["duration_s"].as_f64().unwrap_or(f64::NAN);
     eprintln!(
-        "wire: {wire_g:.3} g in {wire_s:.1} s; in process: {sim_g:.3} g in {sim_s:.1} s; \
+        "wire: {wire_g:.3} g, step {wire_s:.2} s; in process: {sim_g:.3} g, step {sim_s:.2} s; \
          difference {:.3} g (tolerance {TOLERANCE_G} g)",
         wire_g - sim_g
     );
