@@ -222,10 +222,9 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
         sim,
         sim_state: sim_state.clone(),
         display: Display::new(live, plan.steps.len()),
-        pace: args.sim_speed.filter(|f| f.is_finite() && *f > 0.0).map(|factor| Pace {
-            factor,
-            wall_start: std::time::Instant::now(),
-            station_start_s: None,
+        // Hardware keeps its own (real) time: pacing applies to the simulator only.
+        pace: args.sim_speed.filter(|f| !hardware && f.is_finite() && *f > 0.0).map(|factor| {
+            Pace { factor, wall_start: std::time::Instant::now(), station_start_s: None }
         }),
     };
     let mut controller = make_controller(&params.controller)?;
