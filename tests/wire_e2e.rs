@@ -352,6 +352,22 @@ fn killing_sim_balance_mid_pour_aborts_rights_the_container_and_keeps_the_audit(
         .filter(|(_, r)| matches!(&r.body, RecordBody::StepStart(s) if s.index == 0))
         .count();
     assert_eq!(starts, 1, "the step was started {starts} times");
+    let aborts: Vec<_> = log
+        .records
+        .iter()
+        .filter_map(|(_, r)| match &r.body {
+            RecordBody::Abort(a) => Some(a.clone()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(aborts.len(), 1, "{aborts:?}");
+    assert_eq!(aborts[0].step_index, Some(0));
+    assert!(aborts[0].reason.contains("scale"), "{aborts:?}");
+    assert!((aborts[0].dispensed_g - dispensed_g).abs() < 1e-9, "{aborts:?} vs {dispensed_g}");
+    eprintln!(
+        "killed sim-balance: aborted at {dispensed_g:.2} g, final roll {:.3} deg",
+        pose.roll_deg
+    );
     let _ = &wire.xarm;
 }
 
