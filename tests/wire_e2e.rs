@@ -4,7 +4,8 @@
 //! through them as it would through a real xArm and balance.
 //!
 //! - A 10 g water pour over the wire lands within the step's tolerance of the target and of
-//!   the same recipe on the in-process simulated station.
+//!   the same recipe on the in-process simulated station; a pour from a slot other than the
+//!   one the gripper holds stops before pouring, saying what to load.
 //! - Killing `sim-balance` mid-pour aborts the step with a typed reason (`scale_fault`), the
 //!   container is righted (the pose read back from `sim-xarm` over its protocol), the step is
 //!   started once, and `audit verify` passes.
@@ -179,7 +180,9 @@ fn start_wire_station(dir: &Path, unix: bool) -> WireStation {
          vessel: {{container: beaker-600, capacity_g: 500, empty_g: 110, \
          pose: [400, 0, 180, 0, 0, 0]}}\n\
          slots:\n  A: {{pose: [250, -250, 120, 0, 0, 0], container: A, \
-         contents: {{material: water, fill_g: 250}}}}\n"
+         contents: {{material: water, fill_g: 250}}}}\n  \
+         B: {{pose: [250, -150, 120, 0, 0, 0], container: B, \
+         contents: {{material: milk, fill_g: 300}}}}\n"
     );
     let station_file = dir.join("wire-station.yaml");
     std::fs::write(&station_file, station).unwrap();
@@ -287,6 +290,16 @@ fn a_pour_over_the_wire_matches_the_in_process_station() {
     assert!((wire_g - TARGET_G).abs() <= TOLERANCE_G + 1e-9, "wire: {wire_g} g");
     assert!((sim_g - TARGET_G).abs() <= TOLERANCE_G + 1e-9, "in process: {sim_g} g");
     assert!((wire_g - sim_g).abs() <= TOLERANCE_G + 1e-9, "wire {wire_g} g vs {sim_g} g");
+
+    // The gripper holds A: a pour from B stops before pouring and says what to load.
+    let from_b = dir.path().join("from-b.yaml");
+    std::fs::write(&from_b, "recipe: milk\nsteps:\n  - pour 5 g milk from B\n").unwrap();
+    let mut run = spawn_run(&from_b, Some(&wire.station_file), &dir.path().join("audit-b"));
+    let (status, refused) = finish_run(&mut run);
+    assert_eq!(status.code(), Some(1), "{refused}");
+    let stopped = refused["report"]["stopped"].as_str().unwrap_or_default();
+    assert!(stopped.contains("load slot B") || stopped.contains("Load slot B"), "{refused}");
+    assert!(stopped.contains("held: B"), "{refused}");
     drop(wire);
 }
 
