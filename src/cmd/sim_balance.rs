@@ -168,3 +168,36 @@ async fn serve(args: Args) -> anyhow::Result<ExitCode> {
     }
     Ok(ExitCode::SUCCESS)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Debug, clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        args: Args,
+    }
+
+    fn args(line: &[&str]) -> Result<Args, clap::Error> {
+        use clap::Parser;
+        Cli::try_parse_from(std::iter::once("sim-balance").chain(line.iter().copied()))
+            .map(|c| c.args)
+    }
+
+    #[test]
+    fn the_model_names_pick_the_simulators_balances() {
+        let kitchen = backend(&args(&["--tcp", "x", "--model", "kitchen-0.1g"]).unwrap());
+        assert_eq!(kitchen.identity().resolution_g, 0.1);
+        assert_eq!(kitchen.identity().model, "QD-SIM kitchen-0.1g");
+        let lab = backend(&args(&["--tcp", "x"]).unwrap());
+        assert_eq!(lab.identity().resolution_g, 0.01);
+        assert_eq!(lab.identity().capacity_g, 2200.0);
+        let lag = backend(&args(&["--tcp", "x", "--lag", "--resolution-g", "0.1"]).unwrap());
+        assert_eq!(lag.identity().model, "QD-SIM220 Simulated");
+        assert_eq!(lag.identity().resolution_g, 0.1);
+        let error = args(&["--tcp", "x", "--model", "lab-1kg"]).unwrap_err().to_string();
+        assert!(error.contains("kitchen-0.1g"), "{error}");
+        assert!(args(&["--tcp", "x", "--resolution-g", "0.1"]).is_err(), "needs --lag");
+    }
+}
