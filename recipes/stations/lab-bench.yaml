@@ -8,6 +8,9 @@ arm:
     speed_mm_s: 100
     accel_mm_s2: 500
     tool_offset_mm: [0, 0, 120]
+    # The slot whose container is in the gripper (there is no gripper control): load it
+    # by hand; a pour from another slot stops and asks for that container.
+    held: A
 balance:
   mtsics:
     serial: {port: /dev/ttyUSB0, baud: 9600}
