@@ -375,7 +375,13 @@ impl<'a> Executor<'a> {
                 return Err(AbortReason::ScaleRange);
             }
             window.push_back((now_s, reading.grams));
-            while window.front().is_some_and(|(t, _)| now_s - t > self.config.settle_window_s) {
+            // Keep the newest reading at least a window old: on a wall clock ticks are not
+            // exactly a period apart, so dropping everything older than the window would
+            // leave a window that never quite spans it, and settling would always time out.
+            while window
+                .get(1)
+                .is_some_and(|(t, _)| now_s - t >= self.config.settle_window_s - 1e-9)
+            {
                 window.pop_front();
             }
             let spans_window = window
@@ -528,73 +534,123 @@ fn clamp_tilt(mut pose: Pose, max_tilt_deg: f64) -> Pose {
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+    use crate::control::pd::PdController;
+    use crate::sim_station::single_source;
     use async_trait::async_trait;
     use quama_drivers::sim::{
         ContainerGeometry, LiquidPhysics, MaterialPhysics, SimConfig, SourceContainer,
     };
-    use quama_drivers::{Scale, ScaleError};
+    use quama_drivers::{ClockError, Scale, ScaleError, ScaleReading, StationClock};
 
-    use super::*;
-    use crate::control::pd::PdController;
-    use crate::sim_station::single_source;
+    /// The simulator's clock, but every sleep overshoots by a few milliseconds, as a wall
+    /// clock's does under I/O latency.
+    struct LateClock(Box<dyn StationClock>);
 
-    /// The simulator's balance, disconnecting after `reads_left` readings.
-    struct FailingScale {
+    #[async_trait]
+    impl StationClock for LateClock {
+        fn now_s(&self) -> f64 {
+            self.0.now_s()
+        }
+
+        async fn sleep_until(&mut self, t_s: f64) -> Result<(), ClockError> {
+            self.0.sleep_until(t_s + 0.0037).await
+        }
+    }
+
+    #[tokio::test]
+    async fn settles_on_a_clock_whose_ticks_run_late() {
+        let config = SimConfig::default();
+        let pour_pose = config.home_pose;
+        let source = SourceContainer {
+            geometry: ContainerGeometry::cup_70mm(),
+            material: MaterialPhysics::Liquid(LiquidPhysics::water()),
+            fill_g: 200.0,
+        };
+        let (sim, mut station) = single_source(config, source).unwrap();
+        station.sources.pick("A").await.unwrap();
+        station.clock = Box::new(LateClock(Box::new(sim.sim.clock())));
+        let mut executor = Executor::new(&mut station, ExecutorConfig::default());
+        let baseline_g = executor.take_baseline(&mut NoObserver).await.unwrap().grams;
+        let spec = PourSpec {
+            target_g: 5.0,
+            tolerance_g: 1.0,
+            pour_pose,
+            max_tilt_deg: 90.0,
+            granular: false,
+            already_dispensed_g: 0.0,
+            baseline_g,
+        };
+        let result = executor.pour(&spec, &mut PdController::default(), &mut NoObserver).await;
+        assert!(result.settled, "never settled: {result:?}");
+        assert_eq!(result.outcome, StepOutcome::WithinTolerance, "{result:?}");
+    }
+
+    /// The simulator's balance, dead (every read fails) once it has read `fail_above_g`.
+    struct DyingScale {
         inner: Box<dyn Scale>,
-        reads_left: usize,
+        fail_above_g: f64,
+        dead: bool,
     }
 
     #[async_trait]
-    impl Scale for FailingScale {
+    impl Scale for DyingScale {
         async fn read(&mut self) -> Result<ScaleReading, ScaleError> {
-            if self.reads_left == 0 {
-                return Err(ScaleError::Disconnected("cable pulled".into()));
+            if self.dead {
+                return Err(ScaleError::Disconnected("the balance went away".into()));
             }
-            self.reads_left -= 1;
-            self.inner.read().await
+            let reading = self.inner.read().await?;
+            self.dead = reading.grams > self.fail_above_g;
+            Ok(reading)
         }
+
         async fn tare(&mut self) -> Result<(), ScaleError> {
             self.inner.tare().await
         }
+
         async fn zero(&mut self) -> Result<(), ScaleError> {
             self.inner.zero().await
         }
     }
 
     #[tokio::test]
-    async fn a_scale_lost_mid_pour_aborts_the_step_with_the_container_righted() {
+    async fn a_balance_lost_mid_pour_aborts_and_the_container_is_righted() {
+        let config = SimConfig::default();
+        let pour_pose = config.home_pose;
         let source = SourceContainer {
             geometry: ContainerGeometry::cup_70mm(),
             material: MaterialPhysics::Liquid(LiquidPhysics::water()),
             fill_g: 200.0,
         };
-        let config = SimConfig::default();
-        let pour_pose = config.home_pose;
         let (sim, mut station) = single_source(config, source).unwrap();
         station.sources.pick("A").await.unwrap();
-        // Enough readings to start pouring, not to finish a 30 g pour.
-        station.scale =
-            Box::new(FailingScale { inner: Box::new(sim.sim.scale()), reads_left: 120 });
+        station.scale = Box::new(DyingScale {
+            inner: Box::new(sim.sim.scale()),
+            fail_above_g: 2.0,
+            dead: false,
+        });
         let mut executor = Executor::new(&mut station, ExecutorConfig::default());
         let baseline_g = executor.take_baseline(&mut NoObserver).await.unwrap().grams;
         let spec = PourSpec {
-            target_g: 30.0,
-            tolerance_g: 1.0,
+            target_g: 10.0,
+            tolerance_g: 0.5,
             pour_pose,
-            max_tilt_deg: 120.0,
+            max_tilt_deg: 90.0,
             granular: false,
             already_dispensed_g: 0.0,
             baseline_g,
         };
-        let mut pd = PdController::default();
-        let result = executor.pour(&spec, &mut pd, &mut NoObserver).await;
-        let StepOutcome::Aborted { reason } = &result.outcome else {
-            panic!("not aborted: {:?}", result.outcome)
-        };
-        assert!(matches!(reason, AbortReason::ScaleFault { .. }), "reason: {reason}");
-        let truth = sim.sim.truth();
-        assert!(truth.tilt_deg.abs() < 1.0, "left tilted at {} deg", truth.tilt_deg);
-        assert!(truth.landed_g > 0.0, "the pour never started");
-        assert!(result.final_g <= truth.landed_g + 0.05, "reported more than landed");
+        let result = executor.pour(&spec, &mut PdController::default(), &mut NoObserver).await;
+        assert!(
+            matches!(
+                result.outcome,
+                StepOutcome::Aborted { reason: AbortReason::ScaleFault { .. } }
+            ),
+            "{result:?}"
+        );
+        let pose = sim.sim.with_world(|w| w.arm().pose());
+        assert!(pose.roll_deg.abs() <= 0.5, "left tilted: {pose:?}");
+        assert!(sim.sim.truth().tilt_deg <= 0.5, "{:?}", sim.sim.truth());
+        assert!(result.final_g <= sim.sim.truth().landed_g + 0.05, "reported more than landed");
     }
 }
