@@ -27,6 +27,15 @@ pub async fn connect(file: &StationFile) -> anyhow::Result<Station> {
     let ArmConfig::Xarm(arm) = &file.arm else {
         bail!("station '{}' has a simulated arm: run it without --station hardware", file.station)
     };
+    if arm.tool_offset_mm.iter().any(|v| *v != 0.0) {
+        // The protocol notes this driver was built from do not cover setting the TCP
+        // offset, so it is not sent; poses are those the controller reports.
+        eprintln!(
+            "warning: station '{}': tool_offset_mm {:?} is not sent to the xArm; set the same \
+             TCP offset on the controller, or poses will refer to its current tool centre point",
+            file.station, arm.tool_offset_mm
+        );
+    }
     let clock = WallClock::new();
     let address: XArmAddress = arm.address.parse()?;
     let config = XArmConfig {
