@@ -14,7 +14,6 @@ use quama_drivers::sim::{
     BalanceModel, ContainerGeometry, GranularPhysics, LiquidPhysics, MaterialPhysics, SimConfig,
     SimStation, SourceContainer, Spout, VesselModel, WallPoint,
 };
-use quama_drivers::Pose;
 use serde::{Deserialize, Serialize};
 
 use crate::profile::{ContainerProfile, MaterialKind, MaterialProfile, ProfileLibrary};
@@ -286,9 +285,4 @@ impl SourceHandler for SimSources {
         }
         Ok(())
     }
-}
-
-/// The pose a pour starts from on a simulated station: upright above the vessel.
-pub fn pour_pose(sim: &SimStation) -> Pose {
-    sim.config().home_pose
 }

@@ -99,9 +99,15 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 }
 
 async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
-    let (params, resume_from) = match &args.resume {
-        Some(audit) => (parameters_of(audit)?, Some(audit.clone())),
-        None => (
+    let resume_log = match &args.resume {
+        Some(audit) => Some(
+            AuditLog::read(audit).with_context(|| format!("cannot read {}", audit.display()))?,
+        ),
+        None => None,
+    };
+    let (params, resume_from) = match (&args.resume, &resume_log) {
+        (Some(audit), Some(log)) => (parameters_of(log)?, Some(audit.clone())),
+        _ => (
             RunParameters {
                 recipe: args.recipe.clone().context("a recipe is required")?,
                 station: args.station.clone(),
@@ -164,7 +170,8 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
             (writer, ResumePoint::default(), sim_state)
         }
         Some(audit) => {
-            if plan.content_sha256 != recorded_recipe_hash(audit)? {
+            let log = resume_log.as_ref().context("the audit trail was not read")?;
+            if plan.content_sha256 != recorded_recipe_hash(log)? {
                 bail!(
                     "{} changed since the run started (its SHA-256 differs from the audit \
                      trail's): refusing to resume a different recipe",
@@ -184,7 +191,7 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
                     .map_err(|e| anyhow::anyhow!("restoring the station: {e}"))?;
             }
             let interrupted = match &state.interrupted {
-                Some(i) => Some(interrupted_pour(audit, i.index)?),
+                Some(i) => Some(interrupted_pour(log, i.index)?),
                 None => None,
             };
             let resume = ResumePoint {
@@ -350,16 +357,14 @@ fn run_start(
     })
 }
 
-fn parameters_of(audit: &Path) -> anyhow::Result<RunParameters> {
-    let log = AuditLog::read(audit).with_context(|| format!("cannot read {}", audit.display()))?;
+fn parameters_of(log: &AuditLog) -> anyhow::Result<RunParameters> {
     let start = log.run_start().context("the audit trail has no run_start record")?;
     serde_json::from_value(start.parameters.clone())
         .context("the audit trail's run parameters are not those of `quama-dose run`")
 }
 
 /// How the interrupted attempt of step `index` counted its mass: its latest step_start.
-fn interrupted_pour(audit: &Path, index: usize) -> anyhow::Result<InterruptedPour> {
-    let log = AuditLog::read(audit)?;
+fn interrupted_pour(log: &AuditLog, index: usize) -> anyhow::Result<InterruptedPour> {
     log.records
         .iter()
         .rev()
@@ -374,8 +379,7 @@ fn interrupted_pour(audit: &Path, index: usize) -> anyhow::Result<InterruptedPou
         .with_context(|| format!("no step_start for the interrupted step {index}"))
 }
 
-fn recorded_recipe_hash(audit: &Path) -> anyhow::Result<String> {
-    let log = AuditLog::read(audit)?;
+fn recorded_recipe_hash(log: &AuditLog) -> anyhow::Result<String> {
     let start = log.run_start().context("the audit trail has no run_start record")?;
     Ok(start.recipe.sha256.clone())
 }
