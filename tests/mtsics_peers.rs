@@ -10,89 +10,21 @@
 //! The peers live in `<workspace>/.venv-peers` (or `$QUAMA_PEERS_PYTHON`); a missing one
 //! fails the test with the line that installs it.
 
+mod peer_process;
+
+use peer_process::{Peer, WATCHDOG};
+
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
-use std::process::{Child, ChildStdin, Command, Stdio};
-use std::sync::mpsc::{Receiver, RecvTimeoutError};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use quama_drivers::mtsics::reply::Status;
 use quama_drivers::mtsics::{connect, ClientConfig, Endpoint, MtSicsClient, MtSicsError, Weighing};
 
-const WATCHDOG: Duration = Duration::from_secs(30);
 const PEERS: &str = "python3 -m venv .venv-peers && .venv-peers/bin/pip install \
     mt-sics-emulator==0.1.1 mettler-toledo-device==1.5.0 serial_interface==2.3.1 pyserial==3.5";
-
-/// A child process killed when dropped, with its stdout lines on a channel.
-struct Peer {
-    name: String,
-    child: Child,
-    lines: Receiver<String>,
-    stdin: Option<ChildStdin>,
-}
-
-impl Peer {
-    fn spawn(name: &str, command: &mut Command) -> Peer {
-        let mut child = command
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
-        let stdout = child.stdout.take().expect("stdout is piped");
-        let (tx, lines) = std::sync::mpsc::channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                if tx.send(line).is_err() {
-                    return;
-                }
-            }
-        });
-        let stdin = child.stdin.take();
-        Peer { name: name.into(), child, lines, stdin }
-    }
-
-    /// The next stdout line, failing the test after `WATCHDOG`.
-    fn line(&mut self) -> String {
-        match self.lines.recv_timeout(WATCHDOG) {
-            Ok(line) => line,
-            Err(RecvTimeoutError::Timeout) => {
-                panic!("{} printed nothing within {WATCHDOG:?}", self.name)
-            }
-            Err(RecvTimeoutError::Disconnected) => {
-                panic!("{} exited: {:?}", self.name, self.child.wait())
-            }
-        }
-    }
-
-    fn send_line(&mut self, line: &str) {
-        let stdin = self.stdin.as_mut().expect("stdin is piped");
-        writeln!(stdin, "{line}").and_then(|()| stdin.flush()).expect("peer stdin");
-    }
-
-    /// Waits for the process to exit, killing it after `WATCHDOG`.
-    fn wait(&mut self) -> std::process::ExitStatus {
-        let deadline = Instant::now() + WATCHDOG;
-        loop {
-            if let Some(status) = self.child.try_wait().expect("try_wait") {
-                return status;
-            }
-            if Instant::now() > deadline {
-                let _ = self.child.kill();
-                panic!("{} ran past its watchdog", self.name);
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-    }
-}
-
-impl Drop for Peer {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
 
 fn workspace_root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))

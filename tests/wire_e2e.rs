@@ -12,17 +12,18 @@
 //!
 //! Every process is killed when its handle drops, and every wait is bounded.
 
-use std::io::{BufRead, BufReader};
+mod peer_process;
+
+use peer_process::{Peer, WATCHDOG};
+
 use std::path::{Path, PathBuf};
-use std::process::{Child, ChildStdin, Command, ExitStatus, Stdio};
-use std::sync::mpsc::{Receiver, RecvTimeoutError};
+use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use quama_drivers::xarm::{ClientConfig, XArmClient};
 use quama_engine::audit::{AuditLog, RecordBody};
 
 /// Longest wait for a process line or for startup.
-const WATCHDOG: Duration = Duration::from_secs(30);
 /// Longest a whole `run` may take (the pour is about 30 s of real time, settling included).
 const RUN_WATCHDOG: Duration = Duration::from_secs(180);
 /// The step's tolerance, grams (the recipe's `within`).
@@ -31,72 +32,6 @@ const TARGET_G: f64 = 10.0;
 
 fn bin() -> &'static str {
     env!("CARGO_BIN_EXE_quama-dose")
-}
-
-/// A child process killed when dropped, with its stdout lines on a channel.
-struct Peer {
-    name: String,
-    child: Child,
-    lines: Receiver<String>,
-    /// Held open: `sim-xarm --exit-on-stdin-eof` exits when it closes (the test died).
-    _stdin: Option<ChildStdin>,
-}
-
-impl Peer {
-    fn spawn(name: &str, command: &mut Command) -> Peer {
-        let mut child = command
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
-        let stdout = child.stdout.take().expect("stdout is piped");
-        let (tx, lines) = std::sync::mpsc::channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                if tx.send(line).is_err() {
-                    return;
-                }
-            }
-        });
-        let stdin = child.stdin.take();
-        Peer { name: name.into(), child, lines, _stdin: stdin }
-    }
-
-    /// Stdout lines up to and including one that `is_last` accepts, within the watchdog.
-    fn lines_until(&mut self, is_last: impl Fn(&str) -> bool) -> Vec<String> {
-        let deadline = Instant::now() + WATCHDOG;
-        let mut out = Vec::new();
-        loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            match self.lines.recv_timeout(left) {
-                Ok(line) => {
-                    let last = is_last(&line);
-                    out.push(line);
-                    if last {
-                        return out;
-                    }
-                }
-                Err(RecvTimeoutError::Timeout) => {
-                    panic!("{} not ready within {WATCHDOG:?}: {out:?}", self.name)
-                }
-                Err(RecvTimeoutError::Disconnected) => {
-                    panic!("{} exited: {:?} after {out:?}", self.name, self.child.try_wait())
-                }
-            }
-        }
-    }
-
-    fn kill(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-impl Drop for Peer {
-    fn drop(&mut self) {
-        self.kill();
-    }
 }
 
 /// The address after `prefix` in one of `lines`.
@@ -210,27 +145,8 @@ fn spawn_run(recipe: &Path, station: Option<&Path>, audit_dir: &Path) -> Peer {
 
 /// Waits for the run to end (bounded) and parses its JSON summary.
 fn finish_run(run: &mut Peer) -> (ExitStatus, serde_json::Value) {
-    let deadline = Instant::now() + RUN_WATCHDOG;
-    let mut out = String::new();
-    loop {
-        match run.lines.recv_timeout(Duration::from_millis(100)) {
-            Ok(line) => {
-                out.push_str(&line);
-                out.push('\n');
-            }
-            Err(RecvTimeoutError::Disconnected) => break,
-            Err(RecvTimeoutError::Timeout) => {}
-        }
-        assert!(Instant::now() < deadline, "run ran past {RUN_WATCHDOG:?}; printed {out}");
-    }
-    let deadline = Instant::now() + WATCHDOG;
-    let status = loop {
-        if let Some(status) = run.child.try_wait().unwrap() {
-            break status;
-        }
-        assert!(Instant::now() < deadline, "run did not exit after closing its stdout");
-        std::thread::sleep(Duration::from_millis(20));
-    };
+    let out = run.output_until_closed(RUN_WATCHDOG);
+    let status = run.wait();
     let json = serde_json::from_str(&out)
         .unwrap_or_else(|e| panic!("run printed no JSON summary ({e}): {out}"));
     (status, json)
