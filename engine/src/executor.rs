@@ -543,6 +543,32 @@ mod tests {
     };
     use quama_drivers::{ClockError, Scale, ScaleError, ScaleReading, StationClock};
 
+    /// A simulated station holding container A with 200 g of water, and its pour pose.
+    async fn water_cup() -> (crate::sim_station::SimHandle, Station, Pose) {
+        let config = SimConfig::default();
+        let pour_pose = config.home_pose;
+        let source = SourceContainer {
+            geometry: ContainerGeometry::cup_70mm(),
+            material: MaterialPhysics::Liquid(LiquidPhysics::water()),
+            fill_g: 200.0,
+        };
+        let (sim, mut station) = single_source(config, source).unwrap();
+        station.sources.pick("A").await.unwrap();
+        (sim, station, pour_pose)
+    }
+
+    fn water_pour(target_g: f64, tolerance_g: f64, pour_pose: Pose, baseline_g: f64) -> PourSpec {
+        PourSpec {
+            target_g,
+            tolerance_g,
+            pour_pose,
+            max_tilt_deg: 90.0,
+            granular: false,
+            already_dispensed_g: 0.0,
+            baseline_g,
+        }
+    }
+
     /// The simulator's clock, but every sleep overshoots by a few milliseconds, as a wall
     /// clock's does under I/O latency.
     struct LateClock(Box<dyn StationClock>);
@@ -560,27 +586,11 @@ mod tests {
 
     #[tokio::test]
     async fn settles_on_a_clock_whose_ticks_run_late() {
-        let config = SimConfig::default();
-        let pour_pose = config.home_pose;
-        let source = SourceContainer {
-            geometry: ContainerGeometry::cup_70mm(),
-            material: MaterialPhysics::Liquid(LiquidPhysics::water()),
-            fill_g: 200.0,
-        };
-        let (sim, mut station) = single_source(config, source).unwrap();
-        station.sources.pick("A").await.unwrap();
+        let (sim, mut station, pour_pose) = water_cup().await;
         station.clock = Box::new(LateClock(Box::new(sim.sim.clock())));
         let mut executor = Executor::new(&mut station, ExecutorConfig::default());
         let baseline_g = executor.take_baseline(&mut NoObserver).await.unwrap().grams;
-        let spec = PourSpec {
-            target_g: 5.0,
-            tolerance_g: 1.0,
-            pour_pose,
-            max_tilt_deg: 90.0,
-            granular: false,
-            already_dispensed_g: 0.0,
-            baseline_g,
-        };
+        let spec = water_pour(5.0, 1.0, pour_pose, baseline_g);
         let result = executor.pour(&spec, &mut PdController::default(), &mut NoObserver).await;
         assert!(result.settled, "never settled: {result:?}");
         assert_eq!(result.outcome, StepOutcome::WithinTolerance, "{result:?}");
@@ -615,15 +625,7 @@ mod tests {
 
     #[tokio::test]
     async fn a_balance_lost_mid_pour_aborts_and_the_container_is_righted() {
-        let config = SimConfig::default();
-        let pour_pose = config.home_pose;
-        let source = SourceContainer {
-            geometry: ContainerGeometry::cup_70mm(),
-            material: MaterialPhysics::Liquid(LiquidPhysics::water()),
-            fill_g: 200.0,
-        };
-        let (sim, mut station) = single_source(config, source).unwrap();
-        station.sources.pick("A").await.unwrap();
+        let (sim, mut station, pour_pose) = water_cup().await;
         station.scale = Box::new(DyingScale {
             inner: Box::new(sim.sim.scale()),
             fail_above_g: 2.0,
@@ -631,15 +633,7 @@ mod tests {
         });
         let mut executor = Executor::new(&mut station, ExecutorConfig::default());
         let baseline_g = executor.take_baseline(&mut NoObserver).await.unwrap().grams;
-        let spec = PourSpec {
-            target_g: 10.0,
-            tolerance_g: 0.5,
-            pour_pose,
-            max_tilt_deg: 90.0,
-            granular: false,
-            already_dispensed_g: 0.0,
-            baseline_g,
-        };
+        let spec = water_pour(10.0, 0.5, pour_pose, baseline_g);
         let result = executor.pour(&spec, &mut PdController::default(), &mut NoObserver).await;
         assert!(
             matches!(
