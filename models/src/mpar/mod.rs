@@ -1,0 +1,1 @@
+//! mpar: to be written.

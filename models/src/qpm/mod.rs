@@ -1,0 +1,1 @@
+//! qpm: to be written.
