@@ -11,16 +11,16 @@ use std::time::Duration;
 
 use anyhow::{bail, Context};
 use async_trait::async_trait;
-use quama_drivers::can::{
-    open_bus, CanBackend as DriverCanBackend, CanLoadCell, CanLoadCellConfig, NodeId, Scaling,
-};
-use quama_drivers::mtsics::{self, ClientConfig, Endpoint, MtSicsBalance, ReadMode};
-use quama_drivers::xarm::{XArm, XArmAddress, XArmConfig};
-use quama_drivers::{Scale, WallClock};
 use quama_engine::station::{SourceHandler, Station};
 use quama_engine::station_file::{
     ArmConfig, BalanceConfig, CanBackend, CanConfig, MtsicsConfig, StationFile,
 };
+use quama_hardware::can::{
+    open_bus, CanBackend as DriverCanBackend, CanLoadCell, CanLoadCellConfig, NodeId, Scaling,
+};
+use quama_hardware::mtsics::{self, ClientConfig, Endpoint, MtSicsBalance, ReadMode};
+use quama_hardware::xarm::{XArm, XArmAddress, XArmConfig};
+use quama_station::{Scale, WallClock};
 
 /// Connects to the station file's arm and balance.
 pub async fn connect(file: &StationFile) -> anyhow::Result<Station> {
@@ -114,7 +114,7 @@ async fn connect_can(c: &CanConfig, clock: &WallClock) -> anyhow::Result<Box<dyn
     let bus = open_bus(&can_backend(c)?, None).await.context("opening the CAN bus")?;
     let clock = clock.clone();
     let cell = CanLoadCell::start(bus, CanLoadCellConfig::new(node, scaling), move || {
-        quama_drivers::StationClock::now_s(&clock)
+        quama_station::StationClock::now_s(&clock)
     })
     .await
     .context("starting the CAN load cell")?;

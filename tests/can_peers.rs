@@ -22,10 +22,10 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use async_trait::async_trait;
-use quama_drivers::can::candump::{Direction, LogFrame, LogReader};
-use quama_drivers::can::canopen::{ObjectAddress, SdoError};
-use quama_drivers::can::*;
-use quama_drivers::{Scale, ScaleError, ScaleReading, WeightStatus};
+use quama_hardware::can::candump::{Direction, LogFrame, LogReader};
+use quama_hardware::can::canopen::{ObjectAddress, SdoError};
+use quama_hardware::can::*;
+use quama_station::{Scale, ScaleError, ScaleReading, WeightStatus};
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader, Lines};
 use tokio::process::{Child, ChildStdin, ChildStdout, Command};
 
@@ -413,8 +413,8 @@ async fn the_driver_reads_a_log_python_can_wrote() {
 /// other clients as `< frame >`. Built on the driver's codec, for lack of an installable
 /// socketcand; python-can's own client checks that it speaks the protocol.
 mod hub {
-    use quama_drivers::can::socketcand::{self, SimpleMessage, SocketcandMessage};
-    use quama_drivers::can::CanFrame;
+    use quama_hardware::can::socketcand::{self, SimpleMessage, SocketcandMessage};
+    use quama_hardware::can::CanFrame;
     use tokio::io::{AsyncReadExt, AsyncWriteExt};
     use tokio::net::{TcpListener, TcpStream};
     use tokio::sync::broadcast;

@@ -20,8 +20,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use quama_drivers::mtsics::reply::Status;
-use quama_drivers::mtsics::{connect, ClientConfig, Endpoint, MtSicsClient, MtSicsError, Weighing};
+use quama_hardware::mtsics::reply::Status;
+use quama_hardware::mtsics::{
+    connect, ClientConfig, Endpoint, MtSicsClient, MtSicsError, Weighing,
+};
 
 const PEERS: &str = "python3 -m venv .venv-peers && .venv-peers/bin/pip install \
     mt-sics-emulator==0.1.1 mettler-toledo-device==1.5.0 serial_interface==2.3.1 pyserial==3.5";

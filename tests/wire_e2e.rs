@@ -20,8 +20,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
-use quama_drivers::xarm::{ClientConfig, XArmClient};
 use quama_engine::audit::{AuditLog, RecordBody};
+use quama_hardware::xarm::{ClientConfig, XArmClient};
 
 /// Longest wait for a process line or for startup.
 /// Longest a whole `run` may take (the pour is about 30 s of real time, settling included).

@@ -13,8 +13,8 @@ use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use quama_drivers::xarm::frame::{decode_inbound, Inbound, Request};
-use quama_drivers::xarm::params::VersionInfo;
+use quama_hardware::xarm::frame::{decode_inbound, Inbound, Request};
+use quama_hardware::xarm::params::VersionInfo;
 
 const PEER: &str = "xarm-python-sdk==1.18.4";
 const PEER_TIMEOUT: Duration = Duration::from_secs(60);

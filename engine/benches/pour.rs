@@ -6,12 +6,12 @@
 //! the container is righted and the balance settles.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use quama_drivers::sim::SimConfig;
 use quama_engine::control::pd::PdController;
 use quama_engine::eval::{run_trial, Trial};
 use quama_engine::executor::{ExecutorConfig, NoObserver};
 use quama_engine::safety::SafetyLimits;
 use quama_engine::ProfileLibrary;
+use quama_sim::SimConfig;
 
 fn twenty_second_pour(c: &mut Criterion) {
     let library = ProfileLibrary::builtin().expect("built-in profiles");

@@ -73,7 +73,7 @@ impl StepObserver for DemoRecorder {
 
 #[cfg(test)]
 mod tests {
-    use quama_drivers::sim::SimConfig;
+    use quama_sim::SimConfig;
 
     use super::*;
     use crate::control::pd::PdController;

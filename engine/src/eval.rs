@@ -6,7 +6,7 @@
 //! can be rerun alone. [`baseline_trials`] is the in-distribution protocol of Table I
 //! (container A; water, honey, coix; 10, 20, 30 g; random fill levels).
 
-use quama_drivers::sim::{SimConfig, SourceContainer};
+use quama_sim::{SimConfig, SourceContainer};
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 

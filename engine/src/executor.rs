@@ -12,7 +12,7 @@
 //! Time comes only from the station's clock. On any fault the container is righted and the
 //! step ends as [`StepOutcome::Aborted`] with the mass dispensed so far.
 
-use quama_drivers::{Pose, ScaleReading};
+use quama_station::{Pose, ScaleReading};
 use serde::{Deserialize, Serialize};
 
 use crate::control::{Controller, Decision, Observation, PourContext, PourHistory};
@@ -522,7 +522,7 @@ impl Progress {
     }
 }
 
-fn arm_fault(err: quama_drivers::ArmError) -> AbortReason {
+fn arm_fault(err: quama_station::ArmError) -> AbortReason {
     AbortReason::ArmFault { message: err.to_string() }
 }
 
@@ -538,10 +538,10 @@ mod tests {
     use crate::control::pd::PdController;
     use crate::sim_station::single_source;
     use async_trait::async_trait;
-    use quama_drivers::sim::{
+    use quama_sim::{
         ContainerGeometry, LiquidPhysics, MaterialPhysics, SimConfig, SourceContainer,
     };
-    use quama_drivers::{ClockError, Scale, ScaleError, ScaleReading, StationClock};
+    use quama_station::{ClockError, Scale, ScaleError, ScaleReading, StationClock};
 
     /// A simulated station holding container A with 200 g of water, and its pour pose.
     async fn water_cup() -> (crate::sim_station::SimHandle, Station, Pose) {

@@ -12,7 +12,7 @@
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
-use quama_drivers::Pose;
+use quama_station::Pose;
 use serde::Serialize;
 use sha2::Digest;
 

@@ -5,7 +5,7 @@
 //! It catches a stale scale (no new reading for too long), a jumping one (a change no pour
 //! can make in one period), an overloaded one, and a pour running past its time limit.
 
-use quama_drivers::{ScaleReading, WeightStatus};
+use quama_station::{ScaleReading, WeightStatus};
 use serde::{Deserialize, Serialize};
 
 /// Limits the monitor enforces.

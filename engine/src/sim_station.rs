@@ -10,7 +10,7 @@ use std::path::Path;
 use std::sync::{Arc, Mutex};
 
 use async_trait::async_trait;
-use quama_drivers::sim::{
+use quama_sim::{
     BalanceModel, ContainerGeometry, GranularPhysics, LiquidPhysics, MaterialPhysics, SimConfig,
     SimStation, SourceContainer, Spout, VesselModel, WallPoint,
 };

@@ -3,7 +3,7 @@
 //! the station is the simulator or hardware.
 
 use async_trait::async_trait;
-use quama_drivers::{Arm, Scale, StationClock};
+use quama_station::{Arm, Scale, StationClock};
 
 /// Brings source containers into the gripper and puts them back.
 #[async_trait]

@@ -6,8 +6,8 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use quama_drivers::mtsics::codec::LineDecoder;
-use quama_drivers::mtsics::reply::{parse_reply, Body, Reply};
+use quama_hardware::mtsics::codec::LineDecoder;
+use quama_hardware::mtsics::reply::{parse_reply, Body, Reply};
 
 fuzz_target!(|data: &[u8]| {
     // The first byte chooses where the input is split, to exercise partial lines.

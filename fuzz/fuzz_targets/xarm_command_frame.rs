@@ -4,8 +4,8 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use quama_drivers::xarm::frame::{decode_inbound, decode_request};
-use quama_drivers::xarm::params::{MoveLine, ServoCartesian, VersionInfo};
+use quama_hardware::xarm::frame::{decode_inbound, decode_request};
+use quama_hardware::xarm::params::{MoveLine, ServoCartesian, VersionInfo};
 
 fuzz_target!(|data: &[u8]| {
     let mut rest = data;

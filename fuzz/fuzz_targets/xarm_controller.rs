@@ -3,8 +3,8 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use quama_drivers::xarm::frame::decode_request;
-use quama_drivers::xarm::{ControllerConfig, FollowerConfig, KinematicFollower, SimController};
+use quama_hardware::xarm::frame::decode_request;
+use quama_hardware::xarm::{ControllerConfig, FollowerConfig, KinematicFollower, SimController};
 
 fuzz_target!(|data: &[u8]| {
     let config = ControllerConfig::default();

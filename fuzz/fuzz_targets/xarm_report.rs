@@ -2,7 +2,7 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use quama_drivers::xarm::report::{ReportDecoder, ReportKind};
+use quama_hardware::xarm::report::{ReportDecoder, ReportKind};
 
 fuzz_target!(|data: &[u8]| {
     for kind in ReportKind::ALL {

@@ -8,13 +8,13 @@
 use std::process::ExitCode;
 
 use anyhow::Context;
-use quama_drivers::sim::SimConfig;
 use quama_engine::control::pd::{PdController, PdGains};
 use quama_engine::control::Controller;
 use quama_engine::eval::{baseline_trials, run_trials, summarize_by_kind, TrialResult};
 use quama_engine::executor::ExecutorConfig;
 use quama_engine::metrics::Summary;
 use quama_engine::ProfileLibrary;
+use quama_sim::SimConfig;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {

@@ -10,15 +10,15 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::Context;
-use quama_drivers::mtsics::feed::{follow_feed, serve_control};
-use quama_drivers::mtsics::server::run_physics;
-use quama_drivers::mtsics::{
+use quama_engine::sim_station::balance_model;
+use quama_engine::station_file::SimBalanceProfile;
+use quama_hardware::mtsics::feed::{follow_feed, serve_control};
+use quama_hardware::mtsics::server::run_physics;
+use quama_hardware::mtsics::{
     open_pty, open_serial, serve_connection, serve_tcp, BalanceBackend, LagBalance,
     LagBalanceConfig, SerialSettings, ServerConfig, SharedBalance, SimBalanceBackend,
 };
-use quama_drivers::WallClock;
-use quama_engine::sim_station::balance_model;
-use quama_engine::station_file::SimBalanceProfile;
+use quama_station::WallClock;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {

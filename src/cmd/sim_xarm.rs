@@ -15,13 +15,13 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{anyhow, Context};
-use quama_drivers::sim::{SimStation, SourceContainer};
-use quama_drivers::xarm::{
+use quama_engine::{sim_station, ProfileLibrary, StationFile};
+use quama_hardware::xarm::{
     Boundary, ControllerConfig, FollowerConfig, KinematicFollower, ReportKind, ServerConfig,
     SimController, SimXArmServer, WorldArm,
 };
-use quama_drivers::Pose;
-use quama_engine::{sim_station, ProfileLibrary, StationFile};
+use quama_sim::{SimStation, SourceContainer};
+use quama_station::Pose;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -287,7 +287,7 @@ async fn wait_for_exit(on_stdin_eof: bool) -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use quama_drivers::mtsics::feed::parse_feed_line;
+    use quama_hardware::mtsics::feed::parse_feed_line;
 
     #[derive(Debug, clap::Parser)]
     struct Cli {

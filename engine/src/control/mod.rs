@@ -11,7 +11,7 @@
 
 pub mod pd;
 
-use quama_drivers::Pose;
+use quama_station::Pose;
 use serde::{Deserialize, Serialize};
 
 /// What a controller sees at one control tick.

@@ -91,7 +91,7 @@ impl Controller for PdController {
 
 #[cfg(test)]
 mod tests {
-    use quama_drivers::Pose;
+    use quama_station::Pose;
 
     use super::*;
     use crate::control::Observation;

@@ -1,0 +1,174 @@
+//! The simulated station: one [`World`] behind a cheap, cloneable handle, and the
+//! [`Arm`], [`Scale`] and [`StationClock`] views of it that the run loop drives.
+//!
+//! The clock is the only thing that moves time: `sleep_until` steps the world to the
+//! requested virtual time at once (no sleeping), so a control loop of any rate runs as fast
+//! as the physics allows and is repeatable. Reading the scale or the arm never advances
+//! time. The handle can save the whole world as JSON and restore it, so a crashed
+//! evaluation resumes from the same state.
+
+use std::sync::{Arc, Mutex, MutexGuard};
+
+use async_trait::async_trait;
+
+use super::world::{SimTruth, World};
+use super::{SimConfig, SimError, SourceContainer};
+use quama_station::arm::{Arm, ArmError};
+use quama_station::clock::{ClockError, StationClock};
+use quama_station::pose::Pose;
+use quama_station::scale::{Scale, ScaleError, ScaleReading};
+
+/// The built-in simulated station; clones share one world.
+#[derive(Debug, Clone)]
+pub struct SimStation {
+    world: Arc<Mutex<World>>,
+}
+
+impl SimStation {
+    /// A station at time 0, the arm at the home pose, nothing held, the balance zeroed.
+    pub fn new(cfg: SimConfig) -> Result<Self, SimError> {
+        Ok(SimStation { world: Arc::new(Mutex::new(World::new(cfg)?)) })
+    }
+
+    fn lock(&self) -> MutexGuard<'_, World> {
+        // A panic elsewhere cannot leave the world half-stepped: steps are not unwound.
+        self.world.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Runs `f` on the world (for tests and tools that need more than the handles).
+    pub fn with_world<R>(&self, f: impl FnOnce(&mut World) -> R) -> R {
+        f(&mut self.lock())
+    }
+
+    pub fn config(&self) -> SimConfig {
+        self.lock().config().clone()
+    }
+
+    /// Puts a container in the gripper.
+    pub fn hold(&self, source: SourceContainer) -> Result<(), SimError> {
+        self.lock().hold(source)
+    }
+
+    /// Takes the container out of the gripper with its remaining contents.
+    pub fn release(&self) -> Option<SourceContainer> {
+        self.lock().release()
+    }
+
+    pub fn arm(&self) -> SimArm {
+        SimArm { station: self.clone() }
+    }
+
+    pub fn scale(&self) -> SimScale {
+        SimScale { station: self.clone() }
+    }
+
+    pub fn clock(&self) -> SimClock {
+        SimClock { station: self.clone() }
+    }
+
+    pub fn now_s(&self) -> f64 {
+        self.lock().time_s()
+    }
+
+    /// Steps the world to virtual time `t_s` (no-op if already there).
+    pub fn advance_to(&self, t_s: f64) {
+        self.lock().advance_to(t_s);
+    }
+
+    pub fn truth(&self) -> SimTruth {
+        self.lock().truth()
+    }
+
+    /// The latest balance frame.
+    pub fn reading(&self) -> ScaleReading {
+        self.lock().balance().latest()
+    }
+
+    /// The whole world as JSON.
+    pub fn save_json(&self) -> Result<String, SimError> {
+        serde_json::to_string(&*self.lock()).map_err(|e| SimError::State(e.to_string()))
+    }
+
+    /// Replaces this station's world (seen by every handle) with a saved one.
+    pub fn restore_json(&self, json: &str) -> Result<(), SimError> {
+        let world: World =
+            serde_json::from_str(json).map_err(|e| SimError::State(e.to_string()))?;
+        world.config().validate()?;
+        *self.lock() = world;
+        Ok(())
+    }
+
+    /// A new station from a saved world.
+    pub fn from_json(json: &str) -> Result<Self, SimError> {
+        let world: World =
+            serde_json::from_str(json).map_err(|e| SimError::State(e.to_string()))?;
+        world.config().validate()?;
+        Ok(SimStation { world: Arc::new(Mutex::new(world)) })
+    }
+}
+
+/// The station's arm.
+#[derive(Debug, Clone)]
+pub struct SimArm {
+    station: SimStation,
+}
+
+#[async_trait]
+impl Arm for SimArm {
+    async fn pose(&mut self) -> Result<Pose, ArmError> {
+        Ok(self.station.lock().arm().pose())
+    }
+
+    async fn command_pose(&mut self, target: Pose) -> Result<(), ArmError> {
+        self.station.lock().arm_mut().set_target(target)
+    }
+
+    async fn stop(&mut self) -> Result<(), ArmError> {
+        self.station.lock().arm_mut().stop();
+        Ok(())
+    }
+}
+
+/// The station's balance.
+#[derive(Debug, Clone)]
+pub struct SimScale {
+    station: SimStation,
+}
+
+#[async_trait]
+impl Scale for SimScale {
+    async fn read(&mut self) -> Result<ScaleReading, ScaleError> {
+        Ok(self.station.reading())
+    }
+
+    async fn tare(&mut self) -> Result<(), ScaleError> {
+        self.station.lock().balance_mut().tare();
+        Ok(())
+    }
+
+    async fn zero(&mut self) -> Result<(), ScaleError> {
+        self.station.lock().balance_mut().zero();
+        Ok(())
+    }
+}
+
+/// The station's virtual clock.
+#[derive(Debug, Clone)]
+pub struct SimClock {
+    station: SimStation,
+}
+
+#[async_trait]
+impl StationClock for SimClock {
+    fn now_s(&self) -> f64 {
+        self.station.now_s()
+    }
+
+    async fn sleep_until(&mut self, t_s: f64) -> Result<(), ClockError> {
+        if !t_s.is_finite() {
+            return Err(ClockError::Stopped(format!("cannot sleep until {t_s} s")));
+        }
+        self.station.advance_to(t_s);
+        Ok(())
+    }
+}
