@@ -11,10 +11,10 @@ use std::time::Duration;
 
 use anyhow::{bail, Context};
 use async_trait::async_trait;
-use quama_engine::station::{SourceHandler, Station};
-use quama_engine::station_file::{
+use quama_engine::language::station_file::{
     ArmConfig, BalanceConfig, CanBackend, CanConfig, MtsicsConfig, StationFile,
 };
+use quama_engine::run::station::{SourceHandler, Station};
 use quama_hardware::can::{
     open_bus, CanBackend as DriverCanBackend, CanLoadCell, CanLoadCellConfig, NodeId, Scaling,
 };

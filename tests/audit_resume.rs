@@ -7,7 +7,7 @@ mod audit_support;
 use std::path::Path;
 
 use audit_support::*;
-use quama_engine::audit::{
+use quama_engine::records::audit::{
     recover, verify, Abort, AuditError, AuditWriter, DispensedEvidence, Problem, ResumeContext,
     RunEnd, RunOutcome, StepEnd, StepOutcome, StepStart, Verdict,
 };

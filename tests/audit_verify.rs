@@ -5,7 +5,7 @@
 mod audit_support;
 
 use audit_support::*;
-use quama_engine::audit::{verify, Problem, Verdict};
+use quama_engine::records::audit::{verify, Problem, Verdict};
 
 fn sample() -> (tempfile::TempDir, std::path::PathBuf) {
     let dir = tempfile::tempdir().unwrap();

@@ -194,7 +194,7 @@ fn every_subcommand_has_help_and_the_binary_a_version() {
 
 #[test]
 fn checked_in_schemas_are_current() {
-    for (name, text) in quama_engine::validate::schema::all_schemas() {
+    for (name, text) in quama_engine::language::validate::schema::all_schemas() {
         let path = root().join("schemas").join(name);
         let on_disk = std::fs::read_to_string(&path).unwrap_or_default();
         assert!(on_disk == text, "schemas/{name} is stale: run `quama-dose schema`");

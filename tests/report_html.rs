@@ -12,7 +12,7 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use audit_support::*;
-use quama_engine::audit::{AuditWriter, RunEnd, RunOutcome};
+use quama_engine::records::audit::{AuditWriter, RunEnd, RunOutcome};
 
 const TICKS: usize = 30;
 
@@ -179,7 +179,7 @@ fn an_interrupted_and_resumed_step_is_plotted_as_one_continuing_line() {
     }
     let path = w.audit_path().to_path_buf();
     drop(w);
-    let ctx = quama_engine::audit::ResumeContext {
+    let ctx = quama_engine::records::audit::ResumeContext {
         operator: "bob".into(),
         host: "lab-3".into(),
         software_version: "quama-dose 0.1.0".into(),
@@ -193,7 +193,7 @@ fn an_interrupted_and_resumed_step_is_plotted_as_one_continuing_line() {
         t.reading_g -= last; // tared after the restart
         w.tick(&t).unwrap();
     }
-    let end = quama_engine::audit::StepEnd::measured(
+    let end = quama_engine::records::audit::StepEnd::measured(
         0,
         target_g,
         target_g + over_g,
@@ -204,8 +204,8 @@ fn an_interrupted_and_resumed_step_is_plotted_as_one_continuing_line() {
     w.step_end(end, at(22.0)).unwrap();
     w.run_end(RunEnd { outcome: RunOutcome::Completed, steps_completed: 1 }, at(23.0)).unwrap();
 
-    let log = quama_engine::audit::AuditLog::read(&path).unwrap();
-    let traces = quama_engine::report::step_traces(&log);
+    let log = quama_engine::records::audit::AuditLog::read(&path).unwrap();
+    let traces = quama_engine::records::report::step_traces(&log);
     assert_eq!(traces.len(), 1);
     let q = &traces[0].quantity;
     assert_eq!(q.len(), TICKS);

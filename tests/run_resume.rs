@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use quama_engine::audit::{recover, AuditLog, RecordBody};
+use quama_engine::records::audit::{recover, AuditLog, RecordBody};
 
 fn bin() -> &'static str {
     env!("CARGO_BIN_EXE_quama-dose")

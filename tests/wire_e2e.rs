@@ -20,7 +20,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
-use quama_engine::audit::{AuditLog, RecordBody};
+use quama_engine::records::audit::{AuditLog, RecordBody};
 use quama_hardware::xarm::{ClientConfig, XArmClient};
 
 /// Longest wait for a process line or for startup.

@@ -6,10 +6,10 @@
 //! the container is righted and the balance settles.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use quama_engine::control::pd::PdController;
-use quama_engine::eval::{run_trial, Trial};
-use quama_engine::executor::{ExecutorConfig, NoObserver};
-use quama_engine::safety::SafetyLimits;
+use quama_engine::run::control::pd::PdController;
+use quama_engine::run::eval::{run_trial, Trial};
+use quama_engine::run::executor::{ExecutorConfig, NoObserver};
+use quama_engine::run::safety::SafetyLimits;
 use quama_engine::ProfileLibrary;
 use quama_sim::SimConfig;
 

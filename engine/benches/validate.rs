@@ -8,7 +8,7 @@
 use std::path::{Path, PathBuf};
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use quama_engine::validate::{validate_paths, ValidateContext};
+use quama_engine::language::validate::{validate_paths, ValidateContext};
 use quama_engine::{ProfileLibrary, StationFile};
 
 fn recipe_folder(n: usize) -> tempfile::TempDir {

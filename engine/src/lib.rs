@@ -1,45 +1,28 @@
-//! The engine of quama-dose: recipe language, profile library, validation, controllers, the
-//! run loop and the audit trail. Knows nothing of TCP, serial or CAN: a station is only the
-//! `quama_station` traits.
+//! The engine of quama-dose, in three parts whose folders show the architecture:
 //!
-//! Recipe side, from file to plan:
+//! - [`language`]: the recipe language, from file to plan. The span-keeping YAML reader
+//!   ([`language::yaml`]), recipes and units ([`language::recipe`]), material and container
+//!   profiles ([`language::profile`]), station files ([`language::station_file`]), the
+//!   [`Plan`] they resolve into ([`language::plan`]), `validate` over folders
+//!   ([`language::validate`]) and located diagnostics ([`language::diagnostic`]).
+//! - [`run`]: executing a plan. Controllers ([`run::control`]), one pour phase by phase
+//!   ([`run::executor`]), the safety monitor ([`run::safety`]), the run loop over a plan
+//!   ([`run::run_loop`]), the built-in simulated station ([`run::sim_station`]) and trials for
+//!   evaluation ([`run::eval`]).
+//! - [`records`]: what a run leaves behind. The hash-chained audit trail ([`records::audit`])
+//!   and the observer that writes it ([`records::run_audit`]), the HTML report
+//!   ([`records::report`]), the paper's metrics ([`records::metrics`]) and demonstrations
+//!   ([`records::demo_record`]).
 //!
-//! - [`validate::yaml`] reads YAML into a span-keeping tree; [`validate::de`] reads typed
-//!   values from it with located errors; [`diagnostic`] renders those errors.
-//! - [`recipe`] is the recipe language; [`profile`] the material and container profiles and
-//!   the [`ProfileLibrary`]; [`station_file`] the station description.
-//! - [`plan`] resolves a recipe against both into a [`Plan`] ([`load_plan`]); [`validate`]
-//!   checks whole folders of files for `quama-dose validate`.
-//!
-//! Run side:
-//!
-//! - [`control`]: the [`control::Controller`] trait and the PD baseline.
-//! - [`executor`]: runs one pour on a station, phase by phase, at the control rate.
-//! - [`metrics`]: MAE, Success@1g, overshoot and undershoot as the paper defines them.
-//! - [`safety`]: the safety monitor that aborts a pour on a faulty scale or a runaway step.
-//! - [`audit`]: the hash-chained audit trail, its trace sidecar, verification and recovery;
-//!   [`report`]: the self-contained HTML report of a run.
+//! Dependencies point one way: `records` and `run` use `language`; `language` uses neither.
+//! The engine knows nothing of TCP, serial or CAN: a station is only the `quama-station`
+//! traits, and the built-in one is `quama-sim`.
 
-pub mod audit;
-pub mod control;
-pub mod demo_record;
-pub mod diagnostic;
-pub mod eval;
-pub mod executor;
-pub mod metrics;
-pub mod plan;
-pub mod profile;
-pub mod recipe;
-pub mod report;
+pub mod language;
+pub mod records;
 pub mod run;
-pub mod run_audit;
-pub mod safety;
-pub mod sim_station;
-pub mod station;
-pub mod station_file;
-pub mod validate;
 
-pub use diagnostic::{Diagnostic, Diagnostics};
-pub use plan::{load_plan, Plan, PlanStep, PourStep};
-pub use profile::{ContainerProfile, MaterialKind, MaterialProfile, ProfileLibrary};
-pub use station_file::StationFile;
+pub use language::diagnostic::{Diagnostic, Diagnostics};
+pub use language::plan::{load_plan, Plan, PlanStep, PourStep};
+pub use language::profile::{ContainerProfile, MaterialKind, MaterialProfile, ProfileLibrary};
+pub use language::station_file::StationFile;

@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
-use quama_engine::audit::{export, AuditLog, Verdict};
+use quama_engine::records::audit::{export, AuditLog, Verdict};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -57,7 +57,7 @@ enum ExportFormat {
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     match args.command {
         AuditCommand::Verify { file, format, strict } => {
-            let report = quama_engine::audit::verify(&file)?;
+            let report = quama_engine::records::audit::verify(&file)?;
             match format {
                 VerifyFormat::Text => println!("{}: {}", file.display(), report.summary()),
                 VerifyFormat::Json => println!("{}", serde_json::to_string_pretty(&report)?),
@@ -77,7 +77,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         AuditCommand::Export { file, format, output } => {
             let log = AuditLog::read(&file)?;
             let text = match format {
-                ExportFormat::Csv => export::steps_csv(&quama_engine::audit::step_rows(&log)),
+                ExportFormat::Csv => {
+                    export::steps_csv(&quama_engine::records::audit::step_rows(&log))
+                }
                 ExportFormat::Json => export::export_json(&log)? + "\n",
             };
             match output {
@@ -104,7 +106,7 @@ fn tampered_code(log: &AuditLog) -> ExitCode {
 /// What the binary resolves for the audit trail (the engine reads neither clock nor
 /// environment): for `run` and `run --resume`.
 pub mod context {
-    use quama_engine::audit::AuditTime;
+    use quama_engine::records::audit::AuditTime;
 
     /// The wall-clock time now.
     pub fn now() -> AuditTime {

@@ -8,11 +8,11 @@
 use std::process::ExitCode;
 
 use anyhow::Context;
-use quama_engine::control::pd::{PdController, PdGains};
-use quama_engine::control::Controller;
-use quama_engine::eval::{baseline_trials, run_trials, summarize_by_kind, TrialResult};
-use quama_engine::executor::ExecutorConfig;
-use quama_engine::metrics::Summary;
+use quama_engine::records::metrics::Summary;
+use quama_engine::run::control::pd::{PdController, PdGains};
+use quama_engine::run::control::Controller;
+use quama_engine::run::eval::{baseline_trials, run_trials, summarize_by_kind, TrialResult};
+use quama_engine::run::executor::ExecutorConfig;
 use quama_engine::ProfileLibrary;
 use quama_sim::SimConfig;
 

@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
-use quama_engine::audit::{AuditLog, Verdict};
+use quama_engine::records::audit::{AuditLog, Verdict};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -27,10 +27,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let path = if direct.is_file() {
         direct
     } else {
-        args.audit_dir.join(quama_engine::audit::trace::audit_file_name(&args.run))
+        args.audit_dir.join(quama_engine::records::audit::trace::audit_file_name(&args.run))
     };
     let log = AuditLog::read(&path)?;
-    let html = quama_engine::report::render_html(&log);
+    let html = quama_engine::records::report::render_html(&log);
     std::fs::write(&args.output, html)
         .with_context(|| format!("cannot write {}", args.output.display()))?;
     eprintln!("wrote {}", args.output.display());

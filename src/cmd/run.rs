@@ -12,18 +12,18 @@ use std::sync::Arc;
 
 use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
-use quama_engine::audit::{
+use quama_engine::records::audit::{
     AuditLog, AuditWriter, FileHash, RecordBody, ResumeContext, RunEnd, RunOutcome, RunStart,
     StationInfo,
 };
-use quama_engine::control::pd::PdController;
-use quama_engine::control::Controller;
-use quama_engine::executor::{ExecutorConfig, Phase, TickRecord};
-use quama_engine::run::{
+use quama_engine::records::run_audit::AuditRecorder;
+use quama_engine::run::control::pd::PdController;
+use quama_engine::run::control::Controller;
+use quama_engine::run::executor::{ExecutorConfig, Phase, TickRecord};
+use quama_engine::run::run_loop::{
     run_plan, InterruptedPour, ResumePoint, RunObserver, RunReport, StepReport, StepStarted,
 };
-use quama_engine::run_audit::AuditRecorder;
-use quama_engine::sim_station::{self, SimHandle};
+use quama_engine::run::sim_station::{self, SimHandle};
 use quama_engine::{load_plan, Plan, ProfileLibrary, StationFile};
 
 use super::audit::context;
@@ -162,7 +162,8 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
     // The audit trail, new or reopened.
     let (writer, resume, sim_state) = match &resume_from {
         None => {
-            let run_id = quama_engine::audit::suggest_run_id(context::now(), &plan.recipe_name);
+            let run_id =
+                quama_engine::records::audit::suggest_run_id(context::now(), &plan.recipe_name);
             let start = run_start(&run_id, &plan, &params, &station_file, &library, &args)?;
             let writer = AuditWriter::create(&args.audit_dir, start, context::now())
                 .context("cannot create the audit trail")?;
@@ -517,11 +518,13 @@ fn step_result(step: &StepReport) -> String {
         None => format!("done in {:.1} s", step.duration_s),
         Some(p) => {
             let verdict = match &p.outcome {
-                quama_engine::executor::StepOutcome::WithinTolerance => "within tolerance".into(),
-                quama_engine::executor::StepOutcome::OutOfTolerance => {
+                quama_engine::run::executor::StepOutcome::WithinTolerance => {
+                    "within tolerance".into()
+                }
+                quama_engine::run::executor::StepOutcome::OutOfTolerance => {
                     "OUT OF TOLERANCE".to_string()
                 }
-                quama_engine::executor::StepOutcome::Aborted { reason } => {
+                quama_engine::run::executor::StepOutcome::Aborted { reason } => {
                     format!("ABORTED ({reason})")
                 }
             };
@@ -549,11 +552,13 @@ fn summary_table(report: &RunReport) -> String {
                 format!("{:.2}", p.overshoot_g),
                 format!("{:.2}", p.undershoot_g),
                 match &p.outcome {
-                    quama_engine::executor::StepOutcome::WithinTolerance => "ok".to_string(),
-                    quama_engine::executor::StepOutcome::OutOfTolerance => {
+                    quama_engine::run::executor::StepOutcome::WithinTolerance => "ok".to_string(),
+                    quama_engine::run::executor::StepOutcome::OutOfTolerance => {
                         "out of tolerance".to_string()
                     }
-                    quama_engine::executor::StepOutcome::Aborted { .. } => "aborted".to_string(),
+                    quama_engine::run::executor::StepOutcome::Aborted { .. } => {
+                        "aborted".to_string()
+                    }
                 },
             ),
             None => {

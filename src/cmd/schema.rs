@@ -22,7 +22,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         std::fs::create_dir_all(&args.out)
             .with_context(|| format!("creating {}", args.out.display()))?;
     }
-    for (name, text) in quama_engine::validate::schema::all_schemas() {
+    for (name, text) in quama_engine::language::validate::schema::all_schemas() {
         let path = args.out.join(name);
         if args.check {
             if std::fs::read_to_string(&path).ok().as_deref() != Some(text.as_str()) {

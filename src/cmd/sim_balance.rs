@@ -10,8 +10,8 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::Context;
-use quama_engine::sim_station::balance_model;
-use quama_engine::station_file::SimBalanceProfile;
+use quama_engine::language::station_file::SimBalanceProfile;
+use quama_engine::run::sim_station::balance_model;
 use quama_hardware::mtsics::feed::{follow_feed, serve_control};
 use quama_hardware::mtsics::server::run_physics;
 use quama_hardware::mtsics::{

@@ -15,7 +15,8 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{anyhow, Context};
-use quama_engine::{sim_station, ProfileLibrary, StationFile};
+use quama_engine::run::sim_station;
+use quama_engine::{ProfileLibrary, StationFile};
 use quama_hardware::xarm::{
     Boundary, ControllerConfig, FollowerConfig, KinematicFollower, ReportKind, ServerConfig,
     SimController, SimXArmServer, WorldArm,

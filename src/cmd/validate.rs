@@ -5,8 +5,8 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use quama_engine::diagnostic::Diagnostics;
-use quama_engine::validate::{validate_paths, ValidateContext, ValidationReport};
+use quama_engine::language::diagnostic::Diagnostics;
+use quama_engine::language::validate::{validate_paths, ValidateContext, ValidationReport};
 use quama_engine::{ProfileLibrary, StationFile};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]

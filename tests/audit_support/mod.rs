@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-use quama_engine::audit::{
+use quama_engine::records::audit::{
     AuditTime, AuditWriter, FileHash, RunEnd, RunOutcome, RunStart, StationInfo, StepEnd,
     StepStart, Tick,
 };

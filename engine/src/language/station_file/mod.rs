@@ -1,0 +1,845 @@
+//! Station files: which arm, which balance, which receiving vessel, and which source
+//! container stands in which slot with what in it.
+//!
+//! ```yaml
+//! station: lab-3
+//! arm: {xarm: {address: "192.168.1.200", speed_mm_s: 100, accel_mm_s2: 500, tool_offset_mm: [0, 0, 120]}}
+//! balance: {mtsics: {serial: {port: /dev/ttyUSB0, baud: 9600}, resolution_g: 0.01, capacity_g: 220}}
+//! vessel: {container: beaker-600, capacity_g: 500, pose: [300, 0, 150, 0, 0, 0]}
+//! slots:
+//!   A: {pose: [250, -200, 150, 0, 0, 0], container: A, contents: {material: water, fill_g: 250}}
+//! profiles: my-profiles    # optional, relative to this file
+//! ```
+//!
+//! The types are read through the span-keeping deserializer, so a typo in a station file is
+//! reported at its line like one in a recipe; [`StationFile::check`] adds what the schema
+//! cannot say (containers and materials exist, fills fit, the vessel fits on the balance).
+//! Opening devices is the drivers' business: this module only describes them.
+
+use std::collections::BTreeMap;
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use quama_station::Pose;
+use schemars::JsonSchema;
+use serde::de::{self, Deserializer, MapAccess, Visitor};
+use serde::{Deserialize, Serialize};
+
+use crate::language::diagnostic::{Diagnostics, Issue, Source};
+use crate::language::profile::{check_container, issue_at, ContainerProfile, ProfileLibrary};
+use crate::language::yaml::de::from_node;
+use crate::language::yaml::Node;
+use crate::language::yaml::{parse_text, read_text};
+
+/// A station file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+#[schemars(title = "quama-dose station")]
+pub struct StationFile {
+    /// The station's name.
+    pub station: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub description: Option<String>,
+    pub arm: ArmConfig,
+    pub balance: BalanceConfig,
+    pub vessel: VesselConfig,
+    /// Source containers by slot name (what `from` in a recipe names).
+    pub slots: BTreeMap<String, SlotConfig>,
+    /// A directory of extra material and container profiles, relative to this file.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub profiles: Option<String>,
+    /// Where the file was read from (not part of the file).
+    #[serde(skip)]
+    #[schemars(skip)]
+    pub source_path: PathBuf,
+    /// The file's text, for locating problems found later (not part of the file).
+    #[serde(skip)]
+    #[schemars(skip)]
+    source_text: String,
+}
+
+/// The arm: the simulator's, or a UFACTORY xArm.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+pub enum ArmConfig {
+    Sim(SimArmConfig),
+    Xarm(XarmConfig),
+}
+
+/// Optional limits of the simulated arm (the simulator's defaults otherwise).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SimArmConfig {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_speed_mm_s: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_accel_mm_s2: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_roll_rate_deg_s: Option<f64>,
+}
+
+/// A real xArm, driven over its controller's TCP protocol.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct XarmConfig {
+    /// `"192.168.1.200"` (port 502 implied), `"host:port"`, or `"unix:/path"` for a local
+    /// simulated controller.
+    pub address: String,
+    pub speed_mm_s: f64,
+    pub accel_mm_s2: f64,
+    /// Tool centre point relative to the flange, mm.
+    pub tool_offset_mm: [f64; 3],
+    /// The slot whose container the operator has loaded into the gripper. The xArm has no
+    /// gripper protocol here, so it holds one source container at a time: pours from any
+    /// other slot stop and ask the operator to load that one (and change this field).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub held: Option<String>,
+}
+
+/// The balance under the receiving vessel.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+pub enum BalanceConfig {
+    Sim(SimBalanceConfig),
+    Mtsics(MtsicsConfig),
+    Can(CanConfig),
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SimBalanceConfig {
+    pub profile: SimBalanceProfile,
+}
+
+/// The simulated balances: resolution and capacity of typical instruments.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+pub enum SimBalanceProfile {
+    /// Analytical balance, 0.001 g, 220 g.
+    #[serde(rename = "lab-0.001g")]
+    Lab0001g,
+    /// Precision lab balance, 0.01 g, 620 g (the paper's kind).
+    #[serde(rename = "lab-0.01g")]
+    Lab001g,
+    /// Kitchen scale, 0.1 g, 3 kg.
+    #[serde(rename = "kitchen-0.1g")]
+    Kitchen01g,
+    /// Kitchen scale, 1 g, 5 kg.
+    #[serde(rename = "kitchen-1g")]
+    Kitchen1g,
+}
+
+impl SimBalanceProfile {
+    pub fn resolution_g(self) -> f64 {
+        match self {
+            SimBalanceProfile::Lab0001g => 0.001,
+            SimBalanceProfile::Lab001g => 0.01,
+            SimBalanceProfile::Kitchen01g => 0.1,
+            SimBalanceProfile::Kitchen1g => 1.0,
+        }
+    }
+
+    pub fn capacity_g(self) -> f64 {
+        match self {
+            SimBalanceProfile::Lab0001g => 220.0,
+            SimBalanceProfile::Lab001g => 620.0,
+            SimBalanceProfile::Kitchen01g => 3000.0,
+            SimBalanceProfile::Kitchen1g => 5000.0,
+        }
+    }
+}
+
+/// A Mettler Toledo balance speaking MT-SICS over serial or TCP (exactly one).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+#[schemars(transform = serial_or_tcp)]
+pub struct MtsicsConfig {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub serial: Option<SerialLink>,
+    /// `"host:port"` of a serial-to-Ethernet bridge or a balance with an Ethernet port.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tcp: Option<String>,
+    /// Readability of the balance (from its plate), g.
+    pub resolution_g: f64,
+    /// Maximum load, g.
+    pub capacity_g: f64,
+}
+
+fn serial_or_tcp(schema: &mut schemars::Schema) {
+    schema.insert(
+        "oneOf".into(),
+        serde_json::json!([{"required": ["serial"]}, {"required": ["tcp"]}]),
+    );
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SerialLink {
+    pub port: String,
+    pub baud: u32,
+}
+
+/// How a CAN load cell is reached.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum CanBackend {
+    /// Linux SocketCAN: needs `interface`.
+    Socketcan,
+    /// A serial-line CAN adapter (Lawicel SLCAN): needs `port` and `bitrate`.
+    Slcan,
+    /// A socketcand daemon over TCP: needs `address` and `channel`.
+    Socketcand,
+}
+
+/// A CAN load cell sending its weight in a TPDO.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct CanConfig {
+    pub backend: CanBackend,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub interface: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub port: Option<String>,
+    /// `"host:port"` of socketcand.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub address: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub channel: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bitrate: Option<u32>,
+    /// CANopen node id, 1 to 127.
+    pub node_id: u8,
+    /// Raw counts per gram (give this or `scale_g_per_count`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub counts_per_gram: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scale_g_per_count: Option<f64>,
+    /// Decimal digits the cell reports (display precision).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub decimal_digits: Option<u8>,
+    /// Maximum load, g.
+    pub capacity_g: f64,
+    /// Readability, g; by default one count.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub resolution_g: Option<f64>,
+}
+
+impl CanConfig {
+    /// Grams per raw count, from whichever of the two was given.
+    pub fn grams_per_count(&self) -> Option<f64> {
+        self.scale_g_per_count.or(self.counts_per_gram.map(|c| 1.0 / c))
+    }
+}
+
+impl BalanceConfig {
+    /// Readability in grams: the smallest change the balance reports.
+    pub fn resolution_g(&self) -> f64 {
+        match self {
+            BalanceConfig::Sim(s) => s.profile.resolution_g(),
+            BalanceConfig::Mtsics(m) => m.resolution_g,
+            BalanceConfig::Can(c) => c.resolution_g.or(c.grams_per_count()).unwrap_or(f64::NAN),
+        }
+    }
+
+    /// Maximum load in grams.
+    pub fn capacity_g(&self) -> f64 {
+        match self {
+            BalanceConfig::Sim(s) => s.profile.capacity_g(),
+            BalanceConfig::Mtsics(m) => m.capacity_g,
+            BalanceConfig::Can(c) => c.capacity_g,
+        }
+    }
+}
+
+/// A container named by id, or described in place.
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
+#[serde(untagged)]
+pub enum ContainerRef {
+    Id(String),
+    Inline(Box<ContainerProfile>),
+}
+
+impl<'de> Deserialize<'de> for ContainerRef {
+    // By hand rather than `untagged`, which would buffer the input and lose positions.
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = ContainerRef;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str("a container id or a container profile")
+            }
+            fn visit_str<E: de::Error>(self, v: &str) -> Result<ContainerRef, E> {
+                Ok(ContainerRef::Id(v.to_string()))
+            }
+            fn visit_f64<E: de::Error>(self, v: f64) -> Result<ContainerRef, E> {
+                Err(E::custom(format!("expected a container id, found the number {v}; quote it")))
+            }
+            fn visit_map<A: MapAccess<'de>>(self, map: A) -> Result<ContainerRef, A::Error> {
+                ContainerProfile::deserialize(de::value::MapAccessDeserializer::new(map))
+                    .map(|c| ContainerRef::Inline(Box::new(c)))
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+/// The receiving vessel on the balance.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct VesselConfig {
+    /// What `into` in a recipe names; `V` by default.
+    #[serde(default = "default_vessel_name")]
+    pub name: String,
+    pub container: ContainerRef,
+    /// Most mass the recipe may put into it.
+    pub capacity_g: f64,
+    /// Mass of the empty vessel on the balance (counts against the balance's capacity).
+    #[serde(default)]
+    pub empty_g: f64,
+    /// Pose above which a source container pours: [x_mm, y_mm, z_mm, roll_deg, pitch_deg, yaw_deg].
+    pub pose: [f64; 6],
+}
+
+fn default_vessel_name() -> String {
+    "V".into()
+}
+
+/// What a slot's container holds at the start.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Contents {
+    pub material: String,
+    pub fill_g: f64,
+}
+
+/// A source container's place on the station.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SlotConfig {
+    /// Where the container is picked up: [x_mm, y_mm, z_mm, roll_deg, pitch_deg, yaw_deg].
+    pub pose: [f64; 6],
+    pub container: ContainerRef,
+    /// What it holds; a recipe may pour only that, and at most `fill_g` in all.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub contents: Option<Contents>,
+}
+
+/// The receiving vessel, resolved.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Vessel {
+    pub name: String,
+    pub container: ContainerProfile,
+    pub capacity_g: f64,
+    pub empty_g: f64,
+    pub pose: Pose,
+}
+
+/// Tolerance of a pour that gives none: the paper's success criterion of 1 g on any balance
+/// that reads 0.1 g or finer, ten readability steps on a coarser one.
+pub fn default_tolerance_g(resolution_g: f64) -> f64 {
+    (10.0 * resolution_g).max(1.0)
+}
+
+impl StationFile {
+    /// The built-in simulated station (`recipes/stations/sim-default.yaml`).
+    pub fn builtin_default() -> Result<StationFile, Diagnostics> {
+        let (path, text) = crate::language::profile::builtin_default_station();
+        StationFile::parse(Path::new(path), text)
+    }
+
+    /// Reads a station file (its structure only; see [`StationFile::check`]).
+    pub fn load(path: &Path) -> Result<StationFile, Diagnostics> {
+        let text = read_text(path)?;
+        StationFile::parse(path, &text)
+    }
+
+    pub fn parse(path: &Path, text: &str) -> Result<StationFile, Diagnostics> {
+        let source = Source { path, text };
+        let root = parse_text(text).map_err(|i| source.diagnostics(vec![i]))?;
+        let mut s = StationFile::from_node(&root).map_err(|i| source.diagnostics(i))?;
+        s.source_path = path.to_path_buf();
+        s.source_text = text.to_string();
+        Ok(s)
+    }
+
+    pub(crate) fn from_node(root: &Node) -> Result<StationFile, Vec<Issue>> {
+        match StationFile::read_node(root)? {
+            (s, issues) if issues.is_empty() => Ok(s),
+            (_, issues) => Err(issues),
+        }
+    }
+
+    /// The station and the problems of its numbers and links; `Err` when it cannot be read.
+    pub(crate) fn read_node(root: &Node) -> Result<(StationFile, Vec<Issue>), Vec<Issue>> {
+        let s: StationFile = from_node(root)?;
+        let mut out = Vec::new();
+        s.check_structure(root, &mut out);
+        Ok((s, out))
+    }
+
+    /// The profile directory named by the file, resolved against the file's folder.
+    pub fn profiles_dir(&self) -> Option<PathBuf> {
+        let dir = self.profiles.as_ref()?;
+        let base = self.source_path.parent().unwrap_or(Path::new("."));
+        Some(base.join(dir))
+    }
+
+    /// Loads a station file and the library it needs (`base` plus its `profiles:`), and
+    /// checks the station against that library.
+    pub fn load_with_library(
+        path: &Path,
+        base: ProfileLibrary,
+    ) -> Result<(StationFile, ProfileLibrary), Diagnostics> {
+        let station = StationFile::load(path)?;
+        let library = match station.profiles_dir() {
+            Some(dir) => base.with_dir(&dir)?,
+            None => base,
+        };
+        station.check_file(&library)?;
+        Ok((station, library))
+    }
+
+    /// [`StationFile::check`], with problems located in the text the station was read from.
+    pub fn check_file(&self, library: &ProfileLibrary) -> Result<(), Diagnostics> {
+        let source = Source { path: &self.source_path, text: &self.source_text };
+        let root = parse_text(&self.source_text).map_err(|i| source.diagnostics(vec![i]))?;
+        self.check(&root, library).map_err(|i| source.diagnostics(i))
+    }
+
+    pub fn resolution_g(&self) -> f64 {
+        self.balance.resolution_g()
+    }
+
+    pub fn capacity_g(&self) -> f64 {
+        self.balance.capacity_g()
+    }
+
+    /// Whether the arm or the balance is real hardware (then the station is not simulated).
+    pub fn is_hardware(&self) -> bool {
+        !matches!((&self.arm, &self.balance), (ArmConfig::Sim(_), BalanceConfig::Sim(_)))
+    }
+
+    /// The slot named `name` (case-insensitive), with its canonical name.
+    pub fn slot(&self, name: &str) -> Option<(&str, &SlotConfig)> {
+        self.slots.iter().find(|(k, _)| k.eq_ignore_ascii_case(name)).map(|(k, v)| (k.as_str(), v))
+    }
+
+    /// The container of a slot or the vessel, from the library or inline.
+    pub fn container<'a>(
+        &'a self,
+        r: &'a ContainerRef,
+        library: &'a ProfileLibrary,
+    ) -> Option<&'a ContainerProfile> {
+        match r {
+            ContainerRef::Id(id) => library.container(id),
+            ContainerRef::Inline(c) => Some(c),
+        }
+    }
+
+    /// The receiving vessel with its container resolved.
+    pub fn vessel(&self, library: &ProfileLibrary) -> Option<Vessel> {
+        let c = self.container(&self.vessel.container, library)?;
+        Some(Vessel {
+            name: self.vessel.name.clone(),
+            container: c.clone(),
+            capacity_g: self.vessel.capacity_g,
+            empty_g: self.vessel.empty_g,
+            pose: Pose::from_array(self.vessel.pose),
+        })
+    }
+
+    /// Checks that need no library: links, numbers, limits.
+    fn check_structure(&self, root: &Node, out: &mut Vec<Issue>) {
+        let mut bad = |path: &[&str], code: &'static str, msg: String| {
+            out.push(issue_at(root, path, Issue::new(code, msg)))
+        };
+        match &self.arm {
+            ArmConfig::Xarm(x) => {
+                if !valid_address(&x.address) {
+                    bad(
+                        &["arm", "xarm", "address"],
+                        "invalid-address",
+                        format!("'{}' is not an IPv4 address, host:port or unix:/path", x.address),
+                    );
+                }
+                if !(x.speed_mm_s > 0.0 && x.speed_mm_s <= 1000.0) {
+                    bad(
+                        &["arm", "xarm", "speed_mm_s"],
+                        "out-of-range",
+                        format!(
+                            "speed {} mm/s is outside 0 to 1000 (the xArm's limit)",
+                            x.speed_mm_s
+                        ),
+                    );
+                }
+                if !(x.accel_mm_s2 > 0.0 && x.accel_mm_s2 <= 50_000.0) {
+                    bad(
+                        &["arm", "xarm", "accel_mm_s2"],
+                        "out-of-range",
+                        format!("acceleration {} mm/s2 is outside 0 to 50000", x.accel_mm_s2),
+                    );
+                }
+                if let Some(held) = &x.held {
+                    if self.slot(held).is_none() {
+                        let known: Vec<&str> = self.slots.keys().map(String::as_str).collect();
+                        bad(
+                            &["arm", "xarm", "held"],
+                            "unknown-slot",
+                            format!(
+                                "held slot '{held}' is not one of the station's slots ({})",
+                                known.join(", ")
+                            ),
+                        );
+                    }
+                }
+            }
+            ArmConfig::Sim(s) => {
+                for (name, v) in [
+                    ("max_speed_mm_s", s.max_speed_mm_s),
+                    ("max_accel_mm_s2", s.max_accel_mm_s2),
+                    ("max_roll_rate_deg_s", s.max_roll_rate_deg_s),
+                ] {
+                    if v.is_some_and(|v| v <= 0.0) {
+                        bad(
+                            &["arm", "sim", name],
+                            "out-of-range",
+                            format!("{name} must be positive"),
+                        );
+                    }
+                }
+            }
+        }
+        match &self.balance {
+            BalanceConfig::Sim(_) => {}
+            BalanceConfig::Mtsics(m) => {
+                if m.serial.is_some() == m.tcp.is_some() {
+                    bad(
+                        &["balance", "mtsics"],
+                        "invalid-link",
+                        "give exactly one of 'serial' and 'tcp'".into(),
+                    );
+                }
+                if let Some(t) = &m.tcp {
+                    if !valid_host_port(t) {
+                        bad(
+                            &["balance", "mtsics", "tcp"],
+                            "invalid-address",
+                            format!("'{t}' is not host:port"),
+                        );
+                    }
+                }
+                if !(m.resolution_g > 0.0 && m.resolution_g < m.capacity_g) {
+                    bad(
+                        &["balance", "mtsics", "resolution_g"],
+                        "out-of-range",
+                        "resolution must be positive and below the capacity".into(),
+                    );
+                }
+            }
+            BalanceConfig::Can(c) => {
+                let need = |field: &str, v: &Option<String>| {
+                    if v.is_none() {
+                        Some(field.to_string())
+                    } else {
+                        None
+                    }
+                };
+                let missing = match c.backend {
+                    CanBackend::Socketcan => need("interface", &c.interface),
+                    CanBackend::Slcan => {
+                        need("port", &c.port).or(c.bitrate.is_none().then(|| "bitrate".to_string()))
+                    }
+                    CanBackend::Socketcand => {
+                        need("address", &c.address).or(need("channel", &c.channel))
+                    }
+                };
+                if let Some(field) = missing {
+                    bad(
+                        &["balance", "can", "backend"],
+                        "missing-field",
+                        format!("the {:?} backend needs '{field}'", c.backend).to_lowercase(),
+                    );
+                }
+                if c.counts_per_gram.is_some() == c.scale_g_per_count.is_some() {
+                    bad(
+                        &["balance", "can"],
+                        "invalid-scale",
+                        "give exactly one of 'counts_per_gram' and 'scale_g_per_count'".into(),
+                    );
+                }
+                if c.grams_per_count().is_some_and(|g| !(g > 0.0 && g.is_finite())) {
+                    bad(
+                        &["balance", "can"],
+                        "invalid-scale",
+                        "the count scale must be positive".into(),
+                    );
+                }
+                if !(1..=127).contains(&c.node_id) {
+                    bad(
+                        &["balance", "can", "node_id"],
+                        "out-of-range",
+                        format!("node id {} is outside 1 to 127", c.node_id),
+                    );
+                }
+                if !positive(c.capacity_g) {
+                    bad(
+                        &["balance", "can", "capacity_g"],
+                        "out-of-range",
+                        "capacity must be positive".into(),
+                    );
+                }
+            }
+        }
+        if !positive(self.vessel.capacity_g) {
+            bad(
+                &["vessel", "capacity_g"],
+                "out-of-range",
+                "the vessel's capacity must be positive".into(),
+            );
+        }
+        if self.vessel.empty_g < 0.0 {
+            bad(
+                &["vessel", "empty_g"],
+                "out-of-range",
+                "the empty vessel's mass cannot be negative".into(),
+            );
+        }
+        if self.vessel.empty_g + self.vessel.capacity_g > self.capacity_g() {
+            bad(
+                &["vessel", "capacity_g"],
+                "over-capacity",
+                format!(
+                    "vessel {} g plus its empty mass {} g exceed the balance's capacity {} g",
+                    self.vessel.capacity_g,
+                    self.vessel.empty_g,
+                    self.capacity_g()
+                ),
+            );
+        }
+        for (name, slot) in &self.slots {
+            if let Some(c) = &slot.contents {
+                if !positive(c.fill_g) {
+                    bad(
+                        &["slots", name, "contents", "fill_g"],
+                        "out-of-range",
+                        "fill must be positive".into(),
+                    );
+                }
+            }
+        }
+        let mut pose_check = |path: &[&str], p: &[f64; 6]| {
+            if p[3..].iter().any(|a| a.abs() > 360.0) {
+                bad(path, "out-of-range", "angles are degrees within -360 to 360".into());
+            }
+        };
+        pose_check(&["vessel", "pose"], &self.vessel.pose);
+        for (name, slot) in &self.slots {
+            pose_check(&["slots", name, "pose"], &slot.pose);
+        }
+    }
+
+    /// Checks the station against a profile library: every container and material exists,
+    /// inline containers are sound, and each fill fits its container.
+    pub fn check(&self, root: &Node, library: &ProfileLibrary) -> Result<(), Vec<Issue>> {
+        let mut out = Vec::new();
+        let mut refs: Vec<(Vec<String>, &ContainerRef)> =
+            vec![(vec!["vessel".into(), "container".into()], &self.vessel.container)];
+        for (name, slot) in &self.slots {
+            refs.push((vec!["slots".into(), name.clone(), "container".into()], &slot.container));
+        }
+        for (path, r) in &refs {
+            let path: Vec<&str> = path.iter().map(String::as_str).collect();
+            match r {
+                ContainerRef::Id(id) if library.container(id).is_none() => out.push(issue_at(
+                    root,
+                    &path,
+                    Issue::new("unknown-container", format!("unknown container '{id}'")).help_opt(
+                        library.suggest_container(id).map(|s| format!("did you mean '{s}'?")),
+                    ),
+                )),
+                ContainerRef::Inline(c) => {
+                    if let Some(node) = root.lookup(&path) {
+                        if let Err(issues) = check_container(node, c) {
+                            out.extend(issues);
+                        }
+                    }
+                }
+                ContainerRef::Id(_) => {}
+            }
+        }
+        for (name, slot) in &self.slots {
+            let Some(contents) = &slot.contents else { continue };
+            let Some(m) = library.material(&contents.material) else {
+                out.push(issue_at(
+                    root,
+                    &["slots", name, "contents", "material"],
+                    Issue::new(
+                        "unknown-material",
+                        format!("unknown material '{}'", contents.material),
+                    )
+                    .help_opt(
+                        library
+                            .suggest_material(&contents.material)
+                            .map(|s| format!("did you mean '{s}'?")),
+                    ),
+                ));
+                continue;
+            };
+            if let Some(c) = self.container(&slot.container, library) {
+                let full_g = c.capacity_ml * m.density_g_per_ml();
+                if contents.fill_g > full_g {
+                    out.push(issue_at(
+                        root,
+                        &["slots", name, "contents", "fill_g"],
+                        Issue::new(
+                            "over-capacity",
+                            format!("{} g of {} do not fit in container {} ({:.0} ml holds {full_g:.0} g)", contents.fill_g, m.id, c.id, c.capacity_ml),
+                        ),
+                    ));
+                }
+            }
+        }
+        if out.is_empty() {
+            Ok(())
+        } else {
+            Err(out)
+        }
+    }
+}
+
+/// Positive and finite (NaN is not).
+fn positive(v: f64) -> bool {
+    v > 0.0 && v.is_finite()
+}
+
+fn valid_host_port(s: &str) -> bool {
+    match s.rsplit_once(':') {
+        Some((host, port)) => {
+            !host.is_empty()
+                && !host.contains(char::is_whitespace)
+                && port.parse::<u16>().is_ok_and(|p| p > 0)
+        }
+        None => false,
+    }
+}
+
+fn valid_address(s: &str) -> bool {
+    if let Some(path) = s.strip_prefix("unix:") {
+        return path.starts_with('/') || path.starts_with('.');
+    }
+    s.parse::<std::net::Ipv4Addr>().is_ok() || valid_host_port(s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn station(text: &str) -> Result<StationFile, Diagnostics> {
+        StationFile::parse(Path::new("s.yaml"), text)
+    }
+
+    const GOOD: &str = "station: t\narm: {sim: {}}\nbalance: {sim: {profile: lab-0.01g}}\nvessel: {container: beaker-600, capacity_g: 500, pose: [300, 0, 150, 0, 0, 0]}\nslots:\n  A: {pose: [250, -200, 150, 0, 0, 0], container: A, contents: {material: water, fill_g: 250}}\n";
+
+    #[test]
+    fn default_station_loads_and_checks() {
+        let s = StationFile::builtin_default().unwrap_or_else(|d| panic!("{d}"));
+        let lib = ProfileLibrary::builtin().unwrap();
+        s.check_file(&lib).unwrap_or_else(|d| panic!("{d}"));
+        assert_eq!(s.slots.len(), 6);
+        assert_eq!(s.resolution_g(), 0.01);
+        assert_eq!(s.vessel(&lib).unwrap().name, "V");
+    }
+
+    #[test]
+    fn a_station_brings_its_own_profile_directory() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::create_dir(dir.path().join("mine")).unwrap();
+        let water = crate::language::profile::builtin::MATERIALS[0].1;
+        assert!(water.contains("material: water"));
+        let rain: Vec<String> = water
+            .lines()
+            .map(|l| {
+                if l.starts_with("aliases:") {
+                    "aliases: [rain]".into()
+                } else {
+                    l.replace("water", "rainwater")
+                }
+            })
+            .collect();
+        std::fs::write(dir.path().join("mine/rain.yaml"), rain.join("\n")).unwrap();
+        let text = GOOD.replace("material: water", "material: rain") + "profiles: mine\n";
+        let path = dir.path().join("station.yaml");
+        std::fs::write(&path, &text).unwrap();
+        let (s, lib) = StationFile::load_with_library(&path, ProfileLibrary::builtin().unwrap())
+            .unwrap_or_else(|d| panic!("{d}"));
+        assert_eq!(lib.material("rain").unwrap().id, "rainwater");
+        assert_eq!(s.profiles_dir(), Some(dir.path().join("mine")));
+        // Without its profiles the same station names an unknown material.
+        let bare = StationFile::parse(&path, &text).unwrap();
+        let err = bare.check_file(&ProfileLibrary::builtin().unwrap()).unwrap_err();
+        assert_eq!(err.0[0].issue.code, "unknown-material");
+        assert_eq!(err.0[0].issue.span.map(|s| s.line), Some(6));
+    }
+
+    #[test]
+    fn every_balance_and_arm_kind_reads() {
+        let s = station(&GOOD.replace(
+            "balance: {sim: {profile: lab-0.01g}}",
+            "balance: {can: {backend: socketcand, address: \"127.0.0.1:29536\", channel: vcan0, node_id: 5, counts_per_gram: 100, capacity_g: 1000}}",
+        ))
+        .unwrap();
+        assert_eq!(s.resolution_g(), 0.01);
+        let s = station(&GOOD.replace("arm: {sim: {}}", "arm: {xarm: {address: \"unix:/tmp/xarm.sock\", speed_mm_s: 100, accel_mm_s2: 1000, tool_offset_mm: [0, 0, 100]}}")).unwrap();
+        assert!(matches!(s.arm, ArmConfig::Xarm(_)));
+        let held = |slot: &str| {
+            GOOD.replace("arm: {sim: {}}", &format!("arm: {{xarm: {{address: \"127.0.0.1:502\", speed_mm_s: 100, accel_mm_s2: 1000, tool_offset_mm: [0, 0, 0], held: {slot}}}}}"))
+        };
+        let s = station(&held("A")).unwrap();
+        assert!(matches!(&s.arm, ArmConfig::Xarm(x) if x.held.as_deref() == Some("A")));
+        let e = station(&held("Q")).unwrap_err();
+        assert!(e.iter().any(|d| d.issue.code == "unknown-slot"), "{e:?}");
+        let s = station(&GOOD.replace(
+            "{sim: {profile: lab-0.01g}}",
+            "{mtsics: {tcp: \"10.0.0.5:4001\", resolution_g: 0.001, capacity_g: 620}}",
+        ))
+        .unwrap();
+        assert_eq!(s.capacity_g(), 620.0);
+    }
+
+    #[test]
+    fn station_errors_point_at_the_field() {
+        let e = station(&GOOD.replace("lab-0.01g", "lab-001g")).unwrap_err();
+        assert_eq!(e.0[0].issue.code, "unknown-variant");
+        assert_eq!(e.0[0].issue.help.as_deref(), Some("did you mean 'lab-0.01g'?"));
+        assert_eq!(e.0[0].issue.span.unwrap().line, 3);
+        let can = "balance: {can: {backend: slcan, node_id: 200, scale_g_per_count: 0.01, \
+                   capacity_g: 1000}}";
+        let e = station(&GOOD.replace("balance: {sim: {profile: lab-0.01g}}", can)).unwrap_err();
+        let codes: Vec<&str> = e.iter().map(|d| d.issue.code).collect();
+        assert_eq!(codes, ["missing-field", "out-of-range"], "{e}");
+        let xarm = "arm: {xarm: {address: \"nowhere\", speed_mm_s: 5000, accel_mm_s2: 1, \
+                    tool_offset_mm: [0, 0, 0]}}";
+        let e = station(&GOOD.replace("arm: {sim: {}}", xarm)).unwrap_err();
+        let codes: Vec<&str> = e.iter().map(|d| d.issue.code).collect();
+        assert_eq!(codes, ["invalid-address", "out-of-range"]);
+    }
+
+    #[test]
+    fn library_checks_find_unknown_names_and_overfull_slots() {
+        let lib = ProfileLibrary::builtin().unwrap();
+        let text = GOOD
+            .replace("container: A,", "container: Q,")
+            .replace("fill_g: 250", "fill_g: 2500")
+            .replace("water", "watr");
+        let root = parse_text(&text).unwrap();
+        let s = StationFile::from_node(&root).unwrap();
+        let issues = s.check(&root, &lib).unwrap_err();
+        let codes: Vec<&str> = issues.iter().map(|i| i.code).collect();
+        assert_eq!(codes, ["unknown-container", "unknown-material"]);
+        assert_eq!(issues[1].help.as_deref(), Some("did you mean 'water'?"));
+        let text = GOOD.replace("fill_g: 250", "fill_g: 2500");
+        let root = parse_text(&text).unwrap();
+        let issues = StationFile::from_node(&root).unwrap().check(&root, &lib).unwrap_err();
+        assert_eq!(issues[0].code, "over-capacity");
+        assert_eq!(issues[0].path.as_deref(), Some("slots.A.contents.fill_g"));
+    }
+}

@@ -1,0 +1,8 @@
+//! What a run leaves behind: the audit trail and its writer, the HTML report, the paper's
+//! metrics and demonstration episodes.
+
+pub mod audit;
+pub mod demo_record;
+pub mod metrics;
+pub mod report;
+pub mod run_audit;

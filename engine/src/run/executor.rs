@@ -1,0 +1,650 @@
+//! The step executor: runs one pour on a station under a [`Controller`].
+//!
+//! Before a pour the caller takes a baseline ([`Executor::take_baseline`]: a stable reading;
+//! the step's quantity is net of it), so that it can record where the step's mass is counted
+//! from before anything moves. The pour then runs its phases in order: approach (move
+//! upright to the pour pose above the vessel), pour (the controller at the control rate,
+//! every reading checked by the [`SafetyMonitor`]), right (back to upright), settle (wait
+//! until the balance is stable and the reading has stopped changing, so mass in flight and
+//! drain-down have landed), then the final quantity.
+//!
+//! Every tick is handed to a [`StepObserver`] (traces, demonstrations, progress bars).
+//! Time comes only from the station's clock. On any fault the container is righted and the
+//! step ends as [`StepOutcome::Aborted`] with the mass dispensed so far.
+
+use quama_station::{Pose, ScaleReading};
+use serde::{Deserialize, Serialize};
+
+use crate::run::control::{Controller, Decision, Observation, PourContext, PourHistory};
+use crate::run::safety::{AbortReason, SafetyLimits, SafetyMonitor};
+use crate::run::station::Station;
+
+/// Timing and tolerances of the executor.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ExecutorConfig {
+    /// Control period, seconds (10 Hz).
+    pub period_s: f64,
+    /// The arm counts as arrived within this distance, mm and deg.
+    pub arrive_mm: f64,
+    pub arrive_deg: f64,
+    /// Longest time to reach a pose (approach, righting), seconds.
+    pub move_timeout_s: f64,
+    /// Longest wait for a stable baseline before pouring, seconds.
+    pub baseline_timeout_s: f64,
+    /// After righting: the reading must stay within `settle_band_g` for `settle_window_s`
+    /// with the stable flag set; give up waiting after `settle_timeout_s`.
+    pub settle_band_g: f64,
+    pub settle_window_s: f64,
+    pub settle_timeout_s: f64,
+    pub safety: SafetyLimits,
+}
+
+impl Default for ExecutorConfig {
+    fn default() -> Self {
+        ExecutorConfig {
+            period_s: 0.1,
+            arrive_mm: 1.0,
+            arrive_deg: 0.5,
+            move_timeout_s: 20.0,
+            baseline_timeout_s: 10.0,
+            settle_band_g: 0.02,
+            settle_window_s: 1.0,
+            settle_timeout_s: 30.0,
+            safety: SafetyLimits::default(),
+        }
+    }
+}
+
+/// One pour to execute.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PourSpec {
+    pub target_g: f64,
+    pub tolerance_g: f64,
+    /// Upright pose above the vessel where pouring starts.
+    pub pour_pose: Pose,
+    pub max_tilt_deg: f64,
+    pub granular: bool,
+    /// Grams already dispensed towards this target by an earlier, interrupted attempt; the
+    /// executor pours only the remainder and reports the total.
+    pub already_dispensed_g: f64,
+    /// The balance reading this attempt's mass is counted from, grams.
+    pub baseline_g: f64,
+}
+
+/// The phase a tick belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Phase {
+    Approach,
+    Baseline,
+    Pour,
+    Right,
+    Settle,
+}
+
+/// One control tick as recorded: what was read and what was commanded.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TickRecord {
+    pub phase: Phase,
+    pub time_s: f64,
+    /// Net quantity of this step (including any earlier attempt's), grams.
+    pub quantity_g: f64,
+    /// The raw balance reading, grams.
+    pub reading_g: f64,
+    pub stable: bool,
+    pub pose: Pose,
+    /// The pose commanded after this reading, if any.
+    pub action: Option<Pose>,
+}
+
+/// Receives the ticks of a step as they happen.
+pub trait StepObserver {
+    fn on_tick(&mut self, tick: &TickRecord);
+}
+
+/// An observer that keeps nothing.
+pub struct NoObserver;
+
+impl StepObserver for NoObserver {
+    fn on_tick(&mut self, _tick: &TickRecord) {}
+}
+
+impl<F: FnMut(&TickRecord)> StepObserver for F {
+    fn on_tick(&mut self, tick: &TickRecord) {
+        self(tick)
+    }
+}
+
+/// How a step ended.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "outcome", rename_all = "snake_case")]
+pub enum StepOutcome {
+    WithinTolerance,
+    OutOfTolerance,
+    Aborted { reason: AbortReason },
+}
+
+/// The result of one pour, in the paper's terms.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PourResult {
+    pub target_g: f64,
+    pub final_g: f64,
+    /// `final - target`; positive is overshoot.
+    pub signed_error_g: f64,
+    pub overshoot_g: f64,
+    pub undershoot_g: f64,
+    pub duration_s: f64,
+    /// Time from the first tilt command to the righting command, seconds.
+    pub pour_s: f64,
+    pub controller: String,
+    pub settled: bool,
+    pub outcome: StepOutcome,
+}
+
+impl PourResult {
+    pub fn abs_error_g(&self) -> f64 {
+        self.signed_error_g.abs()
+    }
+}
+
+/// Executes pours on one station.
+pub struct Executor<'a> {
+    station: &'a mut Station,
+    config: ExecutorConfig,
+    interrupt: Option<&'a std::sync::atomic::AtomicBool>,
+}
+
+/// Internal: the step failed; carries why.
+type Fault = AbortReason;
+
+impl<'a> Executor<'a> {
+    pub fn new(station: &'a mut Station, config: ExecutorConfig) -> Self {
+        Executor { station, config, interrupt: None }
+    }
+
+    /// Station time now, seconds.
+    pub fn now_s(&self) -> f64 {
+        self.station.clock.now_s()
+    }
+
+    /// A flag that, once set (Ctrl-C), aborts the running step at its next tick.
+    pub fn with_interrupt(mut self, flag: &'a std::sync::atomic::AtomicBool) -> Self {
+        self.interrupt = Some(flag);
+        self
+    }
+
+    /// Runs one pour to its end. Never returns early with the container tilted.
+    pub async fn pour(
+        &mut self,
+        spec: &PourSpec,
+        controller: &mut dyn Controller,
+        observer: &mut dyn StepObserver,
+    ) -> PourResult {
+        let start_s = self.station.clock.now_s();
+        let mut progress =
+            Progress { baseline_g: Some(spec.baseline_g), last_reading: None, pour_start_s: None };
+        let run = self.pour_phases(spec, controller, observer, &mut progress).await;
+        let (final_g, settled, pour_s, outcome) = match run {
+            Ok(done) => {
+                let within = (done.final_g - spec.target_g).abs() <= spec.tolerance_g;
+                let outcome =
+                    if within { StepOutcome::WithinTolerance } else { StepOutcome::OutOfTolerance };
+                (done.final_g, done.settled, done.pour_s, outcome)
+            }
+            Err(reason) => {
+                let pour_s = progress.pour_start_s.map_or(0.0, |t| self.now_s() - t);
+                self.right_after_fault(spec, observer, &mut progress).await;
+                let dispensed_g = spec.already_dispensed_g + progress.net_g().unwrap_or(0.0);
+                (dispensed_g, false, pour_s, StepOutcome::Aborted { reason })
+            }
+        };
+        let signed_error_g = final_g - spec.target_g;
+        PourResult {
+            target_g: spec.target_g,
+            final_g,
+            signed_error_g,
+            overshoot_g: signed_error_g.max(0.0),
+            undershoot_g: (-signed_error_g).max(0.0),
+            duration_s: self.station.clock.now_s() - start_s,
+            pour_s,
+            controller: controller.name().to_string(),
+            settled,
+            outcome,
+        }
+    }
+
+    async fn pour_phases(
+        &mut self,
+        spec: &PourSpec,
+        controller: &mut dyn Controller,
+        observer: &mut dyn StepObserver,
+        progress: &mut Progress,
+    ) -> Result<Done, Fault> {
+        let upright = spec.pour_pose.with_roll_deg(0.0);
+        self.move_to(upright, Phase::Approach, spec, observer, progress).await?;
+        let pour_start_s = self.station.clock.now_s();
+        progress.pour_start_s = Some(pour_start_s);
+        self.pour_loop(spec, controller, observer, progress).await?;
+        let pour_s = self.station.clock.now_s() - pour_start_s;
+        self.move_to(upright, Phase::Right, spec, observer, progress).await?;
+        let settled = self.settle(spec, observer, progress).await?;
+        let final_g = spec.already_dispensed_g + progress.net_g().unwrap_or(0.0);
+        Ok(Done { final_g, settled, pour_s })
+    }
+
+    async fn pour_loop(
+        &mut self,
+        spec: &PourSpec,
+        controller: &mut dyn Controller,
+        observer: &mut dyn StepObserver,
+        progress: &mut Progress,
+    ) -> Result<(), Fault> {
+        let context = PourContext {
+            target_g: spec.target_g,
+            tolerance_g: spec.tolerance_g,
+            start_pose: spec.pour_pose.with_roll_deg(0.0),
+            max_tilt_deg: spec.max_tilt_deg,
+            granular: spec.granular,
+            period_s: self.config.period_s,
+        };
+        controller.reset(&context);
+        let now_s = self.station.clock.now_s();
+        let mut monitor = SafetyMonitor::new(self.config.safety, now_s);
+        let mut history = PourHistory::default();
+        let mut next_tick_s = now_s;
+        loop {
+            self.check_interrupt()?;
+            let (reading, pose) = self.observe(progress).await?;
+            let now_s = self.station.clock.now_s();
+            monitor.check(&reading, now_s)?;
+            let quantity_g = spec.already_dispensed_g + progress.net_g().unwrap_or(0.0);
+            history.observations.push(Observation {
+                time_s: now_s,
+                quantity_g,
+                stable: reading.is_stable(),
+                pose,
+            });
+            let decision = controller.act(&history, &context);
+            // On stop, this tick's command is the executor's own: back to upright.
+            let action = match decision {
+                Decision::Move(target) => clamp_tilt(target, spec.max_tilt_deg),
+                Decision::Stop => context.start_pose,
+            };
+            observer.on_tick(&TickRecord {
+                phase: Phase::Pour,
+                time_s: now_s,
+                quantity_g,
+                reading_g: reading.grams,
+                stable: reading.is_stable(),
+                pose,
+                action: Some(action),
+            });
+            self.station.arm.command_pose(action).await.map_err(arm_fault)?;
+            history.actions.push(action);
+            next_tick_s += self.config.period_s;
+            self.sleep_until(next_tick_s).await?;
+            if decision == Decision::Stop {
+                return Ok(());
+            }
+        }
+    }
+
+    /// Streams `target` until the arm reports it there.
+    async fn move_to(
+        &mut self,
+        target: Pose,
+        phase: Phase,
+        spec: &PourSpec,
+        observer: &mut dyn StepObserver,
+        progress: &mut Progress,
+    ) -> Result<(), Fault> {
+        let deadline_s = self.station.clock.now_s() + self.config.move_timeout_s;
+        loop {
+            let (reading, pose) = self.observe(progress).await?;
+            let now_s = self.station.clock.now_s();
+            let (distance_mm, distance_deg) = pose.distance(&target);
+            let arrived =
+                distance_mm <= self.config.arrive_mm && distance_deg <= self.config.arrive_deg;
+            if arrived {
+                // The next phase records this instant as its first tick.
+                return Ok(());
+            }
+            self.record(phase, spec, progress, &reading, pose, Some(target), observer);
+            if now_s > deadline_s {
+                return Err(AbortReason::ArmFault {
+                    message: format!(
+                        "did not reach the {phase:?} pose within {:.0} s ({distance_mm:.1} mm, \
+                         {distance_deg:.1} deg away)",
+                        self.config.move_timeout_s
+                    ),
+                });
+            }
+            self.station.arm.command_pose(target).await.map_err(arm_fault)?;
+            self.sleep_until(now_s + self.config.period_s).await?;
+        }
+    }
+
+    /// Waits (up to the baseline timeout) for a stable reading to count a pour from. The
+    /// container must be upright and still.
+    pub async fn take_baseline(
+        &mut self,
+        observer: &mut dyn StepObserver,
+    ) -> Result<ScaleReading, AbortReason> {
+        let mut progress = Progress { baseline_g: None, last_reading: None, pour_start_s: None };
+        let deadline_s = self.station.clock.now_s() + self.config.baseline_timeout_s;
+        loop {
+            self.check_interrupt()?;
+            let (reading, pose) = self.observe(&mut progress).await?;
+            let now_s = self.station.clock.now_s();
+            observer.on_tick(&TickRecord {
+                phase: Phase::Baseline,
+                time_s: now_s,
+                quantity_g: 0.0,
+                reading_g: reading.grams,
+                stable: reading.is_stable(),
+                pose,
+                action: None,
+            });
+            if !reading.has_weight() {
+                return Err(AbortReason::ScaleRange);
+            }
+            if reading.is_stable() || now_s > deadline_s {
+                if !reading.is_stable() {
+                    tracing::warn!("balance not stable before pouring; using a dynamic baseline");
+                }
+                return Ok(reading);
+            }
+            self.sleep_until(now_s + self.config.period_s).await?;
+        }
+    }
+
+    /// Waits for the reading to settle after righting. Returns whether it did in time.
+    async fn settle(
+        &mut self,
+        spec: &PourSpec,
+        observer: &mut dyn StepObserver,
+        progress: &mut Progress,
+    ) -> Result<bool, Fault> {
+        let start_s = self.station.clock.now_s();
+        let mut window: std::collections::VecDeque<(f64, f64)> = Default::default();
+        loop {
+            let (reading, pose) = self.observe(progress).await?;
+            let now_s = self.station.clock.now_s();
+            self.record(Phase::Settle, spec, progress, &reading, pose, None, observer);
+            if !reading.has_weight() {
+                return Err(AbortReason::ScaleRange);
+            }
+            window.push_back((now_s, reading.grams));
+            // Keep the newest reading at least a window old: on a wall clock ticks are not
+            // exactly a period apart, so dropping everything older than the window would
+            // leave a window that never quite spans it, and settling would always time out.
+            while window
+                .get(1)
+                .is_some_and(|(t, _)| now_s - t >= self.config.settle_window_s - 1e-9)
+            {
+                window.pop_front();
+            }
+            let spans_window = window
+                .front()
+                .is_some_and(|(t, _)| now_s - t >= self.config.settle_window_s - 1e-9);
+            let (low, high) =
+                window.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), (_, g)| {
+                    (lo.min(*g), hi.max(*g))
+                });
+            if spans_window && reading.is_stable() && high - low <= self.config.settle_band_g {
+                return Ok(true);
+            }
+            if now_s - start_s > self.config.settle_timeout_s {
+                return Ok(false);
+            }
+            self.sleep_until(now_s + self.config.period_s).await?;
+        }
+    }
+
+    /// After a fault: rights the container using the arm alone (the fault may be the
+    /// scale's), bounded by the move timeout, and notes the last readable weight.
+    async fn right_after_fault(
+        &mut self,
+        spec: &PourSpec,
+        observer: &mut dyn StepObserver,
+        progress: &mut Progress,
+    ) {
+        let upright = spec.pour_pose.with_roll_deg(0.0);
+        let deadline_s = self.now_s() + self.config.move_timeout_s;
+        loop {
+            let pose = match self.station.arm.pose().await {
+                Ok(pose) => pose,
+                Err(err) => {
+                    tracing::error!("cannot read the arm to right the container: {err}");
+                    let _ = self.station.arm.stop().await;
+                    return;
+                }
+            };
+            if let Ok(reading) = self.station.scale.read().await {
+                if reading.has_weight() {
+                    progress.last_reading = Some(reading.grams);
+                }
+                self.record(Phase::Right, spec, progress, &reading, pose, Some(upright), observer);
+            }
+            let (distance_mm, distance_deg) = pose.distance(&upright);
+            if distance_mm <= self.config.arrive_mm && distance_deg <= self.config.arrive_deg {
+                return;
+            }
+            let now_s = self.now_s();
+            if now_s > deadline_s {
+                tracing::error!("the container did not reach upright after a fault");
+                let _ = self.station.arm.stop().await;
+                return;
+            }
+            if let Err(err) = self.station.arm.command_pose(upright).await {
+                tracing::error!("cannot right the container: {err}");
+                let _ = self.station.arm.stop().await;
+                return;
+            }
+            if self.sleep_until(now_s + self.config.period_s).await.is_err() {
+                return;
+            }
+        }
+    }
+
+    async fn observe(&mut self, progress: &mut Progress) -> Result<(ScaleReading, Pose), Fault> {
+        let reading = self
+            .station
+            .scale
+            .read()
+            .await
+            .map_err(|e| AbortReason::ScaleFault { message: e.to_string() })?;
+        let pose = self.station.arm.pose().await.map_err(arm_fault)?;
+        if reading.has_weight() {
+            progress.last_reading = Some(reading.grams);
+        }
+        Ok((reading, pose))
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn record(
+        &self,
+        phase: Phase,
+        spec: &PourSpec,
+        progress: &Progress,
+        reading: &ScaleReading,
+        pose: Pose,
+        action: Option<Pose>,
+        observer: &mut dyn StepObserver,
+    ) {
+        observer.on_tick(&TickRecord {
+            phase,
+            time_s: self.station.clock.now_s(),
+            quantity_g: spec.already_dispensed_g + progress.net_g().unwrap_or(0.0),
+            reading_g: reading.grams,
+            stable: reading.is_stable(),
+            pose,
+            action,
+        });
+    }
+
+    async fn sleep_until(&mut self, t_s: f64) -> Result<(), Fault> {
+        self.station
+            .clock
+            .sleep_until(t_s)
+            .await
+            .map_err(|e| AbortReason::ClockFault { message: e.to_string() })
+    }
+
+    fn check_interrupt(&self) -> Result<(), Fault> {
+        match self.interrupt {
+            Some(flag) if flag.load(std::sync::atomic::Ordering::SeqCst) => {
+                Err(AbortReason::Interrupted)
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
+struct Done {
+    final_g: f64,
+    settled: bool,
+    pour_s: f64,
+}
+
+/// What is known of the step's quantity while it runs.
+struct Progress {
+    baseline_g: Option<f64>,
+    last_reading: Option<f64>,
+    /// When the pouring phase began (station time), once it has.
+    pour_start_s: Option<f64>,
+}
+
+impl Progress {
+    /// Net quantity of this attempt: latest reading minus the baseline.
+    fn net_g(&self) -> Option<f64> {
+        Some(self.last_reading? - self.baseline_g?)
+    }
+}
+
+fn arm_fault(err: quama_station::ArmError) -> AbortReason {
+    AbortReason::ArmFault { message: err.to_string() }
+}
+
+/// The executor, not the controller, guarantees the tilt limit.
+fn clamp_tilt(mut pose: Pose, max_tilt_deg: f64) -> Pose {
+    pose.roll_deg = pose.roll_deg.clamp(0.0, max_tilt_deg);
+    pose
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::run::control::pd::PdController;
+    use crate::run::sim_station::single_source;
+    use async_trait::async_trait;
+    use quama_sim::{
+        ContainerGeometry, LiquidPhysics, MaterialPhysics, SimConfig, SourceContainer,
+    };
+    use quama_station::{ClockError, Scale, ScaleError, ScaleReading, StationClock};
+
+    /// A simulated station holding container A with 200 g of water, and its pour pose.
+    async fn water_cup() -> (crate::run::sim_station::SimHandle, Station, Pose) {
+        let config = SimConfig::default();
+        let pour_pose = config.home_pose;
+        let source = SourceContainer {
+            geometry: ContainerGeometry::cup_70mm(),
+            material: MaterialPhysics::Liquid(LiquidPhysics::water()),
+            fill_g: 200.0,
+        };
+        let (sim, mut station) = single_source(config, source).unwrap();
+        station.sources.pick("A").await.unwrap();
+        (sim, station, pour_pose)
+    }
+
+    fn water_pour(target_g: f64, tolerance_g: f64, pour_pose: Pose, baseline_g: f64) -> PourSpec {
+        PourSpec {
+            target_g,
+            tolerance_g,
+            pour_pose,
+            max_tilt_deg: 90.0,
+            granular: false,
+            already_dispensed_g: 0.0,
+            baseline_g,
+        }
+    }
+
+    /// The simulator's clock, but every sleep overshoots by a few milliseconds, as a wall
+    /// clock's does under I/O latency.
+    struct LateClock(Box<dyn StationClock>);
+
+    #[async_trait]
+    impl StationClock for LateClock {
+        fn now_s(&self) -> f64 {
+            self.0.now_s()
+        }
+
+        async fn sleep_until(&mut self, t_s: f64) -> Result<(), ClockError> {
+            self.0.sleep_until(t_s + 0.0037).await
+        }
+    }
+
+    #[tokio::test]
+    async fn settles_on_a_clock_whose_ticks_run_late() {
+        let (sim, mut station, pour_pose) = water_cup().await;
+        station.clock = Box::new(LateClock(Box::new(sim.sim.clock())));
+        let mut executor = Executor::new(&mut station, ExecutorConfig::default());
+        let baseline_g = executor.take_baseline(&mut NoObserver).await.unwrap().grams;
+        let spec = water_pour(5.0, 1.0, pour_pose, baseline_g);
+        let result = executor.pour(&spec, &mut PdController::default(), &mut NoObserver).await;
+        assert!(result.settled, "never settled: {result:?}");
+        assert_eq!(result.outcome, StepOutcome::WithinTolerance, "{result:?}");
+    }
+
+    /// The simulator's balance, dead (every read fails) once it has read `fail_above_g`.
+    struct DyingScale {
+        inner: Box<dyn Scale>,
+        fail_above_g: f64,
+        dead: bool,
+    }
+
+    #[async_trait]
+    impl Scale for DyingScale {
+        async fn read(&mut self) -> Result<ScaleReading, ScaleError> {
+            if self.dead {
+                return Err(ScaleError::Disconnected("the balance went away".into()));
+            }
+            let reading = self.inner.read().await?;
+            self.dead = reading.grams > self.fail_above_g;
+            Ok(reading)
+        }
+
+        async fn tare(&mut self) -> Result<(), ScaleError> {
+            self.inner.tare().await
+        }
+
+        async fn zero(&mut self) -> Result<(), ScaleError> {
+            self.inner.zero().await
+        }
+    }
+
+    #[tokio::test]
+    async fn a_balance_lost_mid_pour_aborts_and_the_container_is_righted() {
+        let (sim, mut station, pour_pose) = water_cup().await;
+        station.scale = Box::new(DyingScale {
+            inner: Box::new(sim.sim.scale()),
+            fail_above_g: 2.0,
+            dead: false,
+        });
+        let mut executor = Executor::new(&mut station, ExecutorConfig::default());
+        let baseline_g = executor.take_baseline(&mut NoObserver).await.unwrap().grams;
+        let spec = water_pour(10.0, 0.5, pour_pose, baseline_g);
+        let result = executor.pour(&spec, &mut PdController::default(), &mut NoObserver).await;
+        assert!(
+            matches!(
+                result.outcome,
+                StepOutcome::Aborted { reason: AbortReason::ScaleFault { .. } }
+            ),
+            "{result:?}"
+        );
+        let pose = sim.sim.with_world(|w| w.arm().pose());
+        assert!(pose.roll_deg.abs() <= 0.5, "left tilted: {pose:?}");
+        assert!(sim.sim.truth().tilt_deg <= 0.5, "{:?}", sim.sim.truth());
+        assert!(result.final_g <= sim.sim.truth().landed_g + 0.05, "reported more than landed");
+    }
+}

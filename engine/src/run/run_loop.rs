@@ -1,0 +1,329 @@
+//! The run loop: executes a [`Plan`] step by step on a [`Station`] under a [`Controller`].
+//!
+//! For each pour it picks the slot's container, takes a stable baseline, tells the
+//! [`RunObserver`] where the step's mass is counted from, pours with the [`Executor`], and
+//! puts the container back; waits advance the station clock; tares tare the balance. The
+//! observer sees every step start, tick and end (audit trail, progress display, persisted
+//! simulator state) and may stop the run by returning an error: nothing runs unrecorded.
+//!
+//! A [`ResumePoint`] (recovered from an audit trail) skips the steps already finished and
+//! pours only the remainder of an interrupted one, counted from the balance as it is now.
+
+use std::collections::BTreeSet;
+use std::sync::atomic::AtomicBool;
+
+use serde::{Deserialize, Serialize};
+
+use crate::language::plan::{Plan, PlanStep, PourStep};
+use crate::run::control::Controller;
+use crate::run::executor::{
+    Executor, ExecutorConfig, PourResult, PourSpec, StepObserver, TickRecord,
+};
+use crate::run::safety::AbortReason;
+use crate::run::station::Station;
+
+/// Where a resumed run picks up.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct ResumePoint {
+    /// Steps (by recipe index) that finished before the interruption.
+    pub finished: BTreeSet<usize>,
+    /// The pour that was running when the run stopped.
+    pub interrupted: Option<InterruptedPour>,
+}
+
+/// A pour cut short, and how its mass was being counted.
+///
+/// The resumed attempt counts from the interrupted attempt's own baseline: the balance has
+/// kept everything that landed (on hardware, and on the simulator because its state is
+/// persisted), so `prior + reading - baseline` is exact, including mass that landed after
+/// the last recorded tick. Re-taking a baseline instead would lose that mass.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct InterruptedPour {
+    pub index: usize,
+    /// Mass dispensed before the interrupted attempt, grams.
+    pub prior_dispensed_g: f64,
+    /// The balance reading the interrupted attempt counted from, grams.
+    pub baseline_g: f64,
+}
+
+/// What the observer learns when a step starts.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StepStarted {
+    pub index: usize,
+    /// "pour", "wait" or "tare".
+    pub kind: &'static str,
+    /// "pour 15 g milk from C".
+    pub label: String,
+    pub target_g: f64,
+    pub tolerance_g: Option<f64>,
+    pub material: Option<String>,
+    pub source: Option<String>,
+    /// Mass this step dispensed before an interruption (0 unless resumed).
+    pub prior_dispensed_g: f64,
+    /// Balance reading the step's mass is counted from.
+    pub baseline_g: f64,
+    /// Station time, seconds.
+    pub time_s: f64,
+}
+
+/// How one step of a run went.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StepReport {
+    pub index: usize,
+    pub kind: &'static str,
+    pub label: String,
+    /// Line of the step in the recipe.
+    pub line: Option<usize>,
+    /// The pour's result (pours only).
+    pub pour: Option<PourResult>,
+    /// Station time the step took, seconds.
+    pub duration_s: f64,
+    /// A step finished before a resume and not run again.
+    pub skipped: bool,
+}
+
+impl StepReport {
+    /// Whether the step met its tolerance (non-pour steps always do).
+    pub fn ok(&self) -> bool {
+        self.pour
+            .as_ref()
+            .is_none_or(|p| matches!(p.outcome, crate::run::executor::StepOutcome::WithinTolerance))
+    }
+
+    pub fn aborted(&self) -> Option<&AbortReason> {
+        match &self.pour.as_ref()?.outcome {
+            crate::run::executor::StepOutcome::Aborted { reason } => Some(reason),
+            _ => None,
+        }
+    }
+}
+
+/// A whole run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RunReport {
+    pub recipe: String,
+    pub controller: String,
+    pub steps: Vec<StepReport>,
+    /// Why the run stopped early, if it did.
+    pub stopped: Option<String>,
+}
+
+impl RunReport {
+    /// Every step ran and every pour is within tolerance.
+    pub fn all_within_tolerance(&self) -> bool {
+        self.stopped.is_none() && self.steps.iter().all(StepReport::ok)
+    }
+}
+
+/// Sees a run as it happens. An error stops the run after the current step (a tick error
+/// aborts the running pour at its next tick).
+pub trait RunObserver {
+    fn step_started(&mut self, step: &StepStarted) -> Result<(), String>;
+    fn tick(&mut self, index: usize, tick: &TickRecord) -> Result<(), String>;
+    fn step_finished(&mut self, step: &StepReport) -> Result<(), String>;
+}
+
+/// Runs `plan` to its end or to the first aborted step.
+pub async fn run_plan(
+    plan: &Plan,
+    station: &mut Station,
+    controller: &mut dyn Controller,
+    config: ExecutorConfig,
+    resume: &ResumePoint,
+    observer: &mut dyn RunObserver,
+    interrupt: &AtomicBool,
+) -> RunReport {
+    let mut report = RunReport {
+        recipe: plan.recipe_name.clone(),
+        controller: controller.name().to_string(),
+        steps: Vec::new(),
+        stopped: None,
+    };
+    for (position, step) in plan.steps.iter().enumerate() {
+        let index = step_index(step, position);
+        let label = step_label(step);
+        if resume.finished.contains(&index) {
+            report.steps.push(StepReport {
+                index,
+                kind: step_kind(step),
+                label,
+                line: step_line(step),
+                pour: None,
+                duration_s: 0.0,
+                skipped: true,
+            });
+            continue;
+        }
+        if interrupt.load(std::sync::atomic::Ordering::SeqCst) {
+            report.stopped = Some(AbortReason::Interrupted.to_string());
+            break;
+        }
+        let resumed = resume.interrupted.filter(|i| i.index == index);
+        let outcome =
+            run_step(step, index, label, resumed, station, controller, config, observer, interrupt)
+                .await;
+        match outcome {
+            Ok(step_report) => {
+                let aborted = step_report.aborted().map(|r| r.to_string());
+                let recorded = observer.step_finished(&step_report);
+                report.steps.push(step_report);
+                if let Some(reason) = aborted {
+                    report.stopped = Some(reason);
+                    break;
+                }
+                if let Err(e) = recorded {
+                    report.stopped = Some(e);
+                    break;
+                }
+            }
+            Err(e) => {
+                report.stopped = Some(e);
+                break;
+            }
+        }
+    }
+    report
+}
+
+#[allow(clippy::too_many_arguments)]
+async fn run_step(
+    step: &PlanStep,
+    index: usize,
+    label: String,
+    resumed: Option<InterruptedPour>,
+    station: &mut Station,
+    controller: &mut dyn Controller,
+    config: ExecutorConfig,
+    observer: &mut dyn RunObserver,
+    interrupt: &AtomicBool,
+) -> Result<StepReport, String> {
+    let start_s = station.clock.now_s();
+    let mut started = StepStarted {
+        index,
+        kind: step_kind(step),
+        label: label.clone(),
+        target_g: 0.0,
+        tolerance_g: None,
+        material: None,
+        source: None,
+        prior_dispensed_g: 0.0,
+        baseline_g: 0.0,
+        time_s: start_s,
+    };
+    let pour = match step {
+        PlanStep::Wait { seconds } => {
+            observer.step_started(&started)?;
+            station.clock.sleep_until(start_s + seconds).await.map_err(|e| format!("wait: {e}"))?;
+            None
+        }
+        PlanStep::Tare => {
+            observer.step_started(&started)?;
+            station.scale.tare().await.map_err(|e| format!("tare: {e}"))?;
+            None
+        }
+        PlanStep::Pour(p) => {
+            station.sources.pick(&p.source_slot).await.map_err(|e| format!("pick: {e}"))?;
+            let mut ticks = TickForwarder { index, observer: &mut *observer, error: None };
+            let mut executor = Executor::new(station, config).with_interrupt(interrupt);
+            let (prior_g, baseline_g) = match resumed {
+                Some(r) => (r.prior_dispensed_g, r.baseline_g),
+                None => match executor.take_baseline(&mut ticks).await {
+                    Ok(reading) => (0.0, reading.grams),
+                    Err(reason) => return Err(format!("baseline: {reason}")),
+                },
+            };
+            started.target_g = p.target_g;
+            started.tolerance_g = Some(p.tolerance_g);
+            started.material = Some(p.material.id.clone());
+            started.source = Some(p.source_slot.clone());
+            started.prior_dispensed_g = prior_g;
+            started.baseline_g = baseline_g;
+            started.time_s = executor.now_s();
+            ticks.observer.step_started(&started)?;
+            let spec = pour_spec(p, prior_g, baseline_g);
+            let result = executor.pour(&spec, controller, &mut ticks).await;
+            if let Some(e) = ticks.error {
+                return Err(e);
+            }
+            station.sources.put_back().await.map_err(|e| format!("put back: {e}"))?;
+            Some(result)
+        }
+    };
+    Ok(StepReport {
+        index,
+        kind: step_kind(step),
+        label,
+        line: step_line(step),
+        pour,
+        duration_s: station.clock.now_s() - start_s,
+        skipped: false,
+    })
+}
+
+fn pour_spec(p: &PourStep, prior_g: f64, baseline_g: f64) -> PourSpec {
+    PourSpec {
+        target_g: p.target_g,
+        tolerance_g: p.tolerance_g,
+        pour_pose: p.vessel.pose.with_roll_deg(0.0),
+        max_tilt_deg: p.source.max_safe_tilt_deg,
+        granular: p.material.is_granular(),
+        already_dispensed_g: prior_g,
+        baseline_g,
+    }
+}
+
+/// Hands executor ticks to the run observer, remembering the first failure.
+struct TickForwarder<'a> {
+    index: usize,
+    observer: &'a mut dyn RunObserver,
+    error: Option<String>,
+}
+
+impl StepObserver for TickForwarder<'_> {
+    fn on_tick(&mut self, tick: &TickRecord) {
+        if self.error.is_some() {
+            return;
+        }
+        if let Err(e) = self.observer.tick(self.index, tick) {
+            self.error = Some(e);
+        }
+    }
+}
+
+fn step_index(step: &PlanStep, position: usize) -> usize {
+    match step {
+        PlanStep::Pour(p) => p.index,
+        _ => position,
+    }
+}
+
+fn step_kind(step: &PlanStep) -> &'static str {
+    match step {
+        PlanStep::Pour(_) => "pour",
+        PlanStep::Wait { .. } => "wait",
+        PlanStep::Tare => "tare",
+    }
+}
+
+fn step_line(step: &PlanStep) -> Option<usize> {
+    match step {
+        PlanStep::Pour(p) => Some(p.line),
+        _ => None,
+    }
+}
+
+/// A short human description of a step.
+pub fn step_label(step: &PlanStep) -> String {
+    match step {
+        PlanStep::Pour(p) => {
+            format!("pour {} g {} from {}", trim_g(p.target_g), p.material.id, p.source_slot)
+        }
+        PlanStep::Wait { seconds } => format!("wait {} s", trim_g(*seconds)),
+        PlanStep::Tare => "tare".into(),
+    }
+}
+
+fn trim_g(v: f64) -> String {
+    let s = format!("{v:.2}");
+    s.trim_end_matches('0').trim_end_matches('.').to_string()
+}
