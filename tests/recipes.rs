@@ -281,3 +281,79 @@ fn schema_level_bad_fixtures_fail_the_json_schema_too() {
     let path = root().join("tests/fixtures/bad/unknown-material.yaml");
     assert!(schema_errors(&path, "recipe.schema.json").is_empty());
 }
+
+#[test]
+fn held_out_style_recipes_validate_alone_and_run_on_the_built_in_station() {
+    let audit = tempfile::tempdir().unwrap();
+    for (recipe, stated) in [
+        ("tests/fixtures/good/coix-from-a.yaml", Some("source A: 128.0 g coix in container A")),
+        ("tests/fixtures/good/red-beans-from-b.yaml", None),
+    ] {
+        let out = quama(&["validate", recipe]);
+        assert_eq!(out.status.code(), Some(0), "{recipe}\n{}", stdout(&out));
+        let audit_dir = audit.path().to_str().unwrap();
+        let out = quama(&["run", "--quiet", "--audit-dir", audit_dir, recipe]);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        // It runs (a result per step, in tolerance or not), not refused as input.
+        assert!(stdout(&out).contains("  1  pour"), "{recipe}\n{}{stderr}", stdout(&out));
+        assert_ne!(out.status.code(), Some(2), "{recipe}: {stderr}");
+        match stated {
+            Some(line) => {
+                assert!(stderr.contains(line), "{recipe}: the default fill is stated\n{stderr}")
+            }
+            None => assert!(!stderr.contains("not declared"), "{stderr}"),
+        }
+    }
+    // Bound to the default station, the second pour of another material is refused.
+    let dir = tempfile::tempdir().unwrap();
+    let two = dir.path().join("two.yaml");
+    std::fs::write(
+        &two,
+        "recipe: t\nsteps:\n  - pour 10 g water from A\n  - pour 10 g coix from A\n",
+    )
+    .unwrap();
+    let out = quama(&["validate", two.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stdout(&out).contains("error[two-materials]"), "{}", stdout(&out));
+}
+
+/// The README's paragraph on examples that are out of tolerance by design.
+fn readme_out_of_tolerance_paragraph() -> String {
+    let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
+    let start = readme.find("Every example in `recipes/` runs").expect("the README says so");
+    readme[start..].split("\n\n").next().unwrap().to_string()
+}
+
+#[test]
+fn every_example_recipe_runs_on_the_built_in_station_and_the_readme_says_why_any_misses() {
+    let audit = tempfile::tempdir().unwrap();
+    let audit_dir = audit.path().to_str().unwrap();
+    let why = readme_out_of_tolerance_paragraph();
+    let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
+    let example = readme
+        .split("## Writing a recipe\n\n```yaml\n")
+        .nth(1)
+        .and_then(|r| r.split("```").next())
+        .expect("the README's recipe example");
+    let readme_recipe = audit.path().join("readme-example.yaml");
+    std::fs::write(&readme_recipe, example).unwrap();
+    let mut recipes: Vec<PathBuf> = std::fs::read_dir(root().join("recipes"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "yaml"))
+        .collect();
+    recipes.sort();
+    assert!(recipes.len() >= 7);
+    recipes.push(readme_recipe.clone());
+    for recipe in recipes {
+        let out = quama(&["run", "--quiet", "--audit-dir", audit_dir, recipe.to_str().unwrap()]);
+        let name = recipe.file_name().unwrap().to_string_lossy().into_owned();
+        let text = format!("{}{}", stdout(&out), String::from_utf8_lossy(&out.stderr));
+        match out.status.code() {
+            Some(0) => {}
+            Some(1) if recipe != readme_recipe && why.contains(&format!("`{name}`")) => {}
+            code => panic!("{name}: exit {code:?}, and the README does not say why\n{text}"),
+        }
+        assert!(!text.contains("aborted"), "{name}\n{text}");
+    }
+}

@@ -31,7 +31,7 @@ fn recipe_folder(n: usize) -> tempfile::TempDir {
 fn bench(c: &mut Criterion) {
     let library = ProfileLibrary::builtin().expect("built-in profiles load");
     let station = StationFile::builtin_default().expect("default station loads");
-    let ctx = ValidateContext { library: &library, station: &station };
+    let ctx = ValidateContext { library: &library, station: Some(&station) };
     let dir = recipe_folder(1000);
     let paths: Vec<PathBuf> = vec![dir.path().to_path_buf()];
     let report = validate_paths(&paths, &ctx).expect("folder reads");

@@ -12,6 +12,7 @@ use std::sync::Arc;
 
 use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
+use quama_engine::language::plan::FillOrigin;
 use quama_engine::records::audit::{
     AuditLog, AuditWriter, FileHash, RecordBody, ResumeContext, RunEnd, RunOutcome, RunStart,
     StationInfo,
@@ -153,7 +154,13 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
             .with_context(|| format!("connecting to station '{}'", station_file.station))?;
         (None, station)
     } else {
-        match sim_station::build(&station_file, &library, params.seed) {
+        // The recipe did not say what these hold: say what the simulator filled them with.
+        if args.format == Format::Human {
+            for source in plan.sources.iter().filter(|s| s.origin == FillOrigin::Default) {
+                eprintln!("{}", source.describe());
+            }
+        }
+        match sim_station::build_for_plan(&station_file, &library, &plan, params.seed) {
             Ok((sim, station)) => (Some(sim), station),
             Err(e) => bail!("{e}"),
         }

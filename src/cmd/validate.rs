@@ -30,7 +30,8 @@ pub struct Args {
     /// A directory of extra material and container profiles.
     #[arg(long, value_name = "DIR")]
     profiles: Option<PathBuf>,
-    /// The station recipes are checked against (default: the built-in simulated station).
+    /// Also bind each recipe to this station (slots, vessel, balance, what is loaded where);
+    /// without it a recipe is judged on its own and passes if it is right for some station.
     #[arg(long, value_name = "FILE")]
     station: Option<PathBuf>,
 }
@@ -44,7 +45,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             return Ok(ExitCode::from(2));
         }
     };
-    let ctx = ValidateContext { library: &library, station: &station };
+    let ctx = ValidateContext { library: &library, station: station.as_ref() };
     let report = match validate_paths(&args.paths, &ctx) {
         Ok(r) => r,
         Err(e) => {
@@ -60,14 +61,14 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::from(report.exit_code()))
 }
 
-fn context(args: &Args) -> Result<(ProfileLibrary, StationFile), Diagnostics> {
+fn context(args: &Args) -> Result<(ProfileLibrary, Option<StationFile>), Diagnostics> {
     let mut library = ProfileLibrary::builtin()?;
     if let Some(dir) = &args.profiles {
         library = library.with_dir(dir)?;
     }
     match &args.station {
-        Some(path) => StationFile::load_with_library(path, library).map(|(s, l)| (l, s)),
-        None => Ok((library, StationFile::builtin_default()?)),
+        Some(path) => StationFile::load_with_library(path, library).map(|(s, l)| (l, Some(s))),
+        None => Ok((library, None)),
     }
 }
 

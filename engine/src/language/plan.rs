@@ -17,10 +17,12 @@ use serde::Serialize;
 use sha2::Digest;
 
 use crate::language::diagnostic::{did_you_mean, Diagnostics, Issue, Source};
-use crate::language::profile::{ContainerProfile, MaterialProfile, ProfileLibrary};
+use crate::language::profile::{normalize_name, ContainerProfile, MaterialProfile, ProfileLibrary};
 use crate::language::recipe::units::{Dimension, Quantity, Term};
-use crate::language::recipe::{read_recipe, PourSpec, Recipe, Step};
-use crate::language::station_file::{default_tolerance_g, SlotConfig, StationFile, Vessel};
+use crate::language::recipe::{read_recipe, Named, PourSpec, Recipe, SourceDecl, Step};
+use crate::language::station_file::{
+    default_tolerance_g, SimBalanceProfile, SlotConfig, StationFile, Vessel,
+};
 use crate::language::yaml::{parse_text, read_text};
 use crate::language::yaml::{scalar_number, Scalar, Style};
 
@@ -69,6 +71,8 @@ pub struct Plan {
     pub content_sha256: String,
     /// Every parameter's value after `--set` overrides.
     pub parameters: BTreeMap<String, f64>,
+    /// What each source container holds at the start, and who said so.
+    pub sources: Vec<PlannedSource>,
     pub steps: Vec<PlanStep>,
 }
 
@@ -110,142 +114,451 @@ pub fn plan_from_text(
     Ok(plan)
 }
 
-/// Resolves a parsed recipe; `source_path` and `content_sha256` are left empty.
+/// Resolves a parsed recipe for a station; `source_path` and `content_sha256` are left
+/// empty. On a simulated station the sources hold what the recipe says (see
+/// [`PlannedSource`]); on a hardware station they hold what the station file says, and a
+/// recipe that disagrees is refused here, before anything moves.
 pub fn resolve(
     recipe: &Recipe,
     overrides: &[(String, String)],
     library: &ProfileLibrary,
     station: &StationFile,
 ) -> Result<Plan, Vec<Issue>> {
+    let (steps, sources, parameters, out) = resolve_on(recipe, overrides, library, Some(station));
+    if out.is_empty() {
+        Ok(Plan {
+            recipe_name: recipe.name.clone(),
+            source_path: PathBuf::new(),
+            content_sha256: String::new(),
+            parameters,
+            sources,
+            steps,
+        })
+    } else {
+        Err(out)
+    }
+}
+
+/// Checks a recipe on its own, for no particular station: materials and containers exist
+/// (a `from` names a container profile by id or alias), amounts and fills have units and fit
+/// the container, granules pass its opening, tolerances are no finer than the finest
+/// balance reads. A recipe that passes is right for some station.
+pub fn check_standalone(
+    recipe: &Recipe,
+    overrides: &[(String, String)],
+    library: &ProfileLibrary,
+) -> Vec<Issue> {
+    resolve_on(recipe, overrides, library, None).3
+}
+
+type Resolved = (Vec<PlanStep>, Vec<PlannedSource>, BTreeMap<String, f64>, Vec<Issue>);
+
+fn resolve_on(
+    recipe: &Recipe,
+    overrides: &[(String, String)],
+    library: &ProfileLibrary,
+    station: Option<&StationFile>,
+) -> Resolved {
     let mut out = Vec::new();
     let parameters = parameter_values(recipe, overrides, &mut out);
     let mut r = Resolver {
         library,
         station,
         parameters: &parameters,
-        vessel: station.vessel(library),
+        vessel: station.and_then(|s| s.vessel(library)),
+        sources: BTreeMap::new(),
         remaining_g: HashMap::new(),
         total_g: 0.0,
         out,
     };
+    let drafts = r.bind(recipe);
     let mut steps = Vec::new();
+    let mut drafts = drafts.into_iter();
     for (index, step) in &recipe.steps {
         let path = format!("steps[{index}]");
         let step = match step {
             Step::Tare { .. } => Some(PlanStep::Tare),
             Step::Wait { duration, .. } => wait_seconds(duration, &parameters, &path, &mut r.out)
                 .map(|seconds| PlanStep::Wait { seconds }),
-            Step::Pour(p) => r.pour(*index, p, &path).map(PlanStep::Pour),
+            Step::Pour(p) => match drafts.next() {
+                Some(d) => r.pour(*index, p, &path, d).map(PlanStep::Pour),
+                None => None,
+            },
         };
         steps.extend(step);
     }
-    if r.out.is_empty() {
-        Ok(Plan {
-            recipe_name: recipe.name.clone(),
-            source_path: PathBuf::new(),
-            content_sha256: String::new(),
-            parameters,
-            steps,
-        })
-    } else {
-        Err(r.out)
+    let sources = std::mem::take(&mut r.sources).into_values().map(|b| b.planned).collect();
+    let out = std::mem::take(&mut r.out);
+    (steps, sources, parameters, out)
+}
+
+/// Extra fill a default gives over what the recipe pours from a source, as a factor.
+pub const DEFAULT_FILL_MARGIN: f64 = 1.5;
+
+/// The fill of a simulated source the recipe does not declare: half the container, or the
+/// recipe's pours from it with margin where that is more, and never more than it holds.
+pub fn default_fill_g(full_g: f64, poured_g: f64) -> f64 {
+    (0.5 * full_g).max(DEFAULT_FILL_MARGIN * poured_g).ceil().min(full_g.floor())
+}
+
+/// Who said what a source holds at the start.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FillOrigin {
+    /// The recipe's `sources:`.
+    Recipe,
+    /// The station file's slot (a hardware station's, or a simulated one's matching default).
+    Station,
+    /// Not declared anywhere: the material of the first pour, at [`default_fill_g`].
+    Default,
+}
+
+/// What a source container holds when the run starts.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PlannedSource {
+    /// The station slot (without a station: the container's id).
+    pub slot: String,
+    pub container: String,
+    pub material: String,
+    pub fill_g: f64,
+    pub origin: FillOrigin,
+    /// What the recipe pours from it in all, g.
+    pub poured_g: f64,
+}
+
+impl PlannedSource {
+    /// One line for the run's output: what stands where and why.
+    pub fn describe(&self) -> String {
+        let why = match self.origin {
+            FillOrigin::Recipe => "as the recipe declares".to_string(),
+            FillOrigin::Station => "as the station file says".to_string(),
+            FillOrigin::Default => format!(
+                "not declared: the recipe's {:.1} g from it with margin, at least half full",
+                self.poured_g
+            ),
+        };
+        format!(
+            "source {}: {:.1} g {} in container {} ({why})",
+            self.slot, self.fill_g, self.material, self.container
+        )
     }
 }
 
-/// The state of resolving one recipe: what each slot still holds, what the vessel holds,
-/// and the problems found so far.
+/// The state of resolving one recipe: what each source holds and still holds, what the
+/// vessel holds, and the problems found so far.
 struct Resolver<'a> {
     library: &'a ProfileLibrary,
-    station: &'a StationFile,
+    station: Option<&'a StationFile>,
     parameters: &'a BTreeMap<String, f64>,
     vessel: Option<Vessel>,
+    sources: BTreeMap<String, Bound<'a>>,
     remaining_g: HashMap<String, f64>,
     total_g: f64,
     out: Vec<Issue>,
 }
 
-/// A pour's names, found in the library and the station.
-struct Found<'a> {
+/// A source name found on the station (a slot) or, without one, in the library.
+#[derive(Clone)]
+struct Site<'a> {
+    key: String,
+    container: &'a ContainerProfile,
+    slot: Option<&'a SlotConfig>,
+}
+
+/// A source with its contents decided.
+struct Bound<'a> {
     material: &'a MaterialProfile,
-    slot_name: &'a str,
-    slot: &'a SlotConfig,
-    source: &'a ContainerProfile,
+    planned: PlannedSource,
+}
+
+/// A pour's names, found before its amounts are checked.
+struct Draft<'a> {
+    material: Option<&'a MaterialProfile>,
+    site: Option<Site<'a>>,
+    amount_g: Option<f64>,
 }
 
 impl<'a> Resolver<'a> {
-    fn pour(&mut self, index: usize, p: &PourSpec, path: &str) -> Option<PourStep> {
-        let errors_before = self.out.len();
-        let found = self.find(p, path);
-        let amount = quantity_value(&p.amount, self.parameters, path, "pour", &mut self.out);
-        let tolerance = p
-            .tolerance
-            .as_ref()
-            .and_then(|t| quantity_value(t, self.parameters, path, "tolerance", &mut self.out));
-        let (found, amount, vessel) = (found?, amount?, self.vessel.clone()?);
-        if self.out.len() > errors_before {
-            return None;
-        }
-        let fill_g = self.contents_g(&found, p, path)?;
-        let density = found.material.density_g_per_ml();
-        let to_g = |q: &Quantity, v: f64| match q.unit.dimension {
-            Dimension::Volume => v * density,
-            _ => v,
-        };
-        let target_g = to_g(&p.amount, amount);
-        let tolerance_g = match (&p.tolerance, tolerance) {
-            (Some(q), Some(v)) => to_g(q, v),
-            _ => default_tolerance_g(self.station.resolution_g()),
-        };
-        let source_fill_g = *self.remaining_g.entry(found.slot_name.to_string()).or_insert(fill_g);
-        self.check_amount(&found, p, path, target_g, fill_g, &vessel);
-        if let Some(q) = &p.tolerance {
-            self.check_tolerance(q, path, tolerance_g, target_g);
-        }
-        self.check_opening(&found, p, path);
-        Some(PourStep {
-            index,
-            target_g,
-            tolerance_g,
-            material: found.material.clone(),
-            source_slot: found.slot_name.to_string(),
-            source: found.source.clone(),
-            source_pose: Pose::from_array(found.slot.pose),
-            source_fill_g,
-            vessel,
-            line: p.span.line,
-        })
+    /// Simulated stations (and no station) are built from the recipe; hardware is as it is.
+    fn world_from_recipe(&self) -> bool {
+        self.station.is_none_or(|s| !s.is_hardware())
     }
 
-    /// Looks up the material, the slot and its container, and the vessel named by `into`.
-    fn find(&mut self, p: &PourSpec, path: &str) -> Option<Found<'a>> {
-        let (library, station) = (self.library, self.station);
-        let material = library.material(&p.material.text);
+    /// Finds every pour's material and source, and decides what each source holds: the
+    /// recipe's declaration, the hardware station's slot, or the first pour's material.
+    fn bind(&mut self, recipe: &Recipe) -> Vec<Draft<'a>> {
+        let mut drafts = Vec::new();
+        for (index, step) in &recipe.steps {
+            let Step::Pour(p) = step else { continue };
+            let path = format!("steps[{index}]");
+            let material = self.material(&p.material, &format!("{path}.material"));
+            let site = self.site(&p.from, &format!("{path}.from"));
+            self.check_into(p, &path);
+            let amount = quantity_value(&p.amount, self.parameters, &path, "pour", &mut Vec::new());
+            let amount_g = match (amount, material) {
+                (Some(v), Some(m)) => Some(grams(&p.amount, v, m)),
+                _ => None,
+            };
+            drafts.push(Draft { material, site, amount_g });
+        }
+        let mut declared: BTreeMap<String, &SourceDecl> = BTreeMap::new();
+        for decl in &recipe.sources {
+            let path = format!("sources.{}", decl.name.text);
+            let (Some(site), Some(material)) = (
+                self.site(&decl.name, &path),
+                self.material(&decl.material, &format!("{path}.material")),
+            ) else {
+                continue;
+            };
+            if declared.insert(site.key.clone(), decl).is_some() {
+                self.out.push(
+                    Issue::new(
+                        "duplicate-source",
+                        format!("source {} is declared twice", site.key),
+                    )
+                    .at(decl.name.span)
+                    .at_path(path),
+                );
+                continue;
+            }
+            let poured_g = poured_from(&drafts, &site.key);
+            let full_g = site.container.capacity_ml * material.density_g_per_ml();
+            let fill_g = match &decl.fill {
+                Some(q) => {
+                    let Some(v) = quantity_value(q, self.parameters, &path, "fill", &mut self.out)
+                    else {
+                        continue;
+                    };
+                    let fill_g = grams(q, v, material);
+                    if fill_g > full_g + 1e-9 {
+                        let m = format!(
+                            "{fill_g:.1} g of {} do not fit in container {} ({:.0} ml holds {full_g:.0} g)",
+                            material.id, site.container.id, site.container.capacity_ml
+                        );
+                        self.out.push(
+                            Issue::new("over-capacity", m)
+                                .at(q.span)
+                                .at_path(format!("{path}.fill")),
+                        );
+                        continue;
+                    }
+                    fill_g
+                }
+                None => default_fill_g(full_g, poured_g),
+            };
+            if !self.world_from_recipe() {
+                self.check_loaded(&site, material, decl);
+            }
+            let fill_g =
+                match (self.world_from_recipe(), site.slot.and_then(|s| s.contents.as_ref())) {
+                    (false, Some(c)) => c.fill_g,
+                    _ => fill_g,
+                };
+            let planned = PlannedSource {
+                slot: site.key.clone(),
+                container: site.container.id.clone(),
+                material: material.id.clone(),
+                fill_g,
+                origin: if self.world_from_recipe() {
+                    FillOrigin::Recipe
+                } else {
+                    FillOrigin::Station
+                },
+                poured_g,
+            };
+            self.sources.insert(site.key.clone(), Bound { material, planned });
+        }
+        // Undeclared sources: the station's contents on hardware, else the first pour's.
+        for (d, (_, p)) in drafts.iter().zip(pours(recipe)) {
+            let (Some(site), Some(material)) = (&d.site, d.material) else { continue };
+            if self.sources.contains_key(&site.key) {
+                continue;
+            }
+            let poured_g = poured_from(&drafts, &site.key);
+            let full_g = site.container.capacity_ml * material.density_g_per_ml();
+            let station_contents = site.slot.and_then(|s| s.contents.as_ref());
+            let (material, fill_g, origin) = if self.world_from_recipe() {
+                let same = station_contents.filter(|c| {
+                    self.library.material(&c.material).is_some_and(|m| m.id == material.id)
+                        && c.fill_g >= DEFAULT_FILL_MARGIN * poured_g
+                });
+                match same {
+                    Some(c) => (material, c.fill_g, FillOrigin::Station),
+                    None => (material, default_fill_g(full_g, poured_g), FillOrigin::Default),
+                }
+            } else {
+                let station = self.station.map_or("", |s| s.station.as_str());
+                let held = station_contents.and_then(|c| self.library.material(&c.material));
+                match (station_contents, held) {
+                    (Some(c), Some(m)) => (m, c.fill_g, FillOrigin::Station),
+                    _ => {
+                        let m = format!(
+                            "slot {} of station '{station}' declares no contents",
+                            site.key
+                        );
+                        self.out.push(
+                            Issue::new("empty-slot", m)
+                                .at(p.from.span)
+                                .at_path(format!("{}.from", step_path(recipe, p)))
+                                .help(format!(
+                                    "load {} into slot {} and give it `contents: {{material: {}, fill_g: ...}}` in the station file",
+                                    material.id, site.key, material.id
+                                )),
+                        );
+                        continue;
+                    }
+                }
+            };
+            let planned = PlannedSource {
+                slot: site.key.clone(),
+                container: site.container.id.clone(),
+                material: material.id.clone(),
+                fill_g,
+                origin,
+                poured_g,
+            };
+            self.sources.insert(site.key.clone(), Bound { material, planned });
+        }
+        drafts
+    }
+
+    /// On hardware a declared source must be what the station file says stands there.
+    fn check_loaded(&mut self, site: &Site<'_>, material: &MaterialProfile, decl: &SourceDecl) {
+        let station = self.station.map_or("", |s| s.station.as_str());
+        let there = site
+            .slot
+            .and_then(|s| s.contents.as_ref())
+            .and_then(|c| self.library.material(&c.material));
+        if there.is_some_and(|m| m.id == material.id) {
+            return;
+        }
+        let what = there.map_or("nothing".to_string(), |m| m.id.clone());
+        self.out.push(
+            Issue::new(
+                "source-mismatch",
+                format!(
+                    "the recipe declares {} in {}, but station '{station}' has {what} there",
+                    material.id, site.key
+                ),
+            )
+            .at(decl.material.span)
+            .at_path(format!("sources.{}.material", decl.name.text))
+            .help(format!(
+                "load {} into slot {} (container {}) and record it in the station file's `contents`",
+                material.id, site.key, site.container.id
+            )),
+        );
+    }
+
+    fn material(&mut self, name: &Named, path: &str) -> Option<&'a MaterialProfile> {
+        let library = self.library;
+        let material = library.material(&name.text);
         if material.is_none() {
-            let help =
-                library.suggest_material(&p.material.text).map(|s| format!("did you mean '{s}'?"));
+            let help = library.suggest_material(&name.text).map(|s| format!("did you mean '{s}'?"));
             self.out.push(
-                Issue::new("unknown-material", format!("unknown material '{}'", p.material.text))
-                    .at(p.material.span)
-                    .at_path(format!("{path}.material"))
+                Issue::new("unknown-material", format!("unknown material '{}'", name.text))
+                    .at(name.span)
+                    .at_path(path.to_string())
                     .help_opt(help),
             );
         }
-        let slot = station.slot(&p.from.text);
-        if slot.is_none() {
+        material
+    }
+
+    /// A source name: a slot of the station (by its name, or by its container's id or
+    /// alias), or without a station a container of the library.
+    fn site(&mut self, name: &Named, path: &str) -> Option<Site<'a>> {
+        let library = self.library;
+        let Some(station) = self.station else {
+            let Some(container) = library.container(&name.text) else {
+                let help = library
+                    .suggest_container(&name.text)
+                    .map(|s| format!("did you mean '{s}'?"))
+                    .unwrap_or_else(|| {
+                        let ids: Vec<&str> =
+                            library.containers().iter().map(|c| c.id.as_str()).collect();
+                        format!(
+                            "known containers: {}; or check against a station with --station FILE",
+                            ids.join(", ")
+                        )
+                    });
+                self.out.push(
+                    Issue::new("unknown-container", format!("unknown container '{}'", name.text))
+                        .at(name.span)
+                        .at_path(path.to_string())
+                        .help(help),
+                );
+                return None;
+            };
+            return Some(Site { key: container.id.clone(), container, slot: None });
+        };
+        let found = match station.slot(&name.text) {
+            Some(found) => Some(found),
+            None => {
+                // `from the jug`: the slot whose container is called that.
+                let wanted = library.container(&name.text).map(|c| c.id.as_str());
+                let named = |c: &ContainerProfile| {
+                    Some(c.id.as_str()) == wanted
+                        || normalize_name(&c.id) == normalize_name(&name.text)
+                        || c.aliases.iter().any(|a| normalize_name(a) == normalize_name(&name.text))
+                };
+                let matches: Vec<(&str, &SlotConfig)> = station
+                    .slots
+                    .iter()
+                    .filter(|(_, s)| station.container(&s.container, library).is_some_and(named))
+                    .map(|(k, v)| (k.as_str(), v))
+                    .collect();
+                if matches.len() > 1 {
+                    let names: Vec<&str> = matches.iter().map(|(k, _)| *k).collect();
+                    self.out.push(
+                        Issue::new(
+                            "ambiguous-source",
+                            format!(
+                                "'{}' is the container of slots {} of station '{}'",
+                                name.text,
+                                names.join(" and "),
+                                station.station
+                            ),
+                        )
+                        .at(name.span)
+                        .at_path(path.to_string())
+                        .help("name the slot"),
+                    );
+                    return None;
+                }
+                matches.into_iter().next()
+            }
+        };
+        let Some((slot_name, slot)) = found else {
             let names: Vec<&str> = station.slots.keys().map(String::as_str).collect();
-            let help = did_you_mean(&p.from.text, names.iter().copied())
+            let help = did_you_mean(&name.text, names.iter().copied())
                 .unwrap_or_else(|| format!("its slots are {}", names.join(", ")));
-            let message = format!("station '{}' has no slot '{}'", station.station, p.from.text);
+            let message = format!("station '{}' has no slot '{}'", station.station, name.text);
             self.out.push(
                 Issue::new("unknown-slot", message)
-                    .at(p.from.span)
-                    .at_path(format!("{path}.from"))
+                    .at(name.span)
+                    .at_path(path.to_string())
                     .help(help),
             );
-        }
-        if let Some(into) =
-            p.into.as_ref().filter(|i| !i.text.eq_ignore_ascii_case(&station.vessel.name))
-        {
+            return None;
+        };
+        let container = station.container(&slot.container, library)?;
+        Some(Site { key: slot_name.to_string(), container, slot: Some(slot) })
+    }
+
+    /// `into` names the station's vessel: by its name, its container, or just `vessel`.
+    fn check_into(&mut self, p: &PourSpec, path: &str) {
+        let (Some(into), Some(station), Some(vessel)) = (&p.into, self.station, &self.vessel)
+        else {
+            return;
+        };
+        let n = normalize_name(&into.text);
+        let c = &vessel.container;
+        let known = into.text.eq_ignore_ascii_case(&station.vessel.name)
+            || n == "vessel"
+            || n == normalize_name(&c.id)
+            || c.aliases.iter().any(|a| normalize_name(a) == n);
+        if !known {
             let message = format!("station '{}' has no vessel '{}'", station.station, into.text);
             self.out.push(
                 Issue::new("unknown-vessel", message)
@@ -254,72 +567,146 @@ impl<'a> Resolver<'a> {
                     .help(format!("its receiving vessel is '{}'", station.vessel.name)),
             );
         }
-        let (slot_name, slot) = slot?;
-        let source = station.container(&slot.container, library)?;
-        Some(Found { material: material?, slot_name, slot, source })
     }
 
-    /// What the slot held at the start; a recipe pours only what the station says is there.
-    fn contents_g(&mut self, f: &Found<'_>, p: &PourSpec, path: &str) -> Option<f64> {
-        let station = &self.station.station;
-        let Some(c) = &f.slot.contents else {
-            let message =
-                format!("slot {} of station '{station}' declares no contents", f.slot_name);
-            self.out.push(
-                Issue::new("empty-slot", message).at(p.from.span).at_path(format!("{path}.from")),
-            );
+    fn resolution_g(&self) -> f64 {
+        match self.station {
+            Some(s) => s.resolution_g(),
+            // The finest balance any station may have.
+            None => SimBalanceProfile::Lab0001g.resolution_g(),
+        }
+    }
+
+    fn pour(&mut self, index: usize, p: &PourSpec, path: &str, d: Draft<'a>) -> Option<PourStep> {
+        let errors_before = self.out.len();
+        let amount = quantity_value(&p.amount, self.parameters, path, "pour", &mut self.out);
+        let tolerance = p
+            .tolerance
+            .as_ref()
+            .and_then(|t| quantity_value(t, self.parameters, path, "tolerance", &mut self.out));
+        let (Some(material), Some(site), Some(_)) = (d.material, d.site, amount) else {
             return None;
         };
-        let holds = self.library.material(&c.material).map(|m| m.id.as_str());
-        if holds != Some(f.material.id.as_str()) {
-            let message = format!(
-                "slot {} of station '{station}' holds {}, not {}",
-                f.slot_name, c.material, f.material.id
-            );
-            self.out.push(
-                Issue::new("wrong-material", message)
-                    .at(p.material.span)
-                    .at_path(format!("{path}.material")),
-            );
+        let bound = self.sources.get(&site.key)?;
+        if self.out.len() > errors_before {
             return None;
         }
-        Some(c.fill_g)
+        if bound.material.id != material.id {
+            self.wrong_material(&site, material, p, path);
+            return None;
+        }
+        let fill_g = bound.planned.fill_g;
+        let target_g = d.amount_g?;
+        let tolerance_g = match (&p.tolerance, tolerance) {
+            (Some(q), Some(v)) => grams(q, v, material),
+            _ => default_tolerance_g(self.resolution_g()),
+        };
+        let source_fill_g = *self.remaining_g.entry(site.key.clone()).or_insert(fill_g);
+        self.check_amount(&site, material, p, path, target_g, fill_g);
+        if let Some(q) = &p.tolerance {
+            self.check_tolerance(q, path, tolerance_g, target_g);
+        }
+        self.check_opening(&site, material, p, path);
+        let (vessel, slot) = (self.vessel.clone()?, site.slot?);
+        Some(PourStep {
+            index,
+            target_g,
+            tolerance_g,
+            material: material.clone(),
+            source_slot: site.key.clone(),
+            source: site.container.clone(),
+            source_pose: Pose::from_array(slot.pose),
+            source_fill_g,
+            vessel,
+            line: p.span.line,
+        })
+    }
+
+    /// A pour of a material its source does not hold, with what to do about it.
+    fn wrong_material(
+        &mut self,
+        site: &Site<'_>,
+        material: &MaterialProfile,
+        p: &PourSpec,
+        path: &str,
+    ) {
+        let Some(bound) = self.sources.get(&site.key) else { return };
+        let holds = &bound.material.id;
+        let undeclared = self.world_from_recipe() && bound.planned.origin != FillOrigin::Recipe;
+        let (message, help) = match (bound.planned.origin, self.station) {
+            (FillOrigin::Recipe, _) => (
+                format!("source {} holds {holds} (declared in 'sources:'), not {}", site.key, material.id),
+                "pour it from another container, or declare that one".to_string(),
+            ),
+            _ if undeclared => (
+                format!(
+                    "source {} is not declared and the recipe pours both {holds} and {} from it; a container holds one material",
+                    site.key, material.id
+                ),
+                format!("pour {} from another container, or declare the sources under 'sources:'", material.id),
+            ),
+            (FillOrigin::Station, Some(station)) => {
+                let elsewhere = station.slots.iter().find(|(_, s)| {
+                    s.contents.as_ref().and_then(|c| self.library.material(&c.material)).is_some_and(|m| m.id == material.id)
+                });
+                (
+                    format!("slot {} of station '{}' holds {holds}, not {}", site.key, station.station, material.id),
+                    match elsewhere {
+                        Some((slot, _)) => format!("slot {slot} holds {}: pour from {slot}", material.id),
+                        None => format!(
+                            "load {} into slot {} (container {}) and record it in the station file's `contents`",
+                            material.id, site.key, site.container.id
+                        ),
+                    },
+                )
+            }
+            (FillOrigin::Station | FillOrigin::Default, None) | (FillOrigin::Default, _) => return,
+        };
+        let code = if undeclared { "two-materials" } else { "wrong-material" };
+        self.out.push(
+            Issue::new(code, message)
+                .at(p.material.span)
+                .at_path(format!("{path}.material"))
+                .help(help),
+        );
     }
 
     /// The amount fits the source (full, and what is left of it) and the vessel and balance.
     fn check_amount(
         &mut self,
-        f: &Found<'_>,
+        site: &Site<'_>,
+        material: &MaterialProfile,
         p: &PourSpec,
         path: &str,
         target_g: f64,
         fill_g: f64,
-        vessel: &Vessel,
     ) {
         let at = |code, message: String| {
             Issue::new(code, message).at(p.amount.span).at_path(format!("{path}.pour"))
         };
-        let (id, slot) = (&f.material.id, f.slot_name);
-        let full_g = f.source.capacity_ml * f.material.density_g_per_ml();
+        let (id, slot) = (&material.id, site.key.as_str());
+        let full_g = site.container.capacity_ml * material.density_g_per_ml();
         let left = self.remaining_g.entry(slot.to_string()).or_insert(fill_g);
+        let word = if site.slot.is_some() { "slot" } else { "container" };
         if target_g > full_g {
             let m = format!(
                 "{target_g:.1} g of {id} is more than container {} holds when full ({full_g:.0} g)",
-                f.source.id
+                site.container.id
             );
             self.out.push(at("over-capacity", m));
         } else if target_g > *left + 1e-9 {
             let m = format!(
-                "{target_g:.1} g of {id} is more than slot {slot} still holds ({:.1} g of the {fill_g} g it started with)",
+                "{target_g:.1} g of {id} is more than {word} {slot} still holds ({:.1} g of the {fill_g} g it started with)",
                 *left
             );
             self.out.push(at("not-enough", m));
         }
         *left = (*left - target_g).max(0.0);
         self.total_g += target_g;
+        let (Some(station), Some(vessel)) = (self.station, &self.vessel) else { return };
         let total_g = self.total_g;
         let on_balance_g = total_g + vessel.empty_g;
-        let balance_g = self.station.capacity_g();
+        let balance_g = station.capacity_g();
         if total_g > vessel.capacity_g {
             let m = format!(
                 "after this pour the vessel would hold {total_g:.1} g, above its capacity {} g",
@@ -334,14 +721,19 @@ impl<'a> Resolver<'a> {
 
     /// A tolerance no finer than the balance reads, and smaller than the amount.
     fn check_tolerance(&mut self, q: &Quantity, path: &str, tolerance_g: f64, target_g: f64) {
-        let resolution_g = self.station.resolution_g();
+        let resolution_g = self.resolution_g();
         let at = |code, message: String| {
             Issue::new(code, message).at(q.span).at_path(format!("{path}.tolerance"))
         };
         if tolerance_g + 1e-12 < resolution_g {
-            let m = format!(
-                "tolerance {tolerance_g} g is finer than the balance reads ({resolution_g} g)"
-            );
+            let m = match self.station {
+                Some(_) => format!(
+                    "tolerance {tolerance_g} g is finer than the balance reads ({resolution_g} g)"
+                ),
+                None => format!(
+                    "tolerance {tolerance_g} g is finer than any balance reads ({resolution_g} g)"
+                ),
+            };
             self.out.push(at("tolerance-too-fine", m));
         } else if tolerance_g >= target_g {
             let m =
@@ -351,19 +743,55 @@ impl<'a> Resolver<'a> {
     }
 
     /// Granules pass the source's opening without jamming.
-    fn check_opening(&mut self, f: &Found<'_>, p: &PourSpec, path: &str) {
-        let Some(size) = f.material.particle_size_mm() else { return };
+    fn check_opening(
+        &mut self,
+        site: &Site<'_>,
+        material: &MaterialProfile,
+        p: &PourSpec,
+        path: &str,
+    ) {
+        let Some(size) = material.particle_size_mm() else { return };
         let needed = MIN_OPENING_PARTICLE_DIAMETERS * size;
-        if f.source.opening_diameter_mm < needed {
+        if site.container.opening_diameter_mm < needed {
             let m = format!(
                 "{} ({size} mm particles) jams in the {} mm opening of container {}; granules need at least {needed:.1} mm",
-                f.material.id, f.source.opening_diameter_mm, f.source.id
+                material.id, site.container.opening_diameter_mm, site.container.id
             );
             self.out.push(
                 Issue::new("opening-too-narrow", m).at(p.from.span).at_path(format!("{path}.from")),
             );
         }
     }
+}
+
+/// A quantity's value in grams: volumes through the material's density.
+fn grams(q: &Quantity, v: f64, material: &MaterialProfile) -> f64 {
+    match q.unit.dimension {
+        Dimension::Volume => v * material.density_g_per_ml(),
+        _ => v,
+    }
+}
+
+/// What the recipe pours from one source in all.
+fn poured_from(drafts: &[Draft<'_>], key: &str) -> f64 {
+    drafts
+        .iter()
+        .filter(|d| d.site.as_ref().is_some_and(|s| s.key == key))
+        .filter_map(|d| d.amount_g)
+        .sum()
+}
+
+/// The recipe's pours with their list positions.
+fn pours(recipe: &Recipe) -> impl Iterator<Item = (usize, &PourSpec)> {
+    recipe.steps.iter().filter_map(|(i, s)| match s {
+        Step::Pour(p) => Some((*i, p)),
+        _ => None,
+    })
+}
+
+fn step_path(recipe: &Recipe, p: &PourSpec) -> String {
+    let index = pours(recipe).find(|(_, q)| std::ptr::eq(*q, p)).map_or(0, |(i, _)| i);
+    format!("steps[{index}]")
 }
 
 /// Defaults, then `--set` overrides, each checked against the declared range.
@@ -568,6 +996,133 @@ mod tests {
         assert_eq!(e.0[0].issue.span.map(|s| s.line), Some(7));
         let e = load_plan(&path, &[("servings".into(), "two".into())], &lib, &station).unwrap_err();
         assert_eq!(e.0[0].issue.code, "invalid-number");
+    }
+
+    fn recipe(text: &str) -> Recipe {
+        let root = crate::language::yaml::parse_document(text).unwrap();
+        let lib = ProfileLibrary::builtin().unwrap();
+        read_recipe(&root, &|m| lib.material(m).is_some()).0.unwrap()
+    }
+
+    fn codes(issues: &[Issue]) -> Vec<&'static str> {
+        issues.iter().map(|i| i.code).collect()
+    }
+
+    #[test]
+    fn the_simulated_world_is_built_from_the_recipe() {
+        let (lib, station) = setup();
+        // The default station's A holds water: coix from A gets a default fill instead.
+        let plan = resolve(
+            &recipe("recipe: t\nsteps:\n  - pour 20 g coix from A\n  - pour 10 g oil from C\n"),
+            &[],
+            &lib,
+            &station,
+        )
+        .unwrap();
+        let a = &plan.sources[0];
+        assert_eq!(
+            (a.slot.as_str(), a.material.as_str(), a.origin),
+            ("A", "coix", FillOrigin::Default)
+        );
+        let coix_full_g = 340.0 * lib.material("coix").unwrap().density_g_per_ml();
+        assert_eq!(a.fill_g, (coix_full_g / 2.0).ceil(), "half full covers 20 g with margin");
+        assert!(a.describe().contains("not declared"), "{}", a.describe());
+        // C holds oil on the station already, enough of it: the station's fill stays.
+        assert_eq!((plan.sources[1].fill_g, plan.sources[1].origin), (400.0, FillOrigin::Station));
+        // A big pour raises the default fill above half the container.
+        let plan = resolve(
+            &recipe("recipe: t\nsteps:\n  - pour 150 g coix from A\n"),
+            &[],
+            &lib,
+            &station,
+        )
+        .unwrap();
+        assert_eq!(plan.sources[0].fill_g, 225.0);
+        // Declared sources win, in any unit; the fill must fit the container.
+        let plan = resolve(&recipe("recipe: t\nsources:\n  C: {material: milk, fill: 0.3 l}\nsteps:\n  - pour 15 g milk from container C\n"), &[], &lib, &station).unwrap();
+        let c = &plan.sources[0];
+        assert_eq!((c.origin, c.material.as_str()), (FillOrigin::Recipe, "milk"));
+        assert!((c.fill_g - 300.0 * lib.material("milk").unwrap().density_g_per_ml()).abs() < 1e-9);
+        let built = crate::run::sim_station::with_plan_sources(&station, &plan);
+        assert_eq!(built.slots["C"].contents.as_ref().unwrap().material, "milk");
+        let e = resolve(&recipe("recipe: t\nsources:\n  C: {material: milk, fill: 2 kg}\nsteps:\n  - pour 15 g milk from C\n"), &[], &lib, &station).unwrap_err();
+        assert_eq!(codes(&e), ["over-capacity"]);
+        assert_eq!(e[0].path.as_deref(), Some("sources.C.fill"));
+    }
+
+    #[test]
+    fn one_undeclared_container_cannot_pour_two_materials() {
+        let (lib, station) = setup();
+        let text = "recipe: t\nsteps:\n  - pour 10 g water from A\n  - pour 10 g coix from A\n";
+        let e = resolve(&recipe(text), &[], &lib, &station).unwrap_err();
+        assert_eq!(codes(&e), ["two-materials"]);
+        assert!(e[0].message.contains("both water and coix"), "{}", e[0].message);
+        assert_eq!(codes(&check_standalone(&recipe(text), &[], &lib)), ["two-materials"]);
+        // A declared source says what it holds.
+        let text =
+            "recipe: t\nsources: {A: {material: water}}\nsteps:\n  - pour 10 g coix from A\n";
+        let e = resolve(&recipe(text), &[], &lib, &station).unwrap_err();
+        assert_eq!(codes(&e), ["wrong-material"]);
+        assert!(e[0].message.contains("declared in 'sources:'"), "{}", e[0].message);
+    }
+
+    #[test]
+    fn a_hardware_station_says_what_is_where_and_a_disagreeing_recipe_is_refused() {
+        let lib = ProfileLibrary::builtin().unwrap();
+        let station = StationFile::load(&recipe_path("stations/lab-bench.yaml")).unwrap();
+        // lab-bench: A water, B glycerol, C red beans (container E), D green beans.
+        let ok = resolve(
+            &recipe("recipe: t\nsteps:\n  - pour 20 g red beans from C\n"),
+            &[],
+            &lib,
+            &station,
+        )
+        .unwrap();
+        assert_eq!((ok.sources[0].fill_g, ok.sources[0].container.as_str()), (200.0, "E"));
+        let e = resolve(
+            &recipe(
+                "recipe: t\nsteps:\n  - pour 20 g milk from A\n  - pour 5 g green beans from A\n",
+            ),
+            &[],
+            &lib,
+            &station,
+        )
+        .unwrap_err();
+        assert_eq!(codes(&e), ["wrong-material", "wrong-material"]);
+        assert!(e[0].help.as_deref().unwrap().contains("load milk into slot A"), "{:?}", e[0].help);
+        assert_eq!(e[1].help.as_deref(), Some("slot D holds green-beans: pour from D"));
+        let e = resolve(&recipe("recipe: t\nsources: {B: {material: milk, fill: 200 g}}\nsteps:\n  - pour 20 g milk from B\n"), &[], &lib, &station).unwrap_err();
+        assert_eq!(codes(&e)[0], "source-mismatch");
+        assert!(e[0].message.contains("has glycerol there"), "{}", e[0].message);
+    }
+
+    #[test]
+    fn a_source_is_named_by_slot_container_or_alias_in_natural_words() {
+        let (lib, station) = setup();
+        let plan = resolve(&recipe("recipe: t\nsteps:\n  - POUR 10 g oil From The Jug Into The Vessel\n  - pour: 5 g\n    material: oil\n    from: container c\n    into: vessel V\n"), &[], &lib, &station).unwrap();
+        assert!(pours(&plan).iter().all(|p| p.source_slot == "C"));
+        let e = resolve(
+            &recipe("recipe: t\nsteps:\n  - pour 10 g oil from the bucket\n"),
+            &[],
+            &lib,
+            &station,
+        )
+        .unwrap_err();
+        assert_eq!(codes(&e), ["unknown-slot"]);
+    }
+
+    #[test]
+    fn standalone_checks_pass_what_some_station_can_pour() {
+        let lib = ProfileLibrary::builtin().unwrap();
+        let (_, sim) = setup();
+        // Finer than the default station's balance, fine for an analytical one.
+        let fine = recipe("recipe: t\nsteps:\n  - pour 10 g coix from A within 0.005 g\n  - pour 10 g red beans from B\n");
+        assert_eq!(check_standalone(&fine, &[], &lib), []);
+        assert_eq!(codes(&resolve(&fine, &[], &lib, &sim).unwrap_err()), ["tolerance-too-fine"]);
+        let bad = recipe("recipe: t\nsteps:\n  - pour 10 g water from Q\n  - pour 400 g water from A within 0.0001 g\n");
+        let issues = check_standalone(&bad, &[], &lib);
+        assert_eq!(codes(&issues), ["unknown-container", "over-capacity", "tolerance-too-fine"]);
+        assert!(issues[0].help.as_deref().unwrap().contains("--station"));
     }
 
     #[test]

@@ -16,8 +16,11 @@ use quama_sim::{
 };
 use serde::{Deserialize, Serialize};
 
+use crate::language::plan::Plan;
 use crate::language::profile::{ContainerProfile, MaterialKind, MaterialProfile, ProfileLibrary};
-use crate::language::station_file::{ArmConfig, BalanceConfig, SimBalanceProfile, StationFile};
+use crate::language::station_file::{
+    ArmConfig, BalanceConfig, Contents, SimBalanceProfile, StationFile,
+};
 use crate::run::station::{SourceHandler, Station};
 
 /// Why a simulated station could not be built.
@@ -183,6 +186,30 @@ pub fn build(
         .filter_map(|name| Some((name.clone(), slot_source(station, library, name)?)))
         .collect();
     Ok(assemble(sim, slots))
+}
+
+/// Builds the simulated station for a plan: the station file's world, with each source
+/// container holding what the plan says (the recipe's `sources:`, or the defaults the plan
+/// chose), so that a recipe pouring coix from A runs though the file's A holds water.
+pub fn build_for_plan(
+    station: &StationFile,
+    library: &ProfileLibrary,
+    plan: &Plan,
+    seed: u64,
+) -> Result<(SimHandle, Station), SimStationError> {
+    build(&with_plan_sources(station, plan), library, seed)
+}
+
+/// The station file with its slots' contents replaced by the plan's sources.
+pub fn with_plan_sources(station: &StationFile, plan: &Plan) -> StationFile {
+    let mut bound = station.clone();
+    for source in &plan.sources {
+        if let Some(slot) = bound.slots.get_mut(&source.slot) {
+            slot.contents =
+                Some(Contents { material: source.material.clone(), fill_g: source.fill_g });
+        }
+    }
+    bound
 }
 
 /// A simulated station for a single pour: `source` in the gripper's reach as slot "A"

@@ -15,7 +15,15 @@
 //!   - tare
 //! ```
 //!
-//! Both spellings of a step produce the same [`PourSpec`]. The reader works on the
+//! Both spellings of a step produce the same [`PourSpec`]. Keywords are read in any case, and
+//! the natural words are accepted around names: `from container C`, `from the jug` (a
+//! container's alias), `into vessel V`, `into the vessel`. A recipe may declare what its
+//! sources hold, as a protocol loads its labware:
+//!
+//! ```yaml
+//! sources:
+//!   C: {material: milk, fill: 300 g}
+//! ``` The reader works on the
 //! span-keeping tree, not through serde, so that every error points at the field (or the word
 //! of a compact step) it is about, and reading goes on after an error to report every problem
 //! of the file. This module only reads; [`crate::language::plan`] resolves names against the profile
@@ -29,15 +37,20 @@ use crate::language::yaml::{scalar_number, yaml11_surprise, Node, NodeKind, Styl
 use units::{parse_quantity, tokenize, unit, Locator, Quantity, Token};
 
 /// Fields of a recipe file.
-pub const RECIPE_FIELDS: &[&str] = &["recipe", "description", "parameters", "steps"];
+pub const RECIPE_FIELDS: &[&str] = &["recipe", "description", "parameters", "sources", "steps"];
+/// Fields of a source declaration.
+pub const SOURCE_FIELDS: &[&str] = &["material", "fill"];
 /// Fields of a parameter declaration.
 pub const PARAMETER_FIELDS: &[&str] = &["default", "min", "max", "description"];
 /// Fields of a structured pour step.
 pub const POUR_FIELDS: &[&str] = &["pour", "material", "from", "into", "tolerance"];
 /// Step kinds, the first word of a compact step or the key of a structured one.
 pub const STEP_KINDS: &[&str] = &["pour", "wait", "tare"];
-/// Words of a compact pour after the slot.
+/// Words of a compact pour after the source, each opening a clause. (A per-pour time budget
+/// would be one more clause here.)
 const POUR_CLAUSES: &[&str] = &["into", "within"];
+/// Words that may stand before a source's or vessel's name and are not part of it.
+const ARTICLES: &[&str] = &["the", "a"];
 
 /// A name as written, with where it was written.
 #[derive(Debug, Clone, PartialEq)]
@@ -55,6 +68,16 @@ pub struct Parameter {
     pub min: Option<f64>,
     pub max: Option<f64>,
     pub description: Option<String>,
+}
+
+/// A source container as the recipe declares it: what it holds and how much.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SourceDecl {
+    /// The container or slot, as `from` names it.
+    pub name: Named,
+    pub material: Named,
+    /// The fill (mass or volume); when absent, a default that covers the recipe's pours.
+    pub fill: Option<Quantity>,
 }
 
 /// A pour as written: amount and tolerance are unevaluated quantities.
@@ -84,6 +107,8 @@ pub struct Recipe {
     pub name: String,
     pub description: Option<String>,
     pub parameters: Vec<Parameter>,
+    /// The declared sources, in the order written.
+    pub sources: Vec<SourceDecl>,
     /// Each readable step with its position in the file's list (from 0); a step that could
     /// not be read is missing here and reported instead.
     pub steps: Vec<(usize, Step)>,
@@ -137,6 +162,11 @@ pub fn read_recipe(
         None => Vec::new(),
     };
     let param_names: Vec<&str> = parameters.iter().map(|p| p.name.as_str()).collect();
+    let ctx = StepContext { params: &param_names, is_material };
+    let sources = match root.get("sources") {
+        Some(n) => ctx.sources(n, &mut out),
+        None => Vec::new(),
+    };
     let steps = match root.get("steps") {
         Some(Node { kind: NodeKind::Seq(items), span }) => {
             if items.is_empty() {
@@ -146,7 +176,6 @@ pub fn read_recipe(
                         .at_path("steps"),
                 );
             }
-            let ctx = StepContext { params: &param_names, is_material };
             items
                 .iter()
                 .enumerate()
@@ -169,7 +198,7 @@ pub fn read_recipe(
             Vec::new()
         }
     };
-    let recipe = Recipe { name: name.unwrap_or_default(), description, parameters, steps };
+    let recipe = Recipe { name: name.unwrap_or_default(), description, parameters, sources, steps };
     (Some(recipe), out)
 }
 
@@ -293,7 +322,7 @@ fn parse_parameters(node: &Node, out: &mut Vec<Issue>) -> Vec<Parameter> {
         if !is_identifier(name)
             || unit(name).is_some()
             || STEP_KINDS.contains(&name)
-            || ["from", "into", "within"].contains(&name)
+            || ["from", "into", "within", "the", "container", "vessel"].contains(&name)
         {
             out.push(
                 Issue::new(
@@ -394,6 +423,65 @@ impl StepContext<'_> {
         parse_quantity(tokens, pos, loc, &|w| params.contains(&w), params, self.is_material, what)
     }
 
+    /// `sources: {C: {material: milk, fill: 300 g}}`.
+    fn sources(&self, node: &Node, out: &mut Vec<Issue>) -> Vec<SourceDecl> {
+        let NodeKind::Map(entries) = &node.kind else {
+            out.push(
+                Issue::new(
+                    "invalid-type",
+                    format!(
+                        "'sources' maps containers to what they hold, e.g. {{C: {{material: milk, fill: 300 g}}}}, found {}",
+                        node.describe()
+                    ),
+                )
+                .at(node.span)
+                .at_path("sources"),
+            );
+            return Vec::new();
+        };
+        let mut decls = Vec::new();
+        for (key, decl) in entries {
+            let path = format!("sources.{}", key.text);
+            let NodeKind::Map(fields) = &decl.kind else {
+                out.push(
+                    Issue::new(
+                        "invalid-type",
+                        format!(
+                            "a source is declared as {{material: ..., fill: ...}}, found {}",
+                            decl.describe()
+                        ),
+                    )
+                    .at(decl.span)
+                    .at_path(path),
+                );
+                continue;
+            };
+            check_keys(fields, SOURCE_FIELDS, &path, " in a source", out);
+            let material = match decl.get("material") {
+                Some(n) => collect(text(n, &join(&path, "material")), out),
+                None => {
+                    out.push(
+                        Issue::new(
+                            "missing-field",
+                            format!("source '{}' needs a 'material'", key.text),
+                        )
+                        .at(key.span)
+                        .at_path(path.clone()),
+                    );
+                    None
+                }
+            };
+            let fill = decl.get("fill").and_then(|n| {
+                collect(self.quantity_field(n, &join(&path, "fill"), "the fill"), out)
+            });
+            if let Some(material) = material {
+                let name = natural(Named { text: key.text.clone(), span: key.span }, "container");
+                decls.push(SourceDecl { name, material, fill });
+            }
+        }
+        decls
+    }
+
     fn step(&self, node: &Node, index: usize) -> Result<Step, Issue> {
         let path = format!("steps[{index}]");
         let with_path = |i: Issue| if i.path.is_some() { i } else { i.at_path(path.clone()) };
@@ -420,7 +508,7 @@ impl StepContext<'_> {
             return Err(Issue::new("invalid-step", "empty step").at(node.span));
         };
         let mut pos = 1;
-        let step = match verb.text {
+        let step = match verb.text.to_ascii_lowercase().as_str() {
             "pour" => Step::Pour(self.compact_pour(node, &tokens, &loc)?),
             "wait" => {
                 let duration = self.quantity(&tokens, &mut pos, &loc, "the wait")?;
@@ -431,13 +519,14 @@ impl StepContext<'_> {
                 expect_end(&tokens, pos, &loc)?;
                 Step::Tare { span: node.span }
             }
-            other => {
+            _ => {
+                let other = verb.text;
                 return Err(Issue::new("unknown-step", format!("unknown step '{other}'"))
                     .at(loc.token(verb))
                     .help(
                         did_you_mean(other, STEP_KINDS.iter().copied())
                             .unwrap_or_else(|| "steps are pour, wait and tare".into()),
-                    ))
+                    ));
             }
         };
         Ok(step)
@@ -452,13 +541,16 @@ impl StepContext<'_> {
         let mut pos = 1;
         let amount = self.quantity(tokens, &mut pos, loc, "the amount")?;
         let words_start = pos;
-        while pos < tokens.len() && tokens[pos].text != "from" {
+        while pos < tokens.len() && !is_word(&tokens[pos], "from") {
             pos += 1;
         }
         if pos == tokens.len() {
-            return Err(Issue::new("missing-source", "expected 'from <slot>' after the material")
-                .at(loc.end(tokens))
-                .help("e.g. 'pour 15 g milk from B'"));
+            return Err(Issue::new(
+                "missing-source",
+                "expected 'from <container>' after the material",
+            )
+            .at(loc.end(tokens))
+            .help("e.g. 'pour 15 g milk from B'"));
         }
         if pos == words_start {
             return Err(Issue::new(
@@ -467,35 +559,22 @@ impl StepContext<'_> {
             )
             .at(loc.token(&tokens[pos])));
         }
-        let words = &tokens[words_start..pos];
-        let first = words[0];
-        let last = words[words.len() - 1];
-        let material = Named {
-            text: words.iter().map(|t| t.text).collect::<Vec<_>>().join(" "),
-            span: loc.span(first.offset, last.offset + last.len() - first.offset),
-        };
+        let material = phrase(&tokens[words_start..pos], loc);
         pos += 1;
-        let Some(slot) = tokens.get(pos) else {
-            return Err(
-                Issue::new("missing-source", "expected a slot after 'from'").at(loc.end(tokens))
-            );
-        };
-        let from = Named { text: slot.text.to_string(), span: loc.token(slot) };
-        pos += 1;
+        let from = name_phrase(tokens, &mut pos, loc, "container").ok_or_else(|| {
+            Issue::new("missing-source", "expected a container after 'from'")
+                .at(loc.end(tokens))
+                .help("e.g. 'from B', 'from container B' or 'from the jug'")
+        })?;
         let (mut into, mut tolerance) = (None, None);
         while let Some(word) = tokens.get(pos) {
             pos += 1;
-            match word.text {
+            match word.text.to_ascii_lowercase().as_str() {
                 "into" if into.is_none() => {
-                    let Some(v) = tokens.get(pos) else {
-                        return Err(Issue::new(
-                            "missing-vessel",
-                            "expected the receiving vessel after 'into'",
-                        )
-                        .at(loc.end(tokens)));
-                    };
-                    into = Some(Named { text: v.text.to_string(), span: loc.token(v) });
-                    pos += 1;
+                    into = Some(name_phrase(tokens, &mut pos, loc, "vessel").ok_or_else(|| {
+                        Issue::new("missing-vessel", "expected the receiving vessel after 'into'")
+                            .at(loc.end(tokens))
+                    })?);
                 }
                 "within" if tolerance.is_none() => {
                     tolerance = Some(self.quantity(tokens, &mut pos, loc, "the tolerance")?);
@@ -507,17 +586,18 @@ impl StepContext<'_> {
                     )
                     .at(loc.token(word)))
                 }
-                other => {
+                _ => {
+                    let other = word.text;
                     return Err(Issue::new(
                         "unexpected-word",
-                        format!("unexpected '{other}' after the slot"),
+                        format!("unexpected '{other}' after the source"),
                     )
                     .at(loc.token(word))
                     .help(
                         did_you_mean(other, POUR_CLAUSES.iter().copied()).unwrap_or_else(|| {
                             "a pour may end with 'into <vessel>' and 'within <tolerance>'".into()
                         }),
-                    ))
+                    ));
                 }
             }
         }
@@ -551,8 +631,11 @@ impl StepContext<'_> {
                     })
                 };
                 let material = text(required("material")?, &join(path, "material"))?;
-                let from = text(required("from")?, &join(path, "from"))?;
-                let into = node.get("into").map(|n| text(n, &join(path, "into"))).transpose()?;
+                let from = natural(text(required("from")?, &join(path, "from"))?, "container");
+                let into = node
+                    .get("into")
+                    .map(|n| text(n, &join(path, "into")).map(|t| natural(t, "vessel")))
+                    .transpose()?;
                 let tolerance = node
                     .get("tolerance")
                     .map(|n| self.quantity_field(n, &join(path, "tolerance"), "the tolerance"))
@@ -639,6 +722,53 @@ impl StepContext<'_> {
     }
 }
 
+/// A word compared case-insensitively.
+fn is_word(t: &Token<'_>, word: &str) -> bool {
+    t.text.eq_ignore_ascii_case(word)
+}
+
+/// Words as one name, with the span from the first to the last.
+fn phrase(words: &[Token<'_>], loc: &Locator) -> Named {
+    let (first, last) = (words[0], words[words.len() - 1]);
+    Named {
+        text: words.iter().map(|t| t.text).collect::<Vec<_>>().join(" "),
+        span: loc.span(first.offset, last.offset + last.len() - first.offset),
+    }
+}
+
+/// The name after `from` or `into`: an article and the kind word
+/// (`the`, `container`, `vessel`) are dropped when a name follows them, so `from container
+/// C`, `from the jug` and `into the vessel` name C, the jug and the vessel.
+fn name_phrase(tokens: &[Token<'_>], pos: &mut usize, loc: &Locator, kind: &str) -> Option<Named> {
+    let clause = |t: &Token<'_>| POUR_CLAUSES.iter().any(|c| is_word(t, c));
+    let name_follows = |at: usize| tokens.get(at + 1).is_some_and(|t| !clause(t));
+    if tokens.get(*pos).is_some_and(|t| ARTICLES.iter().any(|a| is_word(t, a)))
+        && name_follows(*pos)
+    {
+        *pos += 1;
+    }
+    if tokens.get(*pos).is_some_and(|t| is_word(t, kind)) && name_follows(*pos) {
+        *pos += 1;
+    }
+    // One word: a slot or a container's id or alias (`measuring-jug` for a longer one).
+    let name = tokens.get(*pos).filter(|t| !clause(t))?;
+    *pos += 1;
+    Some(phrase(std::slice::from_ref(name), loc))
+}
+
+/// The same dropping for a structured step's `from:` or `into:` text (`from: container C`).
+fn natural(named: Named, kind: &str) -> Named {
+    let words: Vec<&str> = named.text.split_whitespace().collect();
+    let mut rest = words.as_slice();
+    if rest.len() > 1 && ARTICLES.iter().any(|a| rest[0].eq_ignore_ascii_case(a)) {
+        rest = &rest[1..];
+    }
+    if rest.len() > 1 && rest[0].eq_ignore_ascii_case(kind) {
+        rest = &rest[1..];
+    }
+    Named { text: rest.join(" "), span: named.span }
+}
+
 fn expect_end(tokens: &[Token<'_>], pos: usize, loc: &Locator) -> Result<(), Issue> {
     match tokens.get(pos) {
         None => Ok(()),
@@ -693,7 +823,7 @@ mod tests {
         assert_eq!(errs[2].help.as_deref(), Some("did you mean 'pour'?"));
         assert_eq!(
             errs[0].help.as_deref(),
-            Some("known fields: recipe, description, parameters, steps")
+            Some("known fields: recipe, description, parameters, sources, steps")
         );
     }
 
@@ -718,6 +848,28 @@ mod tests {
         assert_eq!(code("{puor: 3 g}"), "unknown-step");
         assert_eq!(code("{pour: 3 g, material: milk}"), "missing-field");
         assert_eq!(code("{pour: 3, material: milk, from: B}"), "missing-unit");
+    }
+
+    #[test]
+    fn natural_words_in_any_case() {
+        let r = parse("recipe: t\nsources:\n  container C: {material: milk, fill: 300 g}\nsteps:\n  - Pour 15 g milk FROM container C Into Vessel V WITHIN 1 g\n  - pour 5 g milk from the measuring-jug into the vessel\n  - Tare\n  - WAIT 2 s\n").unwrap();
+        let ((_, Step::Pour(a)), (_, Step::Pour(b))) = (&r.steps[0], &r.steps[1]) else { panic!() };
+        assert_eq!((a.from.text.as_str(), a.into.as_ref().unwrap().text.as_str()), ("C", "V"));
+        assert_eq!(a.from.span.column, 35, "the span is the name, not 'container'");
+        assert_eq!(a.tolerance.as_ref().unwrap().evaluate(|_| None), Some(1.0));
+        assert_eq!(b.from.text, "measuring-jug");
+        assert_eq!(b.into.as_ref().unwrap().text, "vessel");
+        assert_eq!(r.sources[0].name.text, "C");
+        assert_eq!(r.sources[0].fill.as_ref().unwrap().evaluate(|_| None), Some(300.0));
+        assert!(matches!(r.steps[2].1, Step::Tare { .. }));
+    }
+
+    #[test]
+    fn source_declarations_are_checked_field_by_field() {
+        let errs = parse("recipe: t\nsources:\n  A: {material: milk, fill: 300}\n  B: {fill: 3 g}\n  C: {material: milk, colour: red}\n  D: milk\nsteps: [tare]\n").unwrap_err();
+        let codes: Vec<&str> = errs.iter().map(|e| e.code).collect();
+        assert_eq!(codes, ["missing-unit", "missing-field", "unknown-field", "invalid-type"]);
+        assert_eq!(errs[0].path.as_deref(), Some("sources.A.fill"));
     }
 
     #[test]

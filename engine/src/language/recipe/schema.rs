@@ -15,10 +15,9 @@ pub const QUANTITY_PATTERN: &str = concat!(
     r"^\s*(([0-9]*\.?[0-9]+([eE][-+]?[0-9]+)?|[a-z_][a-z0-9_]*)\s*\*\s*)*",
     r"([0-9]*\.?[0-9]+([eE][-+]?[0-9]+)?\s*|[a-z_][a-z0-9_]*\s+)[A-Za-z]+\s*$"
 );
-/// `pour <amount> <material> from <slot> [into <vessel>] [within <tolerance>]`, `wait <time>`
-/// or `tare`.
-pub const COMPACT_STEP_PATTERN: &str =
-    r"^\s*(pour\s+\S.*\s+from\s+\S+(\s+(into\s+\S+|within\s+\S.*))*|wait\s+\S.*|tare)\s*$";
+/// `pour <amount> <material> from <source> [into <vessel>] [within <tolerance>]`, `wait
+/// <time>` or `tare`, keywords in any case (the reader checks the clauses).
+pub const COMPACT_STEP_PATTERN: &str = r"^\s*([Pp][Oo][Uu][Rr]\s+\S.*\s+[Ff][Rr][Oo][Mm]\s+\S.*|[Ww][Aa][Ii][Tt]\s+\S.*|[Tt][Aa][Rr][Ee])\s*$";
 
 /// A quantity with its unit.
 #[derive(Serialize, JsonSchema)]
@@ -46,7 +45,8 @@ pub struct PourDoc {
     pub pour: QuantityText,
     /// Material id or alias, case-insensitive.
     pub material: String,
-    /// The station slot holding the source container.
+    /// The source: a station slot, or a container's id or alias (`C`, `container C`, `the
+    /// jug`).
     pub from: String,
     /// The receiving vessel (the station's vessel; default `V`).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -94,6 +94,18 @@ pub struct ParameterDoc {
     pub description: Option<String>,
 }
 
+/// What a source container holds when the recipe starts.
+#[derive(Serialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SourceDoc {
+    /// Material id or alias, case-insensitive.
+    pub material: String,
+    /// How much it holds (mass or volume, e.g. `300 g`); checked against the container's
+    /// capacity. Default: enough for the recipe's pours with margin.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fill: Option<QuantityText>,
+}
+
 /// A quantity-dose recipe.
 #[derive(Serialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
@@ -105,6 +117,11 @@ pub struct RecipeDoc {
     pub description: Option<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub parameters: Option<BTreeMap<String, ParameterDoc>>,
+    /// The source containers (by slot or container name) and what they hold. On the
+    /// simulated station the world is built from them; on a hardware station they must
+    /// match the station file.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sources: Option<BTreeMap<String, SourceDoc>>,
     /// The steps, in order.
     #[schemars(length(min = 1))]
     pub steps: Vec<StepDoc>,

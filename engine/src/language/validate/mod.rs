@@ -5,15 +5,16 @@
 //! or `station:`. Each file is read with guards against hostile input ([`read_text`]: at most
 //! [`MAX_FILE_BYTES`], UTF-8 only), parsed once into the span-keeping tree ([`yaml`]), read
 //! into typed values (recipes by [`crate::language::recipe`], the others through [`de`]), then checked
-//! against the profile library and the station. Recipes are resolved exactly as `run` would
-//! resolve them, with their parameters' defaults.
+//! against the profile library. A recipe is judged on its own ([`check_standalone`]: right
+//! for some station) unless a station is given; then it is resolved exactly as `run` would
+//! resolve it on that station, with its parameters' defaults.
 
 pub mod schema;
 
 use std::path::{Path, PathBuf};
 
 use crate::language::diagnostic::{Diagnostic, Issue, Source};
-use crate::language::plan::resolve;
+use crate::language::plan::{check_standalone, resolve};
 use crate::language::profile::ProfileLibrary;
 use crate::language::recipe::read_recipe;
 use crate::language::station_file::StationFile;
@@ -24,7 +25,8 @@ use crate::language::yaml::{
 /// What `validate` checks each recipe against.
 pub struct ValidateContext<'a> {
     pub library: &'a ProfileLibrary,
-    pub station: &'a StationFile,
+    /// The station recipes are bound to; `None` judges each recipe on its own.
+    pub station: Option<&'a StationFile>,
 }
 
 /// The outcome for one file.
@@ -108,9 +110,12 @@ fn check_document(text: &str, ctx: &ValidateContext<'_>) -> (Option<DocKind>, Ve
             let is_material = |m: &str| ctx.library.material(m).is_some();
             let (recipe, mut issues) = read_recipe(&root, &is_material);
             if let Some(recipe) = recipe {
-                issues.extend(
-                    resolve(&recipe, &[], ctx.library, ctx.station).err().unwrap_or_default(),
-                );
+                issues.extend(match ctx.station {
+                    Some(station) => {
+                        resolve(&recipe, &[], ctx.library, station).err().unwrap_or_default()
+                    }
+                    None => check_standalone(&recipe, &[], ctx.library),
+                });
             }
             issues
         }

@@ -24,7 +24,7 @@ pub fn all_schemas() -> Vec<(&'static str, String)> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::language::recipe::{PARAMETER_FIELDS, POUR_FIELDS, RECIPE_FIELDS};
+    use crate::language::recipe::{PARAMETER_FIELDS, POUR_FIELDS, RECIPE_FIELDS, SOURCE_FIELDS};
 
     fn properties(schema: &serde_json::Value, def: Option<&str>) -> Vec<String> {
         let obj = match def {
@@ -50,5 +50,6 @@ mod tests {
         assert_eq!(properties(&schema, None), sorted(RECIPE_FIELDS));
         assert_eq!(properties(&schema, Some("PourDoc")), sorted(POUR_FIELDS));
         assert_eq!(properties(&schema, Some("ParameterDoc")), sorted(PARAMETER_FIELDS));
+        assert_eq!(properties(&schema, Some("SourceDoc")), sorted(SOURCE_FIELDS));
     }
 }
