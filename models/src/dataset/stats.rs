@@ -46,7 +46,10 @@ impl FeatureStats {
             let mut sorted = values.clone();
             sorted.sort_by(f64::total_cmp);
             let n = sorted.len() as f64;
-            let mean = sorted.iter().sum::<f64>() / n;
+            // Shifted by the median so that large, nearly constant values (seeds, global
+            // indices) keep their precision: a constant column has std exactly 0.
+            let shift = sorted.get(sorted.len() / 2).copied().unwrap_or(0.0);
+            let mean = shift + sorted.iter().map(|v| v - shift).sum::<f64>() / n;
             let var = sorted.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n;
             s.min.push(sorted.first().copied().unwrap_or(f64::NAN));
             s.max.push(sorted.last().copied().unwrap_or(f64::NAN));
