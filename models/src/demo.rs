@@ -36,7 +36,9 @@ pub struct Episode {
     /// Control rate, frames per second.
     pub fps: f64,
     /// Seed of the simulated run that produced the episode, so a demonstration can be
-    /// replayed and a dataset's episodes traced back to their runs.
+    /// replayed and a dataset's episodes traced back to their runs. 0 in records made
+    /// before seeds were kept.
+    #[serde(default)]
     pub seed: u64,
     pub frames: Vec<Frame>,
 }
@@ -45,5 +47,25 @@ impl Episode {
     /// The quantity of each frame, grams.
     pub fn quantities_g(&self) -> impl Iterator<Item = f32> + '_ {
         self.frames.iter().map(|f| f.state[6])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn episodes_recorded_before_seeds_read_with_seed_zero() {
+        let json = r#"{"task": "pour 20 g water from A", "material": "water", "container": "A",
+            "target_g": 20.0, "final_g": 20.4, "fps": 10.0,
+            "frames": [{"timestamp_s": 0.1, "state": [300, 0, 200, 12.5, 0, 0, 3.25],
+                        "environment_state": [3.25, 20], "action": [300, 0, 200, 13, 0, 0]}]}"#;
+        let episode: Episode = serde_json::from_str(json).unwrap();
+        assert_eq!(episode.seed, 0);
+        assert_eq!(episode.quantities_g().collect::<Vec<_>>(), [3.25]);
+        let again: Episode =
+            serde_json::from_str(&serde_json::to_string(&Episode { seed: 7, ..episode }).unwrap())
+                .unwrap();
+        assert_eq!(again.seed, 7);
     }
 }

@@ -266,6 +266,21 @@ fn a_folder_that_is_not_a_v3_dataset_is_refused_naming_the_file() {
     assert!(matches!(e, DatasetError::Missing { .. }), "{e}");
     assert!(path_of(&e).ends_with("meta/episodes/chunk-000/file-000.parquet"));
 
+    // Statistics missing a feature, then no statistics at all.
+    let dir = written(2);
+    let stats_path = dir.path().join("meta/stats.json");
+    let mut stats = json(&stats_path);
+    stats.as_object_mut().unwrap().remove("action");
+    fs::write(&stats_path, stats.to_string()).unwrap();
+    let e = read_dataset(dir.path()).unwrap_err();
+    assert!(matches!(e, DatasetError::Invalid { .. }), "{e}");
+    assert!(e.to_string().contains("action/min"), "{e}");
+    assert_eq!(path_of(&e), stats_path);
+    fs::remove_file(&stats_path).unwrap();
+    let e = read_dataset(dir.path()).unwrap_err();
+    assert!(matches!(e, DatasetError::Missing { .. }), "{e}");
+    assert_eq!(path_of(&e), stats_path);
+
     // A tasks table that lacks the episodes' task.
     let dir = written(2);
     let tasks = written(1);

@@ -37,6 +37,7 @@ pub fn read_dataset(dir: impl AsRef<Path>) -> Result<Vec<Episode>, DatasetError>
     let summary = read_info_json(dir)?;
     let rows = read_episode_rows(dir, &summary)?;
     let tasks = read_tasks(dir)?;
+    check_stats_json(dir)?;
     let fps = f64::from(summary.info.fps_hz);
 
     let mut episodes = Vec::with_capacity(rows.len());
@@ -183,6 +184,29 @@ fn read_info_json(dir: &Path) -> Result<DatasetSummary, DatasetError> {
         total_tasks: uint("total_tasks")?,
         data_files: Vec::new(),
     })
+}
+
+/// `meta/stats.json` is not needed to rebuild the episodes, but a dataset without it (or
+/// with stats for other features) is not one a policy can be normalised with.
+fn check_stats_json(dir: &Path) -> Result<(), DatasetError> {
+    let path = dir.join(schema::STATS_JSON);
+    let text = fs::read_to_string(&path).map_err(|e| missing_or_io(&path, e))?;
+    let stats: Value = serde_json::from_str(&text)
+        .map_err(|source| DatasetError::Json { path: path.clone(), source })?;
+    for f in schema::numeric_features() {
+        let feature = stats.get(f.key);
+        for stat in schema::STAT_NAMES {
+            let len = feature.and_then(|s| s.get(stat)).and_then(Value::as_array).map(Vec::len);
+            let want = if stat == "count" { 1 } else { f.dim };
+            if len != Some(want) {
+                return Err(DatasetError::invalid(
+                    &path,
+                    format!("{}/{stat} is not a list of {want}", f.key),
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// One row of `meta/episodes`.
