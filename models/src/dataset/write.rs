@@ -256,17 +256,18 @@ impl LeRobotWriter {
         Ok(())
     }
 
+    /// The data file the next episode goes to, created on first use.
     fn open_file(&mut self) -> Result<&mut OpenFile, DatasetError> {
-        if self.open.is_none() {
-            let relative = PathBuf::from(schema::data_file_path(self.chunk_index, self.file_index));
-            let path = self.dir.join(&relative);
-            let out = create_file(&path)?;
-            let writer = ArrowWriter::try_new(out, self.schema.clone(), Some(properties(vec![])))
-                .map_err(|source| parquet_err(&path, source))?;
-            self.data_files.push(relative);
-            self.open = Some(OpenFile { path, writer });
+        if let Some(open) = self.open.take() {
+            return Ok(self.open.insert(open));
         }
-        self.open.as_mut().ok_or_else(|| DatasetError::invalid(&self.dir, "no open data file"))
+        let relative = PathBuf::from(schema::data_file_path(self.chunk_index, self.file_index));
+        let path = self.dir.join(&relative);
+        let out = create_file(&path)?;
+        let writer = ArrowWriter::try_new(out, self.schema.clone(), Some(properties(vec![])))
+            .map_err(|source| parquet_err(&path, source))?;
+        self.data_files.push(relative);
+        Ok(self.open.insert(OpenFile { path, writer }))
     }
 
     /// Closes the current data file, if any; the next episode starts the next file.
