@@ -86,7 +86,7 @@ def compare_stats(check, where, stored, values, shape):
                        f"{where}: {stat} {got.tolist()} but recomputed {want[stat].tolist()}")
 
 
-def column_values(table, key, shape):
+def column_values(table, key):
     """A feature's column as a (rows, dims) numpy array."""
     col = table.column(key).combine_chunks()
     if pa.types.is_fixed_size_list(col.type):
@@ -232,7 +232,7 @@ def main(root):
     numeric = [k for k, ft in features.items() if ft["dtype"] in NUMERIC]
     check.that(sorted(stats) == sorted(numeric),
                f"stats.json has {sorted(stats)}, numeric features are {sorted(numeric)}")
-    values = {k: column_values(data, k, features[k]["shape"]) for k in numeric}
+    values = {k: column_values(data, k) for k in numeric}
     for key in numeric:
         if key in stats:
             check.that(sorted(stats[key]) == sorted(STATS), f"stats.json {key}: keys {sorted(stats[key])}")
