@@ -32,6 +32,7 @@ impl DemoRecorder {
         container: &str,
         result: &PourResult,
         fps: f64,
+        seed: u64,
     ) -> Episode {
         Episode {
             task,
@@ -40,6 +41,7 @@ impl DemoRecorder {
             target_g: result.target_g,
             final_g: result.final_g,
             fps,
+            seed,
             frames: self.frames,
         }
     }
@@ -104,7 +106,7 @@ mod tests {
         .await
         .unwrap();
         let episode =
-            recorder.finish("pour 10 g water from A".into(), "water", "A", &result.result, 10.0);
+            recorder.finish("pour 10 g water from A".into(), "water", "A", &result.result, 10.0, 7);
         assert!(episode.frames.len() > 50, "only {} frames", episode.frames.len());
         // Ticks are 0.1 s apart and time only moves forward.
         assert!(episode.frames.windows(2).all(|w| w[1].timestamp_s > w[0].timestamp_s));
