@@ -105,10 +105,10 @@ impl PolicyConfig {
         if self.chunk_len == 0 {
             return bad("chunk_len", "must be at least 1");
         }
-        if self.d_model == 0 || self.heads == 0 || self.d_model % self.heads != 0 {
+        if self.d_model == 0 || self.heads == 0 || !self.d_model.is_multiple_of(self.heads) {
             return bad("d_model", "must be a positive multiple of heads");
         }
-        if self.d_model % 2 != 0 {
+        if !self.d_model.is_multiple_of(2) {
             return bad("d_model", "must be even (sinusoidal timestep embedding)");
         }
         if self.layers == 0 || self.ffn_mult == 0 {

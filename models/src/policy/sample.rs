@@ -90,8 +90,13 @@ fn recent_deltas(q: &[f32], now: usize, n: usize) -> Vec<f32> {
 
 /// Wraps an angle difference into [-180, 180) degrees, so a yaw near +-180 does not read as
 /// a 360-degree turn.
+/// Angles already in range are returned unchanged (bit for bit).
 pub(crate) fn wrap_deg(a: f32) -> f32 {
-    (a + 180.0).rem_euclid(360.0) - 180.0
+    if (-180.0..180.0).contains(&a) {
+        a
+    } else {
+        (a + 180.0).rem_euclid(360.0) - 180.0
+    }
 }
 
 /// One training sample: the observation at tick t and the K commanded poses from t on,

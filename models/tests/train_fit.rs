@@ -1,0 +1,165 @@
+//! The shared fit loop on toy losses whose optimum is known.
+
+use candle_core::{Device, Tensor};
+use candle_nn::{Init, VarMap};
+use quama_models::train::{fit, seeded_var_builder, FitConfig, Phase, StopReason};
+
+/// One scalar variable `w` starting at 0.
+fn scalar_model() -> (VarMap, Tensor) {
+    let varmap = VarMap::new();
+    let w = seeded_var_builder(&varmap, 0, &Device::Cpu)
+        .get_with_hints(1, "w", Init::Const(0.0))
+        .unwrap();
+    (varmap, w)
+}
+
+fn value(w: &Tensor) -> f32 {
+    w.to_vec1::<f32>().unwrap()[0]
+}
+
+fn config() -> FitConfig {
+    FitConfig {
+        max_epochs: 200,
+        batch_size: 4,
+        learning_rate: 0.05,
+        weight_decay: 0.0,
+        patience: 3,
+        min_relative_improvement: 0.0,
+        budget_s: None,
+        seed: 1,
+    }
+}
+
+#[test]
+fn early_stopping_stops_and_restores_the_best_epoch() {
+    // Training pulls w towards +1 while validation prefers w = 0.2: validation improves for
+    // a few epochs, then worsens, and the fit must stop `patience` epochs after its best.
+    let (varmap, w) = scalar_model();
+    let train: Vec<f32> = vec![1.0; 16];
+    let validation: Vec<f32> = vec![0.2; 4];
+    let mut epochs_seen = Vec::new();
+    let report = fit(
+        &varmap,
+        &train,
+        &validation,
+        &config(),
+        |batch, _ctx| {
+            let targets: Vec<f32> = batch.iter().map(|x| **x).collect();
+            let t = Tensor::from_vec(targets, batch.len(), &Device::Cpu)?;
+            w.broadcast_sub(&t)?.sqr()?.mean_all()
+        },
+        |p| epochs_seen.push((p.epoch, p.validation_loss.is_some())),
+    )
+    .unwrap();
+    assert_eq!(report.stop, StopReason::EarlyStopped);
+    assert!(report.epochs_run < 50, "ran {} epochs", report.epochs_run);
+    assert_eq!(report.epochs_run, report.best_epoch + 3);
+    assert_eq!(epochs_seen, (1..=report.epochs_run).map(|e| (e, true)).collect::<Vec<_>>());
+    // Restored: w is where the validation loss was best, i.e. near 0.2, not near 1.
+    let best = report.history[report.best_epoch - 1].validation_loss.unwrap();
+    let w_now = value(&w);
+    assert!(((w_now - 0.2).powi(2) as f64 - best).abs() < 1e-6, "w {w_now}, best {best}");
+    let later = report.history.last().unwrap().validation_loss.unwrap();
+    assert!(later > best);
+}
+
+#[test]
+fn without_validation_the_training_loss_is_monitored_and_converges() {
+    let (varmap, w) = scalar_model();
+    let train: Vec<f32> = vec![0.7; 8];
+    let cfg = FitConfig { max_epochs: 400, learning_rate: 0.02, patience: 10, ..config() };
+    let report = fit(
+        &varmap,
+        &train,
+        &[],
+        &cfg,
+        |batch, _| {
+            let t = Tensor::from_vec(
+                batch.iter().map(|x| **x).collect::<Vec<f32>>(),
+                batch.len(),
+                &Device::Cpu,
+            )?;
+            w.broadcast_sub(&t)?.sqr()?.mean_all()
+        },
+        |_| {},
+    )
+    .unwrap();
+    assert_eq!(report.best_validation_loss, None);
+    assert!((value(&w) - 0.7).abs() < 0.05, "w = {}", value(&w));
+    assert!(report.best_loss < 1e-2);
+}
+
+#[test]
+fn the_wall_clock_budget_ends_the_fit() {
+    let (varmap, w) = scalar_model();
+    let train: Vec<f32> = vec![1.0; 8];
+    let cfg = FitConfig { max_epochs: 100_000, patience: 100_000, budget_s: Some(0.3), ..config() };
+    let report = fit(
+        &varmap,
+        &train,
+        &train,
+        &cfg,
+        |batch, _| {
+            std::thread::sleep(std::time::Duration::from_millis(5));
+            let t = Tensor::from_vec(
+                batch.iter().map(|x| **x).collect::<Vec<f32>>(),
+                batch.len(),
+                &Device::Cpu,
+            )?;
+            w.broadcast_sub(&t)?.sqr()?.mean_all()
+        },
+        |_| {},
+    )
+    .unwrap();
+    assert_eq!(report.stop, StopReason::Budget);
+    assert!(report.training_time_s < 1.0, "{} s", report.training_time_s);
+}
+
+#[test]
+fn shuffling_is_seeded_and_validation_batches_are_marked() {
+    let run = |seed| {
+        let (varmap, w) = scalar_model();
+        let train: Vec<f32> = (0..32).map(|i| i as f32 / 8.0).collect();
+        let mut order = Vec::new();
+        let mut validation_batches = 0;
+        fit(
+            &varmap,
+            &train,
+            &train[..5],
+            &FitConfig { max_epochs: 2, seed, ..config() },
+            |batch, ctx| {
+                match ctx.phase {
+                    Phase::Train => order.extend(batch.iter().map(|x| **x)),
+                    Phase::Validation => validation_batches += 1,
+                }
+                let t = Tensor::from_vec(
+                    batch.iter().map(|x| **x).collect::<Vec<f32>>(),
+                    batch.len(),
+                    &Device::Cpu,
+                )?;
+                w.broadcast_sub(&t)?.sqr()?.mean_all()
+            },
+            |_| {},
+        )
+        .unwrap();
+        (order, validation_batches, value(&w))
+    };
+    let (a, va, wa) = run(1);
+    let (b, _, wb) = run(1);
+    let (c, _, _) = run(2);
+    assert_eq!((a.clone(), wa), (b, wb));
+    assert_ne!(a, c);
+    assert_eq!(a.len(), 64);
+    assert_eq!(va, 2 * 2, "two epochs of two validation batches of at most 4");
+    let mut first_epoch = a[..32].to_vec();
+    first_epoch.sort_by(f32::total_cmp);
+    assert_eq!(first_epoch, (0..32).map(|i| i as f32 / 8.0).collect::<Vec<_>>());
+}
+
+#[test]
+fn a_non_finite_loss_is_an_error() {
+    let (varmap, w) = scalar_model();
+    let err = fit(&varmap, &[1.0f32], &[], &config(), |_, _| (w.clone() / 0.0)?.sum_all(), |_| {})
+        .unwrap_err();
+    assert!(err.to_string().contains("loss became"), "{err}");
+}
