@@ -92,8 +92,15 @@ fn weights_round_trip_bit_exactly_and_load_from_the_file_alone() {
         assert_eq!(card.fit.epochs_run, 2);
         assert!(card.fit.best_validation_loss.is_some());
         assert!(json.exists());
+        let roll = card.metrics["roll_mae_deg"].as_f64().unwrap();
+        assert!(roll.is_finite() && roll > 0.0, "{roll}");
+        assert_eq!(
+            card.metrics["samples"].as_u64().unwrap() as usize,
+            card.dataset.validation_samples
+        );
         let page = std::fs::read_to_string(&md).unwrap();
         assert!(page.contains(&card.weights_sha256) && page.contains("quama-dose train policy"));
+        assert!(page.contains("roll mae deg"), "{page}");
 
         // A changed byte is caught by the card.
         let mut bytes = std::fs::read(&path).unwrap();

@@ -57,3 +57,34 @@ fn diffusion_proposes_within_its_budget() {
     eprintln!("diffusion propose (10 DDIM steps): median {ms:.3} ms");
     assert!(ms < budget_ms(20.0), "{ms} ms");
 }
+
+/// Milliseconds per AdamW step at the default sizes and batch 256: what sizes a training
+/// budget. Only meaningful optimised, so only run there.
+#[test]
+#[cfg_attr(debug_assertions, ignore = "timing of an unoptimised build means nothing")]
+fn training_step_time_at_default_sizes() {
+    use candle_nn::Optimizer;
+    for cfg in [PolicyConfig::act(), PolicyConfig::diffusion()] {
+        let episodes = policy_support::pour_episodes(9, 2);
+        let samples: Vec<PolicySample> =
+            episodes.iter().flat_map(|e| PolicySample::from_episode(e, &cfg).unwrap()).collect();
+        let norm = PolicyNormalisation::fit(&samples, &cfg).unwrap();
+        let varmap = VarMap::new();
+        let head = cfg.head;
+        let policy =
+            SkillPolicy::new(cfg, norm, seeded_var_builder(&varmap, 1, &Device::Cpu)).unwrap();
+        let mut opt = candle_nn::AdamW::new_lr(varmap.all_vars(), 1e-3).unwrap();
+        let refs: Vec<&PolicySample> = samples.iter().cycle().take(256).collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let mut times = Vec::new();
+        for _ in 0..6 {
+            let start = Instant::now();
+            let batch = policy.batch(&refs, &mut rng).unwrap();
+            opt.backward_step(&policy.loss(&batch).unwrap()).unwrap();
+            times.push(start.elapsed().as_secs_f64() * 1e3);
+        }
+        times.sort_by(f64::total_cmp);
+        eprintln!("{head:?} training step, batch 256: median {:.1} ms", times[3]);
+        assert!(times[3] < 2000.0);
+    }
+}

@@ -296,6 +296,50 @@ impl SkillPolicy {
         Ok(x)
     }
 
+    /// Errors of proposals against the demonstrated chunks of `samples` in physical units
+    /// (the loss is in normalised units and weighted, so it says little to a person).
+    /// At most `max_samples`, evenly strided; `seed` seeds the diffusion head's noise.
+    pub fn evaluate(
+        &self,
+        samples: &[PolicySample],
+        max_samples: usize,
+        seed: u64,
+    ) -> Result<PolicyMetrics, PolicyError> {
+        let stride = samples.len().div_ceil(max_samples.max(1)).max(1);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let (mut position, mut angle, mut roll) = (0.0f64, 0.0f64, 0.0f64);
+        let (mut near_roll, mut near_count, mut count) = (0.0f64, 0usize, 0usize);
+        for sample in samples.iter().step_by(stride) {
+            let obs = &sample.observation;
+            let chunk = self.propose(obs, &mut rng)?;
+            let near = obs.goal_distance() < NEAR_GOAL;
+            for (pose, rel) in chunk.iter().zip(&sample.relative_chunk) {
+                let err = |d: usize| {
+                    let e = pose[d] - obs.pose[d] - rel[d];
+                    f64::from(if d >= 3 { wrap_deg(e) } else { e }.abs())
+                };
+                position += (0..3).map(err).sum::<f64>() / 3.0;
+                angle += (3..6).map(err).sum::<f64>() / 3.0;
+                roll += err(3);
+                if near {
+                    near_roll += err(3);
+                }
+            }
+            count += 1;
+            near_count += usize::from(near);
+        }
+        let per_pose = (count * self.cfg.chunk_len).max(1) as f64;
+        Ok(PolicyMetrics {
+            samples: count,
+            position_mae_mm: position / per_pose,
+            angle_mae_deg: angle / per_pose,
+            roll_mae_deg: roll / per_pose,
+            near_goal_samples: near_count,
+            near_goal_roll_mae_deg: (near_count > 0)
+                .then(|| near_roll / (near_count * self.cfg.chunk_len) as f64),
+        })
+    }
+
     /// Writes the weights with the config and normalisation in the file's header.
     pub fn save(&self, varmap: &VarMap, path: &std::path::Path) -> Result<(), PolicyError> {
         let meta = WeightsMeta {
@@ -327,6 +371,26 @@ impl SkillPolicy {
     }
 }
 
+/// Goal distance `|q_t - q*| / q*` under which a sample counts as near the goal (the last
+/// tenth of the pour, where stopping is decided).
+pub const NEAR_GOAL: f32 = 0.1;
+
+/// Proposal errors in physical units, averaged over samples and the K poses of a chunk.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PolicyMetrics {
+    pub samples: usize,
+    /// Mean absolute error of x, y, z (mm).
+    pub position_mae_mm: f64,
+    /// Mean absolute error of roll, pitch, yaw (deg).
+    pub angle_mae_deg: f64,
+    /// Of roll alone, the tilt that pours (deg).
+    pub roll_mae_deg: f64,
+    pub near_goal_samples: usize,
+    /// Roll error on samples within [`NEAR_GOAL`] of the target: what the goal-aware
+    /// weighting is there to improve. `None` when no sample is that near.
+    pub near_goal_roll_mae_deg: Option<f64>,
+}
+
 fn to_json<T: serde::Serialize>(
     value: &T,
     what: &'static str,
@@ -339,6 +403,8 @@ pub struct TrainedPolicy {
     pub policy: SkillPolicy,
     pub varmap: VarMap,
     pub report: FitReport,
+    /// On the validation samples (the training samples when there are none).
+    pub metrics: PolicyMetrics,
     pub dataset: DatasetSummary,
     pub fit_config: FitConfig,
     pub command: String,
@@ -374,6 +440,7 @@ impl TrainedPolicy {
             dataset: self.dataset.clone(),
             fit_config: self.fit_config.clone(),
             fit: self.report.clone(),
+            metrics: to_json(&self.metrics, "policy metrics")?,
             seed: self.fit_config.seed,
             command: self.command.clone(),
         };
@@ -387,6 +454,9 @@ pub fn parameter_count(varmap: &VarMap) -> Result<usize, PolicyError> {
     let data = varmap.data().lock().map_err(|_| TrainError::Poisoned)?;
     Ok(data.values().map(|v| v.elem_count()).sum())
 }
+
+/// Samples the card's metrics are computed on, at most (a second or two of proposals).
+const METRIC_SAMPLES: usize = 512;
 
 /// Trains a skill policy on `episodes`: split by episode (`validation_fraction`, seeded by
 /// `fit_config.seed`), normalisation fitted on the training side, seeded initial weights,
@@ -437,6 +507,8 @@ pub fn train_policy(
         },
         progress,
     )?;
+    let held_out = if validation_samples.is_empty() { &train_samples } else { &validation_samples };
+    let metrics = policy.evaluate(held_out, METRIC_SAMPLES, fit_config.seed)?;
     let dataset = DatasetSummary::new(
         episodes,
         split.train.len(),
@@ -447,6 +519,7 @@ pub fn train_policy(
         policy,
         varmap,
         report,
+        metrics,
         dataset,
         fit_config: fit_config.clone(),
         command: command.to_string(),

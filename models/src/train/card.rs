@@ -64,6 +64,8 @@ pub struct ModelCard {
     pub dataset: DatasetSummary,
     pub fit_config: FitConfig,
     pub fit: FitReport,
+    /// Model-specific validation metrics in physical units, as a flat JSON object.
+    pub metrics: serde_json::Value,
     pub seed: u64,
     /// The command line that rebuilds these weights from the same data.
     pub command: String,
@@ -140,6 +142,18 @@ impl ModelCard {
             }
             None => {
                 let _ = writeln!(md, "| validation loss | none (no validation set) |");
+            }
+        }
+        if let Some(metrics) = self.metrics.as_object() {
+            for (name, value) in metrics {
+                match value.as_f64() {
+                    Some(x) if value.is_f64() => {
+                        let _ = writeln!(md, "| {} | {x:.4} |", name.replace('_', " "));
+                    }
+                    _ => {
+                        let _ = writeln!(md, "| {} | {value} |", name.replace('_', " "));
+                    }
+                }
             }
         }
         let _ = writeln!(
