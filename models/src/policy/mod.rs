@@ -276,12 +276,13 @@ impl SkillPolicy {
         let noise: Vec<f32> =
             (0..k * POSE_DIM).map(|_| rng.sample::<f32, _>(StandardNormal)).collect();
         let mut x = Tensor::from_vec(noise, (1, k, POSE_DIM), &self.device)?;
-        let tokens = self.net.encode(features)?;
+        let tokens = self.net.encode(features)?.detach();
         let timesteps = schedule.inference_timesteps(self.cfg.diffusion.inference_steps);
         for (i, &t) in timesteps.iter().enumerate() {
             let ab = schedule.alpha_bar[t];
             let time = timestep_embedding(&[t], self.cfg.d_model, &self.device)?;
-            let eps = self.net.noise(&tokens, &x, &time)?;
+            // Detached: sampling needs no gradient graph through the network's variables.
+            let eps = self.net.noise(&tokens, &x, &time)?.detach();
             let x0 = ((&x - (eps * (1.0 - ab).sqrt())?)? / ab.sqrt())?.clamp(-clip, clip)?;
             x = match timesteps.get(i + 1) {
                 None => x0,
