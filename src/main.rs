@@ -2,6 +2,7 @@
 //! everything else lives in the library crates.
 
 mod cmd;
+mod output;
 mod station;
 
 use std::process::ExitCode;

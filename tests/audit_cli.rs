@@ -70,7 +70,7 @@ fn show_prints_the_steps_as_a_table() {
     assert_eq!(
         cols,
         [
-            "1",
+            "2",
             "pour",
             "water",
             "A",
@@ -97,7 +97,7 @@ fn export_writes_csv_and_json() {
     assert_eq!(rows.len(), 4);
     assert!(rows[0].starts_with("step,kind,material,source,target_g,tolerance_g,final_g,error_g"));
     let cells: Vec<&str> = rows[3].split(',').collect();
-    assert_eq!(&cells[..7], ["2", "pour", "water", "A", "20", "0.5", "20.35"]);
+    assert_eq!(&cells[..7], ["3", "pour", "water", "A", "20.00", "0.50", "20.35"]);
 
     let out = dir.path().join("exp.json");
     let status = audit(&["export", p, "--format", "json", "-o", out.to_str().unwrap()]).status;
@@ -126,9 +126,9 @@ fn an_interrupted_run_verifies_open_and_shows_the_mass_so_far() {
     assert_eq!(out.status.code(), Some(0));
     let text = stdout(&out);
     assert!(text.contains("open: 9 records verify up to seq 8 (progress)"), "{text}");
-    assert!(text.contains("Step 1 was running (started, no end)."), "{text}");
+    assert!(text.contains("Step 2 was running (started, no end)."), "{text}");
     let show = stdout(&audit(&["show", p]));
-    let row = show.lines().find(|l| l.starts_with("1 ")).unwrap();
+    let row = show.lines().find(|l| l.starts_with("2 ")).unwrap();
     assert!(row.contains(&format!("({last_reading:.2})")), "{row}");
     assert!(row.ends_with("interrupted"), "{row}");
 }

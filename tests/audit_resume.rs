@@ -40,7 +40,7 @@ fn a_crash_mid_step_verifies_open_and_recovers_the_dispensed_mass_from_the_trace
     assert!(trace.bytes > trace.sealed_bytes, "ticks after the progress record are unsealed");
     assert_eq!(report.open_step, Some(1));
     assert!(
-        report.summary().contains("Step 1 was running (started, no end). The trace holds"),
+        report.summary().contains("Step 2 was running (started, no end). The trace holds"),
         "{}",
         report.summary()
     );
@@ -232,10 +232,10 @@ fn the_writer_refuses_calls_out_of_order_and_bad_values() {
         Err(AuditError::InvalidRunId(_))
     ));
     let mut w = AuditWriter::create(dir.path(), run_start("order"), at(0.0)).unwrap();
-    assert!(matches!(
-        AuditWriter::create(dir.path(), run_start("order"), at(0.0)),
-        Err(AuditError::AlreadyExists { .. })
-    ));
+    // A second run with the same id never overwrites the first: it gets the next free id.
+    let second = AuditWriter::create(dir.path(), run_start("order"), at(0.0)).unwrap();
+    assert!(second.audit_path().ends_with("order-2.audit.jsonl"));
+    drop(second);
     assert!(matches!(w.tick(&tick(0, 0, 2, 1.0, 0.0)), Err(AuditError::OutOfOrder(_))));
     let bad = StepStart { target_g: f64::NAN, ..step(0, 1.0) };
     assert!(matches!(

@@ -16,15 +16,23 @@ use quama_engine::records::audit::{AuditWriter, RunEnd, RunOutcome};
 
 const TICKS: usize = 30;
 
+/// `$QUAMA_CHROMIUM`, else `chromium` or `chromium-browser` on PATH (Debian and Ubuntu name
+/// the package differently).
 fn chromium() -> PathBuf {
-    let path = std::env::var_os("QUAMA_CHROMIUM")
-        .map_or_else(|| PathBuf::from("/usr/bin/chromium"), PathBuf::from);
-    assert!(
-        path.is_file(),
-        "headless Chromium not found at {}: install it (`apt-get install -y chromium`) or set QUAMA_CHROMIUM",
-        path.display()
-    );
-    path
+    if let Some(path) = std::env::var_os("QUAMA_CHROMIUM") {
+        return PathBuf::from(path);
+    }
+    let path = std::env::var_os("PATH").unwrap_or_default();
+    let found = ["chromium", "chromium-browser"].iter().find_map(|name| {
+        std::env::split_paths(&path).map(|dir| dir.join(name)).find(|p| p.is_file())
+    });
+    found.unwrap_or_else(|| {
+        panic!(
+            "headless Chromium not found: neither chromium nor chromium-browser is on PATH; \
+             install it (`sudo apt-get install -y chromium`, or tests/run-all does it) or set \
+             QUAMA_CHROMIUM"
+        )
+    })
 }
 
 fn report(audit: &Path, out: &Path) -> std::process::Output {

@@ -53,6 +53,7 @@ struct TuneArgs {
     /// Trials per material and target for each gain setting.
     #[arg(long, default_value_t = 3)]
     trials: usize,
+    /// Seed of the tuning trials (apart from `baseline`'s, so tuning does not see them).
     #[arg(long, default_value_t = 1000)]
     seed: u64,
 }

@@ -356,6 +356,7 @@ fn run_start(
                 format!("{} (simulated, seed {})", station.station, params.seed)
             },
             file: station_hash,
+            resolution_g: Some(station.resolution_g()),
         },
         profiles,
         model_weights: Vec::new(),

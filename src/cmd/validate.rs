@@ -57,7 +57,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         eprintln!("error: no *.yaml or *.yml files under the given paths");
         return Ok(ExitCode::from(2));
     }
-    print!("{}", render(&report, args.format));
+    crate::output::print(&render(&report, args.format))?;
     Ok(ExitCode::from(report.exit_code()))
 }
 

@@ -21,7 +21,11 @@ pub fn run_start(run_id: &str) -> RunStart {
         run_id: run_id.to_string(),
         recipe: FileHash::of_bytes("recipes/vinaigrette.yaml", b"recipe: vinaigrette\nsteps: []\n"),
         parameters: serde_json::json!({"controller": "pd", "seed": 7}),
-        station: StationInfo { description: "simulated station (seed 7)".into(), file: None },
+        station: StationInfo {
+            description: "simulated station (seed 7)".into(),
+            file: None,
+            resolution_g: Some(0.01),
+        },
         profiles: vec![FileHash::of_bytes("recipes/materials/water.yaml", b"name: water\n")],
         model_weights: vec![],
         software_version: "quama-dose 0.1.0".into(),

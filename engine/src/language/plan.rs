@@ -23,7 +23,7 @@ use crate::language::recipe::{read_recipe, Named, PourSpec, Recipe, SourceDecl, 
 use crate::language::station_file::{
     default_tolerance_g, SimBalanceProfile, SlotConfig, StationFile, Vessel,
 };
-use crate::language::yaml::{parse_text, read_text};
+use crate::language::yaml::{detect_kind, parse_text, read_text, DocKind};
 use crate::language::yaml::{scalar_number, Scalar, Style};
 
 /// Longest wait a recipe may ask for.
@@ -98,6 +98,12 @@ pub fn plan_from_text(
 ) -> Result<Plan, Diagnostics> {
     let source = Source { path, text };
     let root = parse_text(text).map_err(|i| source.diagnostics(vec![i]))?;
+    // As `validate` reads it: by its kind first, so that both say the same of a bad file.
+    match detect_kind(&root) {
+        Ok(DocKind::Recipe) => {}
+        Ok(kind) => return Err(source.diagnostics(vec![not_a_recipe(kind, &root)])),
+        Err(issue) => return Err(source.diagnostics(vec![issue])),
+    }
     let is_material = |m: &str| library.material(m).is_some();
     let (recipe, mut issues) = read_recipe(&root, &is_material);
     let Some(recipe) = recipe else { return Err(source.diagnostics(issues)) };
@@ -112,6 +118,17 @@ pub fn plan_from_text(
     plan.source_path = path.to_path_buf();
     plan.content_sha256 = hex::encode(sha2::Sha256::digest(text.as_bytes()));
     Ok(plan)
+}
+
+/// A station or profile file given where a recipe was expected: what it is and where it goes.
+fn not_a_recipe(kind: DocKind, root: &crate::language::yaml::Node) -> Issue {
+    let help = match kind {
+        DocKind::Station => "a station file is given with --station FILE",
+        _ => "profiles are given as a folder with --profiles DIR (or a station file's `profiles:`)",
+    };
+    Issue::new("not-a-recipe", format!("this is a {} file, not a recipe", kind.name()))
+        .at(root.span)
+        .help(help)
 }
 
 /// Resolves a parsed recipe for a station; `source_path` and `content_sha256` are left

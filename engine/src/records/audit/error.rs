@@ -6,12 +6,11 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum AuditError {
-    #[error("{path}: {source}")]
-    Io {
-        path: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
+    // The io error is part of the message, not a source: a chain would print it twice.
+    #[error("{path}: {cause}")]
+    Io { path: PathBuf, cause: std::io::Error },
+    #[error("{path} is not a quama-dose audit trail: {why}")]
+    NotAnAuditTrail { path: PathBuf, why: &'static str },
     #[error("run id '{0}' may hold only letters, digits, '.', '_' and '-' (it names files), and must not start with '.'")]
     InvalidRunId(String),
     #[error("{path} already exists: an audit trail is never overwritten")]
@@ -36,7 +35,7 @@ pub enum AuditError {
 
 impl AuditError {
     pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        AuditError::Io { path: path.into(), source }
+        AuditError::Io { path: path.into(), cause: source }
     }
 }
 

@@ -45,7 +45,7 @@ pub fn steps_table(rows: &[StepRow]) -> String {
             outcome.push_str(&format!(": {reason}"));
         }
         cells.push(vec![
-            r.index.to_string(),
+            r.step.to_string(),
             r.kind.clone(),
             text(&r.material).to_string(),
             text(&r.source).to_string(),
@@ -97,28 +97,37 @@ fn csv_field(s: &str) -> String {
     }
 }
 
-fn csv_num(v: Option<f64>) -> String {
-    v.map(|v| v.to_string()).unwrap_or_default()
+/// Decimals that show a balance's readability: 2 for 0.01 g, 0 for 1 g.
+pub fn decimals_of(resolution_g: f64) -> usize {
+    if !(resolution_g.is_finite() && resolution_g > 0.0) {
+        return 3;
+    }
+    (-resolution_g.log10() - 1e-9).ceil().clamp(0.0, 6.0) as usize
 }
 
-/// One CSV row per step (RFC 4180 quoting; empty cells where a step has no value).
-pub fn steps_csv(rows: &[StepRow]) -> String {
+/// One CSV row per step (RFC 4180 quoting; empty cells where a step has no value), masses
+/// rounded to what the balance reads (`resolution_g`; 0.001 g when the trail does not say)
+/// and durations to 0.1 s: more digits would be noise.
+pub fn steps_csv(rows: &[StepRow], resolution_g: Option<f64>) -> String {
+    let grams = decimals_of(resolution_g.unwrap_or(0.001));
+    let mass = |v: Option<f64>| v.map(|v| format!("{v:.grams$}")).unwrap_or_default();
+    let csv_num = mass;
     let mut out = String::from(
         "step,kind,material,source,target_g,tolerance_g,final_g,error_g,overshoot_g,undershoot_g,duration_s,controller,outcome,attempts,started,dispensed_g,abort_reason\n",
     );
     for r in rows {
         let cells = [
-            r.index.to_string(),
+            r.step.to_string(),
             csv_field(&r.kind),
             csv_field(r.material.as_deref().unwrap_or("")),
             csv_field(r.source.as_deref().unwrap_or("")),
-            r.target_g.to_string(),
+            mass(Some(r.target_g)),
             csv_num(r.tolerance_g),
             csv_num(r.final_g),
             csv_num(r.error_g),
             csv_num(r.overshoot_g),
             csv_num(r.undershoot_g),
-            csv_num(r.duration_s),
+            r.duration_s.map(|v| format!("{v:.1}")).unwrap_or_default(),
             csv_field(r.controller.as_deref().unwrap_or("")),
             r.status.as_str().to_string(),
             r.attempts.to_string(),

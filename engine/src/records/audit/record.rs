@@ -52,6 +52,9 @@ pub struct StationInfo {
     pub description: String,
     /// The station file, when there is one.
     pub file: Option<FileHash>,
+    /// The balance's readability, g (exports round masses to it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub resolution_g: Option<f64>,
 }
 
 /// What a run was started with: everything needed to say months later what ran.

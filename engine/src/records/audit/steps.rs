@@ -43,6 +43,9 @@ impl From<StepOutcome> for StepStatus {
 /// One recipe step as the trail records it.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct StepRow {
+    /// The step's number as `run` prints it: its position in the recipe, from 1.
+    pub step: usize,
+    /// Its index in the plan, from 0 (as the records carry it).
     pub index: usize,
     pub kind: String,
     pub material: Option<String>,
@@ -76,6 +79,7 @@ pub fn step_rows(log: &AuditLog) -> Vec<StepRow> {
                     continue;
                 }
                 rows.push(StepRow {
+                    step: s.index + 1,
                     index: s.index,
                     kind: s.kind.clone(),
                     material: s.material.clone(),

@@ -82,10 +82,14 @@ pub fn suggest_run_id(start: super::AuditTime, recipe_name: &str) -> String {
         .chars()
         .map(|c| if c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-') { c } else { '_' })
         .collect();
+    // Milliseconds, so that runs started within one second do not collide (the writer adds
+    // a counter where two still do).
+    let ms = start.unix_ms().rem_euclid(1000);
+    let stamp = start.compact().replace('Z', &format!(".{ms:03}Z"));
     if name.is_empty() {
-        start.compact()
+        stamp
     } else {
-        format!("{}-{name}", start.compact())
+        format!("{stamp}-{name}")
     }
 }
 
@@ -121,9 +125,9 @@ mod tests {
     #[test]
     fn suggested_run_ids_are_valid_file_names() {
         let t = super::super::AuditTime::from_unix_ms(951_827_696_789);
-        assert_eq!(suggest_run_id(t, "vinaigrette"), "20000229T123456Z-vinaigrette");
-        assert_eq!(suggest_run_id(t, "../a b"), "20000229T123456Z-.._a_b");
-        assert_eq!(suggest_run_id(t, ""), "20000229T123456Z");
+        assert_eq!(suggest_run_id(t, "vinaigrette"), "20000229T123456.789Z-vinaigrette");
+        assert_eq!(suggest_run_id(t, "../a b"), "20000229T123456.789Z-.._a_b");
+        assert_eq!(suggest_run_id(t, ""), "20000229T123456.789Z");
     }
 
     #[test]

@@ -199,7 +199,8 @@ impl VerifyReport {
 
     fn unsealed_note(&self) -> String {
         let mut note = match self.open_step {
-            Some(step) => format!("Step {step} was running (started, no end)."),
+            // Numbered from 1, as `run` and `audit show` number steps.
+            Some(index) => format!("Step {} was running (started, no end).", index + 1),
             None => "No step was running.".to_string(),
         };
         if let Some(t) = self.trace.as_ref().filter(|t| t.bytes > t.sealed_bytes) {
@@ -227,6 +228,20 @@ pub struct AuditLog {
 /// in its content is a [`Problem`] of the report.
 pub fn verify(path: &Path) -> Result<VerifyReport> {
     Ok(AuditLog::read(path)?.report)
+}
+
+/// Why bytes are not an audit trail at all (rather than a damaged one): the writer's every
+/// line starts with `{"seq":`, and its first record is written as soon as the file exists.
+fn not_an_audit_trail(audit: &[u8]) -> Option<&'static str> {
+    if audit.is_empty() {
+        return Some("the file is empty (an audit file starts with its run_start record)");
+    }
+    if !audit.starts_with(br#"{"seq":"#) {
+        return Some(
+            "it does not start with a sealed record (audit files are named <run-id>.audit.jsonl)",
+        );
+    }
+    None
 }
 
 struct Line<'a> {
@@ -258,6 +273,9 @@ pub(crate) fn is_plain_file_name(name: &str) -> bool {
 impl AuditLog {
     pub fn read(path: &Path) -> Result<AuditLog> {
         let audit = std::fs::read(path).map_err(|e| AuditError::io(path, e))?;
+        if let Some(why) = not_an_audit_trail(&audit) {
+            return Err(AuditError::NotAnAuditTrail { path: path.to_path_buf(), why });
+        }
         let mut log = AuditLog::from_audit_bytes(path, &audit);
         let trace_name = log.trace_name(path);
         let mut trace_problem = None;

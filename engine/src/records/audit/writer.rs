@@ -70,6 +70,9 @@ impl std::fmt::Debug for AuditWriter {
     }
 }
 
+/// How many ids `create` tries for one run before giving up.
+const MAX_ID_ATTEMPTS: u32 = 100;
+
 fn check_run_id(run_id: &str) -> Result<()> {
     let ok = !run_id.is_empty()
         && !run_id.starts_with('.')
@@ -124,13 +127,26 @@ fn sync_dir(dir: &Path) -> Result<()> {
 impl AuditWriter {
     /// Creates `<dir>/<run_id>.audit.jsonl` and `<dir>/<run_id>.trace.jsonl` (the folder too
     /// if needed; existing files are never overwritten) and writes the synced run_start.
-    pub fn create(dir: &Path, run: RunStart, time: AuditTime) -> Result<AuditWriter> {
+    pub fn create(dir: &Path, mut run: RunStart, time: AuditTime) -> Result<AuditWriter> {
         check_run_id(&run.run_id)?;
         std::fs::create_dir_all(dir).map_err(|e| AuditError::io(dir, e))?;
-        let audit_path = dir.join(audit_file_name(&run.run_id));
+        // Two runs with the same id (started in the same millisecond) both get a trail: the
+        // second takes the first free `-2`, `-3`, ... (create_new makes the claim atomic).
+        let base = run.run_id.clone();
+        let mut attempt = 1;
+        let (audit, audit_path) = loop {
+            let audit_path = dir.join(audit_file_name(&run.run_id));
+            match create_new(&audit_path) {
+                Ok(file) => break (file, audit_path),
+                Err(AuditError::AlreadyExists { .. }) if attempt < MAX_ID_ATTEMPTS => {
+                    attempt += 1;
+                    run.run_id = format!("{base}-{attempt}");
+                }
+                Err(e) => return Err(e),
+            }
+        };
         let trace_name = trace_file_name(&run.run_id);
         let trace_path = dir.join(&trace_name);
-        let audit = create_new(&audit_path)?;
         lock(&audit, &audit_path)?;
         let trace = create_new(&trace_path)?;
         sync_dir(dir)?;

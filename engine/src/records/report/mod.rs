@@ -140,7 +140,7 @@ fn summary_table(rows: &[StepRow]) -> String {
              <td class=\"text\">{}</td><td>{:.2}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td>\
              <td>{}</td><td>{}</td><td class=\"text\">{}</td><td class=\"text outcome\">{}</td></tr>",
             r.status.as_str(),
-            r.index,
+            r.step,
             escape(&r.kind),
             escape(r.material.as_deref().unwrap_or("")),
             escape(r.source.as_deref().unwrap_or("")),
@@ -169,7 +169,7 @@ fn step_plots(row: &StepRow, trace: &StepTrace) -> String {
         });
     }
     let quantity = Plot {
-        title: format!("step {}: quantity against time", row.index),
+        title: format!("step {}: quantity against time", row.step),
         class: "quantity",
         x_label: "time (s)".into(),
         y_label: "dispensed (g)".into(),
@@ -183,7 +183,7 @@ fn step_plots(row: &StepRow, trace: &StepTrace) -> String {
         vlines: trace.resumes_s.clone(),
     };
     let tilt = Plot {
-        title: format!("step {}: tilt against time", row.index),
+        title: format!("step {}: tilt against time", row.step),
         class: "tilt",
         x_label: "time (s)".into(),
         y_label: "tilt (deg)".into(),
@@ -249,7 +249,7 @@ pub fn render_html(log: &AuditLog) -> String {
     s.push_str("<h2>Steps</h2>");
     s.push_str(&summary_table(&rows));
     for row in &rows {
-        let mut heading = format!("Step {}: {}", row.index, row.kind);
+        let mut heading = format!("Step {}: {}", row.step, row.kind);
         if row.target_g > 0.0 {
             heading.push_str(&format!(" {:.2} g", row.target_g));
         }
