@@ -25,6 +25,7 @@ use tokio::io::{AsyncRead, AsyncWrite};
 use super::client::{ClientConfig, XArmClient};
 use super::codes::{mode, set_state};
 use super::error::XArmError;
+use super::frame::FrameError;
 use super::params::{MoveLine, ServoCartesian, VersionInfo, WirePose};
 use quama_station::arm::{Arm, ArmError};
 use quama_station::pose::Pose;
@@ -160,6 +161,16 @@ async fn read_version(
     let mut attempts = 0;
     loop {
         match client.version().await {
+            // A first reply that is not even framed as the xArm's is another server (HTTP,
+            // Modbus, SSH...), not a controller still booting: say so in one sentence.
+            Err(XArmError::Frame(
+                e @ (FrameError::BadLength { .. }
+                | FrameError::BadProtocol { .. }
+                | FrameError::UnexpectedProtocol { .. }),
+            )) if attempts == 0 => {
+                tracing::debug!("xArm: the first reply is not an xArm frame: {e}");
+                return Err(XArmError::NotAnXArm);
+            }
             Err(XArmError::Frame(e)) if attempts < 10 => {
                 tracing::debug!("xArm: version not readable yet: {e}");
                 attempts += 1;
@@ -305,5 +316,26 @@ mod tests {
             XArmAddress::Unix("rel/sock".into())
         );
         assert!("  ".parse::<XArmAddress>().is_err());
+    }
+
+    #[tokio::test]
+    async fn a_peer_that_is_not_an_xarm_is_named_in_one_sentence() {
+        use tokio::io::{AsyncReadExt, AsyncWriteExt};
+        let (ours, mut theirs) = tokio::io::duplex(4096);
+        let peer = tokio::spawn(async move {
+            let mut request = [0u8; 64];
+            let _ = theirs.read(&mut request).await;
+            theirs.write_all(b"HTTP/1.1 400 Bad Request\r\nContent-Length: 0\r\n\r\n").await.ok();
+            theirs
+        });
+        let config = XArmConfig::new("127.0.0.1:1".parse().unwrap());
+        let err = match XArm::start(Box::new(ours), config).await {
+            Err(e) => e,
+            Ok(_) => panic!("an HTTP server is not an xArm"),
+        };
+        assert_eq!(err, XArmError::NotAnXArm);
+        let message = err.to_string();
+        assert!(message.contains("not an xArm controller") && !message.contains("frame length"));
+        drop(peer.await);
     }
 }

@@ -32,6 +32,8 @@ pub enum XArmError {
     StateTimeout { wanted: u8, state: u8, timeout_ms: u64 },
     #[error("invalid argument: {0}")]
     InvalidArgument(String),
+    #[error("the peer is not an xArm controller: it answered with bytes that are not xArm protocol frames; expected an xArm controller's command port (502 on its IP address)")]
+    NotAnXArm,
 }
 
 impl XArmError {
@@ -53,7 +55,13 @@ impl XArmError {
 
     /// Whether the connection is unusable after this error.
     pub fn is_fatal(&self) -> bool {
-        matches!(self, XArmError::Disconnected(_) | XArmError::Io { .. } | XArmError::Frame(_))
+        matches!(
+            self,
+            XArmError::Disconnected(_)
+                | XArmError::Io { .. }
+                | XArmError::Frame(_)
+                | XArmError::NotAnXArm
+        )
     }
 }
 
