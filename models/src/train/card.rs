@@ -167,29 +167,10 @@ impl ModelCard {
     }
 }
 
-/// SHA-256 (hex) over the content of `episodes` in order: every string with its byte
-/// length, every number as its little-endian bits, so the hash changes with any value and
-/// does not depend on how the episodes were stored (JSON lines, parquet).
+/// The content hash of a set of episodes: [`crate::dataset::dataset_hash`], one definition
+/// for model cards and datasets alike.
 pub fn dataset_sha256(episodes: &[Episode]) -> String {
-    let mut h = Sha256::new();
-    h.update((episodes.len() as u64).to_le_bytes());
-    for e in episodes {
-        for s in [&e.task, &e.material, &e.container] {
-            h.update((s.len() as u64).to_le_bytes());
-            h.update(s.as_bytes());
-        }
-        for x in [e.target_g, e.final_g, e.fps] {
-            h.update(x.to_le_bytes());
-        }
-        h.update((e.frames.len() as u64).to_le_bytes());
-        for f in &e.frames {
-            h.update(f.timestamp_s.to_le_bytes());
-            for x in f.state.iter().chain(&f.environment_state).chain(&f.action) {
-                h.update(x.to_le_bytes());
-            }
-        }
-    }
-    hex::encode(h.finalize())
+    crate::dataset::dataset_hash(episodes)
 }
 
 /// SHA-256 (hex) of a file's bytes.

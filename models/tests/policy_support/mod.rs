@@ -51,6 +51,7 @@ pub fn pour_episode(target_g: f32, seed: u64) -> Episode {
         target_g: f64::from(target_g),
         final_g: f64::from(q),
         fps: 10.0,
+        seed,
         frames,
     }
 }
