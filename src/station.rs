@@ -20,7 +20,7 @@ use quama_hardware::can::{
 };
 use quama_hardware::mtsics::{self, ClientConfig, Endpoint, MtSicsBalance, ReadMode};
 use quama_hardware::xarm::{XArm, XArmAddress, XArmConfig};
-use quama_station::{Scale, WallClock};
+use quama_station::{Scale, ScaleInfo, WallClock};
 
 /// Connects to the station file's arm and balance.
 pub async fn connect(file: &StationFile) -> anyhow::Result<Station> {
@@ -76,7 +76,12 @@ async fn connect_mtsics(m: &MtsicsConfig, clock: &WallClock) -> anyhow::Result<B
     let client = mtsics::connect(&endpoint, ClientConfig::default())
         .await
         .with_context(|| format!("MT-SICS balance at {endpoint:?}"))?;
-    Ok(Box::new(MtSicsBalance::new(client, clock.clone(), ReadMode::Poll)))
+    let info = ScaleInfo {
+        resolution_g: Some(m.resolution_g),
+        capacity_g: Some(m.capacity_g),
+        ..ScaleInfo::UNDECLARED
+    };
+    Ok(Box::new(MtSicsBalance::new(client, clock.clone(), ReadMode::Poll).with_info(info)))
 }
 
 /// The driver's CAN backend of a station file's CAN section.
@@ -118,7 +123,12 @@ async fn connect_can(c: &CanConfig, clock: &WallClock) -> anyhow::Result<Box<dyn
     })
     .await
     .context("starting the CAN load cell")?;
-    Ok(Box::new(cell))
+    let info = ScaleInfo {
+        resolution_g: c.resolution_g,
+        capacity_g: Some(c.capacity_g),
+        ..ScaleInfo::UNDECLARED
+    };
+    Ok(Box::new(cell.with_info(info)))
 }
 
 /// The one container the operator loaded into the gripper.

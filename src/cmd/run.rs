@@ -13,12 +13,12 @@ use std::sync::Arc;
 use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
 use quama_engine::records::audit::{
-    AuditLog, AuditWriter, FileHash, RecordBody, ResumeContext, RunEnd, RunOutcome, RunStart,
-    StationInfo,
+    AuditLog, AuditWriter, ControllerInfo, FileHash, RecordBody, ResumeContext, RunEnd, RunOutcome,
+    RunStart, StationInfo,
 };
 use quama_engine::records::run_audit::AuditRecorder;
 use quama_engine::run::control::pd::PdController;
-use quama_engine::run::control::Controller;
+use quama_engine::run::control::{Controller, Provenance};
 use quama_engine::run::executor::{ExecutorConfig, Phase, TickRecord};
 use quama_engine::run::run_loop::{
     run_plan, InterruptedPour, ResumePoint, RunObserver, RunReport, StepReport, StepStarted,
@@ -159,12 +159,15 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
         }
     };
 
+    let mut controller = make_controller(&params.controller)?;
     // The audit trail, new or reopened.
     let (writer, resume, sim_state) = match &resume_from {
         None => {
             let run_id =
                 quama_engine::records::audit::suggest_run_id(context::now(), &plan.recipe_name);
-            let start = run_start(&run_id, &plan, &params, &station_file, &library, &args)?;
+            let provenance = controller.provenance();
+            let start =
+                run_start(&run_id, &plan, &params, &station_file, &library, &args, provenance)?;
             let writer = AuditWriter::create(&args.audit_dir, start, context::now())
                 .context("cannot create the audit trail")?;
             let sim_state = sim_state_path(writer.audit_path());
@@ -235,7 +238,6 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
             Pace { factor, wall_start: std::time::Instant::now(), station_start_s: None }
         }),
     };
-    let mut controller = make_controller(&params.controller)?;
     let config = ExecutorConfig::default();
     let report = run_plan(
         &plan,
@@ -318,6 +320,7 @@ fn run_start(
     station: &StationFile,
     library: &ProfileLibrary,
     args: &Args,
+    controller: Provenance,
 ) -> anyhow::Result<RunStart> {
     let recipe_bytes = std::fs::read(&plan.source_path)
         .with_context(|| format!("cannot read {}", plan.source_path.display()))?;
@@ -351,7 +354,16 @@ fn run_start(
             file: station_hash,
         },
         profiles,
-        model_weights: Vec::new(),
+        model_weights: controller
+            .weights
+            .iter()
+            .map(|w| FileHash { path: w.file.clone(), sha256: w.sha256.clone() })
+            .collect(),
+        controller: Some(ControllerInfo {
+            name: controller.name,
+            version: controller.version,
+            parameters: controller.parameters,
+        }),
         software_version: env!("CARGO_PKG_VERSION").into(),
         operator: context::operator(args.operator.as_deref()),
         host: context::host(),

@@ -24,6 +24,7 @@ pub fn run_start(run_id: &str) -> RunStart {
         station: StationInfo { description: "simulated station (seed 7)".into(), file: None },
         profiles: vec![FileHash::of_bytes("recipes/materials/water.yaml", b"name: water\n")],
         model_weights: vec![],
+        controller: None,
         software_version: "quama-dose 0.1.0".into(),
         operator: "alice".into(),
         host: "lab-3".into(),

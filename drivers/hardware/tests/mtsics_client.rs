@@ -197,3 +197,33 @@ async fn opening_a_missing_serial_port_is_a_typed_error() {
         "{error:?}"
     );
 }
+
+/// A balance that answers `SI` only after `delay`: its reading is as old as the wait, so the
+/// engine's staleness check can see a balance that has fallen behind.
+#[tokio::test(start_paused = true)]
+async fn a_slow_reply_is_stamped_when_asked_not_when_it_arrives() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let (client, mut server) = tokio::io::duplex(4096);
+    tokio::spawn(async move {
+        let mut buf = [0u8; 64];
+        while let Ok(n) = server.read(&mut buf).await {
+            if n == 0 {
+                break;
+            }
+            tokio::time::sleep(Duration::from_secs(2)).await;
+            if server.write_all(b"S D      20.00 g\r\n").await.is_err() {
+                break;
+            }
+        }
+    });
+    let clock = WallClock::new();
+    let config = ClientConfig { reply_timeout: Duration::from_secs(5), ..ClientConfig::default() };
+    let mut scale =
+        MtSicsBalance::new(MtSicsClient::new(client, config), clock.clone(), ReadMode::Poll);
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let reading = scale.read().await.unwrap();
+    assert_eq!((reading.grams, reading.status), (20.0, WeightStatus::Dynamic));
+    let age_s = clock.now_s() - reading.time_s;
+    assert!((reading.time_s - 1.0).abs() < 0.01, "stamped at {} s", reading.time_s);
+    assert!(age_s >= 2.0, "a reading that took 2 s to come looks {age_s} s old");
+}

@@ -16,7 +16,7 @@ use super::{SimConfig, SimError, SourceContainer};
 use quama_station::arm::{Arm, ArmError};
 use quama_station::clock::{ClockError, StationClock};
 use quama_station::pose::Pose;
-use quama_station::scale::{Scale, ScaleError, ScaleReading};
+use quama_station::scale::{Scale, ScaleError, ScaleInfo, ScaleReading};
 
 /// The built-in simulated station; clones share one world.
 #[derive(Debug, Clone)]
@@ -137,6 +137,18 @@ pub struct SimScale {
 
 #[async_trait]
 impl Scale for SimScale {
+    fn info(&self) -> ScaleInfo {
+        let model = *self.station.lock().balance().model();
+        ScaleInfo {
+            resolution_g: Some(model.resolution_g),
+            update_hz: Some(model.update_hz),
+            // A first-order lag delays by its time constant, a moving average by half its
+            // window.
+            lag_s: Some(model.time_constant_s + model.filter_window_s / 2.0),
+            capacity_g: Some(model.capacity_g),
+        }
+    }
+
     async fn read(&mut self) -> Result<ScaleReading, ScaleError> {
         Ok(self.station.reading())
     }

@@ -16,4 +16,4 @@ pub mod scale;
 pub use arm::{Arm, ArmError};
 pub use clock::{ClockError, StationClock, WallClock};
 pub use pose::Pose;
-pub use scale::{Scale, ScaleError, ScaleReading, WeightStatus};
+pub use scale::{Scale, ScaleError, ScaleInfo, ScaleReading, WeightStatus};

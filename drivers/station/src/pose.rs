@@ -45,13 +45,26 @@ impl Pose {
         self
     }
 
-    /// Rigid transform in metres, for geometry.
-    pub fn to_isometry_m(&self) -> Isometry3<f64> {
-        let rotation = UnitQuaternion::from_euler_angles(
+    /// The orientation as a rotation of the arm's base frame (roll about x, then pitch
+    /// about y, then yaw about z, as the xArm and the simulator compose them).
+    pub fn rotation(&self) -> UnitQuaternion<f64> {
+        UnitQuaternion::from_euler_angles(
             self.roll_deg.to_radians(),
             self.pitch_deg.to_radians(),
             self.yaw_deg.to_radians(),
-        );
+        )
+    }
+
+    /// The true tilt: the angle between the held container's axis (the tool's z) and the
+    /// vertical, from all three rotations. Roll alone is the tilt only when pitch is 0.
+    pub fn tilt_deg(&self) -> f64 {
+        let axis = self.rotation() * nalgebra::Vector3::z();
+        axis.z.clamp(-1.0, 1.0).acos().to_degrees()
+    }
+
+    /// Rigid transform in metres, for geometry.
+    pub fn to_isometry_m(&self) -> Isometry3<f64> {
+        let rotation = self.rotation();
         Isometry3::from_parts(
             Translation3::new(self.x_mm / 1000.0, self.y_mm / 1000.0, self.z_mm / 1000.0),
             rotation,
@@ -65,5 +78,20 @@ impl Pose {
         let lin = (0..3).map(|i| (a[i] - b[i]).abs()).fold(0.0, f64::max);
         let ang = (3..6).map(|i| (a[i] - b[i]).abs()).fold(0.0, f64::max);
         (lin, ang)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tilt_counts_pitch_and_roll_but_not_yaw() {
+        assert!((Pose::new(0.0, 0.0, 0.0, 30.0, 0.0, 0.0).tilt_deg() - 30.0).abs() < 1e-9);
+        assert!((Pose::new(0.0, 0.0, 0.0, 0.0, -40.0, 0.0).tilt_deg() - 40.0).abs() < 1e-9);
+        assert!((Pose::new(0.0, 0.0, 0.0, 0.0, 0.0, 170.0).tilt_deg()).abs() < 1e-9);
+        // cos(tilt) = cos(roll) cos(pitch): 60 and 60 tip the axis 75.5 deg, past either.
+        let both = Pose::new(0.0, 0.0, 0.0, 60.0, 60.0, 25.0).tilt_deg();
+        assert!((both - 0.25f64.acos().to_degrees()).abs() < 1e-9, "{both}");
     }
 }

@@ -23,7 +23,9 @@ pub enum WeightStatus {
 /// One net-weight reading.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ScaleReading {
-    /// Station time of the reading, seconds (the [`crate::StationClock`]'s time base).
+    /// Station time at which the balance sampled this weight, seconds (the
+    /// [`crate::StationClock`]'s time base): never later than the sample, so that
+    /// `now - time_s` is the reading's true age and a stale balance shows as one.
     pub time_s: f64,
     pub grams: f64,
     pub status: WeightStatus,
@@ -40,9 +42,33 @@ impl ScaleReading {
     }
 }
 
+/// What a balance declares about its readings: the facts a controller that models the
+/// balance needs (a learned one is trained on them). `None` where the instrument or its
+/// station file does not say.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct ScaleInfo {
+    /// Readability: readings are multiples of this, grams.
+    pub resolution_g: Option<f64>,
+    /// Readings per second the balance produces.
+    pub update_hz: Option<f64>,
+    /// How far the weight lags the load on the pan (its filter's delay), seconds: a
+    /// reading sampled at `time_s` shows about the load at `time_s - lag_s`.
+    pub lag_s: Option<f64>,
+    /// Largest load that still gives a weight, grams.
+    pub capacity_g: Option<f64>,
+}
+
+impl ScaleInfo {
+    /// Declares nothing.
+    pub const UNDECLARED: ScaleInfo =
+        ScaleInfo { resolution_g: None, update_hz: None, lag_s: None, capacity_g: None };
+}
+
 /// A balance or load cell under the receiving vessel.
 #[async_trait]
 pub trait Scale: Send {
+    /// What the balance declares about its readings (resolution, rate, lag, capacity).
+    fn info(&self) -> ScaleInfo;
     /// The latest net reading, stable or not.
     async fn read(&mut self) -> Result<ScaleReading, ScaleError>;
     /// Tares: the present load becomes the zero of net readings.

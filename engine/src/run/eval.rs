@@ -104,8 +104,10 @@ pub async fn run_trial(
         target_g: trial.target_g,
         tolerance_g: 1.0,
         pour_pose,
-        max_tilt_deg: container.max_safe_tilt_deg,
-        granular: material.is_granular(),
+        material: material.clone(),
+        container: container.clone(),
+        fill_g,
+        time_budget_s: None,
         already_dispensed_g: 0.0,
         baseline_g,
     };

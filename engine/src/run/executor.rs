@@ -9,13 +9,22 @@
 //! drain-down have landed), then the final quantity.
 //!
 //! Every tick is handed to a [`StepObserver`] (traces, demonstrations, progress bars).
-//! Time comes only from the station's clock. On any fault the container is righted and the
-//! step ends as [`StepOutcome::Aborted`] with the mass dispensed so far.
+//! Time comes only from the station's clock. On any fault (the controller's errors
+//! included) the container is righted and the step ends as [`StepOutcome::Aborted`] with
+//! the mass dispensed so far.
+//!
+//! The executor owns safety whatever the controller asks: every command's true tilt (the
+//! container axis from vertical, from all three rotations) is cut back to the container's
+//! safe tilt, its position to a sphere of `envelope_mm` around the pour pose, and a command
+//! that is not a number aborts the step.
 
 use quama_station::{Pose, ScaleReading};
 use serde::{Deserialize, Serialize};
 
-use crate::run::control::{Controller, Decision, Observation, PourContext, PourHistory};
+use crate::language::profile::{ContainerProfile, MaterialProfile};
+use crate::run::control::{
+    ControlError, Controller, Decision, Observation, PourContext, PourHistory,
+};
 use crate::run::safety::{AbortReason, SafetyLimits, SafetyMonitor};
 use crate::run::station::Station;
 
@@ -36,6 +45,9 @@ pub struct ExecutorConfig {
     pub settle_band_g: f64,
     pub settle_window_s: f64,
     pub settle_timeout_s: f64,
+    /// Largest distance a pour command may move the container from the pour pose, mm: a
+    /// learned policy may shake or shift the container, but not leave the vessel.
+    pub envelope_mm: f64,
     pub safety: SafetyLimits,
 }
 
@@ -50,20 +62,27 @@ impl Default for ExecutorConfig {
             settle_band_g: 0.02,
             settle_window_s: 1.0,
             settle_timeout_s: 30.0,
+            envelope_mm: 50.0,
             safety: SafetyLimits::default(),
         }
     }
 }
 
 /// One pour to execute.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct PourSpec {
     pub target_g: f64,
     pub tolerance_g: f64,
     /// Upright pose above the vessel where pouring starts.
     pub pour_pose: Pose,
-    pub max_tilt_deg: f64,
-    pub granular: bool,
+    pub material: MaterialProfile,
+    /// The source container; its safe tilt bounds every command.
+    pub container: ContainerProfile,
+    /// Mass in the source container before this step, grams.
+    pub fill_g: f64,
+    /// Longest the pouring phase may take, seconds; `None` is the safety limits'
+    /// `max_pour_s`.
+    pub time_budget_s: Option<f64>,
     /// Grams already dispensed towards this target by an earlier, interrupted attempt; the
     /// executor pours only the remainder and reports the total.
     pub already_dispensed_g: f64,
@@ -239,17 +258,24 @@ impl<'a> Executor<'a> {
         observer: &mut dyn StepObserver,
         progress: &mut Progress,
     ) -> Result<(), Fault> {
+        let time_budget_s = spec.time_budget_s.unwrap_or(self.config.safety.max_pour_s);
         let context = PourContext {
             target_g: spec.target_g,
             tolerance_g: spec.tolerance_g,
             start_pose: spec.pour_pose.with_roll_deg(0.0),
-            max_tilt_deg: spec.max_tilt_deg,
-            granular: spec.granular,
+            max_tilt_deg: spec.container.max_safe_tilt_deg,
+            envelope_mm: self.config.envelope_mm,
             period_s: self.config.period_s,
+            time_budget_s,
+            material: spec.material.clone(),
+            container: spec.container.clone(),
+            fill_g: (spec.fill_g - spec.already_dispensed_g).max(0.0),
+            scale: self.station.scale.info(),
         };
-        controller.reset(&context);
+        controller.reset(&context).map_err(controller_fault)?;
         let now_s = self.station.clock.now_s();
-        let mut monitor = SafetyMonitor::new(self.config.safety, now_s);
+        let limits = SafetyLimits { max_pour_s: time_budget_s, ..self.config.safety };
+        let mut monitor = SafetyMonitor::new(limits, now_s);
         let mut history = PourHistory::default();
         let mut next_tick_s = now_s;
         loop {
@@ -260,14 +286,15 @@ impl<'a> Executor<'a> {
             let quantity_g = spec.already_dispensed_g + progress.net_g().unwrap_or(0.0);
             history.observations.push(Observation {
                 time_s: now_s,
+                reading_time_s: reading.time_s,
                 quantity_g,
                 stable: reading.is_stable(),
                 pose,
             });
-            let decision = controller.act(&history, &context);
+            let decision = controller.act(&history, &context).map_err(controller_fault)?;
             // On stop, this tick's command is the executor's own: back to upright.
             let action = match decision {
-                Decision::Move(target) => clamp_tilt(target, spec.max_tilt_deg),
+                Decision::Move(target) => bound_command(target, &context)?,
                 Decision::Stop => context.start_pose,
             };
             observer.on_tick(&TickRecord {
@@ -526,10 +553,56 @@ fn arm_fault(err: quama_station::ArmError) -> AbortReason {
     AbortReason::ArmFault { message: err.to_string() }
 }
 
-/// The executor, not the controller, guarantees the tilt limit.
-fn clamp_tilt(mut pose: Pose, max_tilt_deg: f64) -> Pose {
-    pose.roll_deg = pose.roll_deg.clamp(0.0, max_tilt_deg);
-    pose
+fn controller_fault(err: ControlError) -> AbortReason {
+    AbortReason::ControllerFault { message: err.to_string() }
+}
+
+/// The executor, not the controller, guarantees the container's safe tilt and keeps it over
+/// the vessel: the command's position is pulled back into a sphere of `envelope_mm` around
+/// the start pose, and its roll and pitch are scaled back towards the start pose's until the
+/// true tilt is within `max_tilt_deg` (yaw, a turn about the vertical, tilts nothing). A
+/// negative roll tips the container away from its lip and is never a pour: it is 0, as
+/// before the pitch was counted.
+fn bound_command(target: Pose, context: &PourContext) -> Result<Pose, Fault> {
+    if target.to_array().iter().any(|v| !v.is_finite()) {
+        return Err(controller_fault(ControlError::NotFinite(format!("pose target {target:?}"))));
+    }
+    let start = context.start_pose;
+    let mut pose = target;
+    pose.roll_deg = pose.roll_deg.max(0.0);
+    let offset_mm = [pose.x_mm - start.x_mm, pose.y_mm - start.y_mm, pose.z_mm - start.z_mm];
+    let distance_mm = offset_mm.iter().map(|d| d * d).sum::<f64>().sqrt();
+    if distance_mm > context.envelope_mm {
+        let k = context.envelope_mm / distance_mm;
+        pose.x_mm = start.x_mm + offset_mm[0] * k;
+        pose.y_mm = start.y_mm + offset_mm[1] * k;
+        pose.z_mm = start.z_mm + offset_mm[2] * k;
+    }
+    if pose.tilt_deg() <= context.max_tilt_deg {
+        return Ok(pose);
+    }
+    if pose.pitch_deg == 0.0 && start.roll_deg == 0.0 {
+        // Roll alone tilts: cut it to the limit exactly.
+        pose.roll_deg = pose.roll_deg.min(context.max_tilt_deg);
+        return Ok(pose);
+    }
+    let scaled = |k: f64| Pose {
+        roll_deg: start.roll_deg + (pose.roll_deg - start.roll_deg) * k,
+        pitch_deg: start.pitch_deg + (pose.pitch_deg - start.pitch_deg) * k,
+        ..pose
+    };
+    // The tilt is continuous in k and within the limit at k = 0 (upright); bisect for the
+    // largest k the limit allows, keeping the bound that is inside it.
+    let (mut inside, mut outside) = (0.0, 1.0);
+    for _ in 0..60 {
+        let k = 0.5 * (inside + outside);
+        if scaled(k).tilt_deg() <= context.max_tilt_deg {
+            inside = k;
+        } else {
+            outside = k;
+        }
+    }
+    Ok(scaled(inside))
 }
 
 #[cfg(test)]
@@ -558,14 +631,192 @@ mod tests {
     }
 
     fn water_pour(target_g: f64, tolerance_g: f64, pour_pose: Pose, baseline_g: f64) -> PourSpec {
+        let library = crate::ProfileLibrary::builtin().unwrap();
+        let mut container = library.container("A").unwrap().clone();
+        container.max_safe_tilt_deg = 90.0;
         PourSpec {
             target_g,
             tolerance_g,
             pour_pose,
-            max_tilt_deg: 90.0,
-            granular: false,
+            material: library.material("water").unwrap().clone(),
+            container,
+            fill_g: 200.0,
+            time_budget_s: None,
             already_dispensed_g: 0.0,
             baseline_g,
+        }
+    }
+
+    /// A controller that replays fixed commands (or fails at a tick), keeping what it saw.
+    struct Scripted {
+        command: Pose,
+        fail_at_tick: Option<usize>,
+        contexts: Vec<PourContext>,
+        observations: Vec<Observation>,
+    }
+
+    impl Scripted {
+        fn new(command: Pose) -> Self {
+            Scripted { command, fail_at_tick: None, contexts: Vec::new(), observations: Vec::new() }
+        }
+    }
+
+    impl Controller for Scripted {
+        fn name(&self) -> &str {
+            "scripted"
+        }
+
+        fn provenance(&self) -> crate::run::control::Provenance {
+            crate::run::control::Provenance {
+                name: "scripted".into(),
+                version: "test".into(),
+                parameters: serde_json::Value::Null,
+                weights: Vec::new(),
+            }
+        }
+
+        fn reset(&mut self, context: &PourContext) -> Result<(), ControlError> {
+            self.contexts.push(context.clone());
+            Ok(())
+        }
+
+        fn act(
+            &mut self,
+            history: &PourHistory,
+            _context: &PourContext,
+        ) -> Result<Decision, ControlError> {
+            self.observations.extend(history.latest().copied());
+            if Some(history.observations.len()) == self.fail_at_tick {
+                return Err(ControlError::Model("the network returned nothing".into()));
+            }
+            Ok(Decision::Move(self.command))
+        }
+    }
+
+    /// Every pose the simulated arm reached, from the executor's ticks.
+    fn poses(ticks: &[TickRecord]) -> impl Iterator<Item = Pose> + '_ {
+        ticks.iter().map(|t| t.pose)
+    }
+
+    #[tokio::test]
+    async fn the_context_carries_the_profiles_the_fill_the_budget_and_the_balance() {
+        let (sim, mut station, pour_pose) = water_cup().await;
+        // Ticks a few ms after the balance's frames: each reading is older than its tick.
+        station.clock = Box::new(LateClock(Box::new(sim.sim.clock())));
+        let mut executor = Executor::new(&mut station, ExecutorConfig::default());
+        let baseline_g = executor.take_baseline(&mut NoObserver).await.unwrap().grams;
+        let mut spec = water_pour(5.0, 1.0, pour_pose, baseline_g);
+        spec.already_dispensed_g = 1.5;
+        spec.time_budget_s = Some(3.0);
+        let mut controller = Scripted::new(pour_pose.with_roll_deg(20.0));
+        controller.fail_at_tick = Some(3);
+        executor.pour(&spec, &mut controller, &mut NoObserver).await;
+        let context = &controller.contexts[0];
+        assert_eq!((context.material.id.as_str(), context.container.id.as_str()), ("water", "A"));
+        assert_eq!((context.fill_g, context.time_budget_s), (198.5, 3.0));
+        assert_eq!(context.max_tilt_deg, 90.0);
+        assert!(!context.granular());
+        // The built-in station's balance is the 0.01 g lab balance at 10 frames/s.
+        assert_eq!(context.scale.resolution_g, Some(0.01));
+        assert_eq!(context.scale.update_hz, Some(10.0));
+        assert!(context.scale.lag_s.is_some_and(|lag| lag > 0.0), "{:?}", context.scale);
+        // Readings carry their own sample time: a frame is never newer than the tick.
+        let newest_s = controller
+            .observations
+            .iter()
+            .map(|o| o.reading_time_s - o.time_s)
+            .fold(f64::MIN, f64::max);
+        assert!(newest_s <= 1e-9, "a reading {newest_s} s newer than its tick");
+        assert!(
+            controller.observations.iter().all(|o| o.reading_time_s < o.time_s - 1e-3),
+            "{:?}",
+            controller.observations
+        );
+    }
+
+    #[tokio::test]
+    async fn a_controller_error_aborts_the_step_and_the_container_is_righted() {
+        let (sim, mut station, pour_pose) = water_cup().await;
+        let mut executor = Executor::new(&mut station, ExecutorConfig::default());
+        let baseline_g = executor.take_baseline(&mut NoObserver).await.unwrap().grams;
+        let spec = water_pour(20.0, 0.5, pour_pose, baseline_g);
+        let mut controller = Scripted::new(pour_pose.with_roll_deg(80.0));
+        controller.fail_at_tick = Some(40);
+        let result = executor.pour(&spec, &mut controller, &mut NoObserver).await;
+        let StepOutcome::Aborted { reason: AbortReason::ControllerFault { message } } =
+            &result.outcome
+        else {
+            panic!("{result:?}")
+        };
+        assert!(message.contains("the network returned nothing"), "{message}");
+        assert!(sim.sim.truth().tilt_deg <= 0.5, "left tilted: {:?}", sim.sim.truth());
+        assert!(result.final_g > 0.0, "poured nothing before the fault: {result:?}");
+    }
+
+    #[tokio::test]
+    async fn a_non_finite_command_aborts_the_step() {
+        let (sim, mut station, pour_pose) = water_cup().await;
+        let mut executor = Executor::new(&mut station, ExecutorConfig::default());
+        let baseline_g = executor.take_baseline(&mut NoObserver).await.unwrap().grams;
+        let spec = water_pour(20.0, 0.5, pour_pose, baseline_g);
+        let mut controller = Scripted::new(pour_pose.with_roll_deg(f64::NAN));
+        let result = executor.pour(&spec, &mut controller, &mut NoObserver).await;
+        assert!(
+            matches!(
+                &result.outcome,
+                StepOutcome::Aborted { reason: AbortReason::ControllerFault { message } }
+                    if message.contains("non-finite")
+            ),
+            "{result:?}"
+        );
+        assert!(sim.sim.truth().tilt_deg <= 0.5);
+    }
+
+    #[tokio::test]
+    async fn pitch_and_yaw_cannot_tip_the_container_past_its_safe_tilt_or_off_the_vessel() {
+        let (sim, mut station, pour_pose) = water_cup().await;
+        let config = ExecutorConfig::default();
+        let mut executor = Executor::new(&mut station, config);
+        let baseline_g = executor.take_baseline(&mut NoObserver).await.unwrap().grams;
+        let mut spec = water_pour(500.0, 0.5, pour_pose, baseline_g);
+        spec.container.max_safe_tilt_deg = 60.0;
+        spec.time_budget_s = Some(6.0);
+        // Roll 55 alone is within the limit; with pitch 50 the axis is 68 deg from vertical.
+        let mut command = pour_pose;
+        command.roll_deg = 55.0;
+        command.pitch_deg = 50.0;
+        command.yaw_deg = 30.0;
+        command.x_mm += 400.0;
+        command.z_mm -= 300.0;
+        let mut controller = Scripted::new(command);
+        let mut ticks: Vec<TickRecord> = Vec::new();
+        let mut max_truth_tilt_deg: f64 = 0.0;
+        let mut keep = |t: &TickRecord| {
+            ticks.push(*t);
+            max_truth_tilt_deg = max_truth_tilt_deg.max(sim.sim.truth().tilt_deg);
+        };
+        let result = executor.pour(&spec, &mut controller, &mut keep).await;
+        assert!(
+            matches!(result.outcome, StepOutcome::Aborted { reason: AbortReason::TimeLimit { limit_s } } if limit_s == 6.0),
+            "{result:?}"
+        );
+        let pour_actions: Vec<Pose> =
+            ticks.iter().filter(|t| t.phase == Phase::Pour).filter_map(|t| t.action).collect();
+        assert!(!pour_actions.is_empty());
+        for action in &pour_actions {
+            assert!(action.tilt_deg() <= 60.0 + 1e-9, "commanded {action:?}");
+            let (distance_mm, _) = action.distance(&pour_pose);
+            assert!(distance_mm <= config.envelope_mm + 1e-9, "commanded {action:?}");
+        }
+        // The bound keeps the command's direction: the container did tip, by the limit.
+        let last = pour_actions.last().unwrap();
+        assert!(last.tilt_deg() > 59.0, "{last:?}");
+        assert!(last.pitch_deg > 0.0 && last.yaw_deg == 30.0, "{last:?}");
+        assert!(max_truth_tilt_deg <= 60.5, "the container reached {max_truth_tilt_deg} deg");
+        for pose in poses(&ticks) {
+            let (distance_mm, _) = pose.distance(&pour_pose);
+            // Largest per-axis offset within the sphere's radius.
+            assert!(distance_mm <= config.envelope_mm + config.arrive_mm, "at {pose:?}");
         }
     }
 
@@ -605,6 +856,10 @@ mod tests {
 
     #[async_trait]
     impl Scale for DyingScale {
+        fn info(&self) -> quama_station::ScaleInfo {
+            self.inner.info()
+        }
+
         async fn read(&mut self) -> Result<ScaleReading, ScaleError> {
             if self.dead {
                 return Err(ScaleError::Disconnected("the balance went away".into()));

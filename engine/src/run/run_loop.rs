@@ -265,8 +265,10 @@ fn pour_spec(p: &PourStep, prior_g: f64, baseline_g: f64) -> PourSpec {
         target_g: p.target_g,
         tolerance_g: p.tolerance_g,
         pour_pose: p.vessel.pose.with_roll_deg(0.0),
-        max_tilt_deg: p.source.max_safe_tilt_deg,
-        granular: p.material.is_granular(),
+        material: p.material.clone(),
+        container: p.source.clone(),
+        fill_g: p.source_fill_g,
+        time_budget_s: None,
         already_dispensed_g: prior_g,
         baseline_g,
     }

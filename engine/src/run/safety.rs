@@ -44,6 +44,8 @@ pub enum AbortReason {
     ArmFault { message: String },
     #[error("station clock failed: {message}")]
     ClockFault { message: String },
+    #[error("controller failed: {message}")]
+    ControllerFault { message: String },
     #[error("interrupted by the operator")]
     Interrupted,
 }

@@ -28,7 +28,7 @@ use super::cia404::{self, CellState, Scaling, StatusBits, TpdoLayout};
 use super::error::CanError;
 use super::frame::CanFrame;
 use super::stability::{StabilityCriterion, StabilityWindow};
-use quama_station::scale::{Scale, ScaleError, ScaleReading, WeightStatus};
+use quama_station::scale::{Scale, ScaleError, ScaleInfo, ScaleReading, WeightStatus};
 
 /// CiA 404 tare value (the "tare zero" object).
 pub const TARE_VALUE: ObjectAddress = ObjectAddress { index: 0x6138, subindex: 0 };
@@ -139,6 +139,7 @@ pub struct CanLoadCell<B> {
     window: StabilityWindow,
     software_tare_g: f64,
     deferred_error: Option<CanError>,
+    info: ScaleInfo,
 }
 
 impl<B: CanBus> CanLoadCell<B> {
@@ -149,6 +150,8 @@ impl<B: CanBus> CanLoadCell<B> {
         clock: impl Fn() -> f64 + Send + 'static,
     ) -> Result<Self, CanError> {
         config.validate().map_err(|reason| CanError::BadConfig { reason })?;
+        // One count is the finest step the cell can report.
+        let resolution_g = Some(config.scaling.grams(1).abs());
         let mut cell = CanLoadCell {
             bus,
             window: StabilityWindow::new(config.stability),
@@ -157,6 +160,7 @@ impl<B: CanBus> CanLoadCell<B> {
             latest: None,
             software_tare_g: 0.0,
             deferred_error: None,
+            info: ScaleInfo { resolution_g, ..ScaleInfo::UNDECLARED },
         };
         if cell.config.nmt_start {
             cell.bus.send(&canopen::nmt(NmtCommand::Start, cell.config.node_id)).await?;
@@ -166,6 +170,14 @@ impl<B: CanBus> CanLoadCell<B> {
 
     pub fn config(&self) -> &CanLoadCellConfig {
         &self.config
+    }
+
+    /// What the station file declares beyond the scaling (capacity, rate, lag, a coarser
+    /// readability than one count).
+    pub fn with_info(mut self, info: ScaleInfo) -> Self {
+        self.info =
+            ScaleInfo { resolution_g: info.resolution_g.or(self.info.resolution_g), ..info };
+        self
     }
 
     pub fn into_bus(self) -> B {
@@ -368,6 +380,10 @@ pub fn to_scale_error(e: CanError, command: &str) -> ScaleError {
 
 #[async_trait]
 impl<B: CanBus> Scale for CanLoadCell<B> {
+    fn info(&self) -> ScaleInfo {
+        self.info
+    }
+
     async fn read(&mut self) -> Result<ScaleReading, ScaleError> {
         self.read_reading().await.map_err(|e| to_scale_error(e, "read"))
     }

@@ -2,9 +2,12 @@
 //!
 //! Readings are stamped with station time: the balance holds a [`StationClock`] (for a
 //! hardware station, a clone of the run loop's [`quama_station::WallClock`], which shares its
-//! origin) and reads it when the reply line has arrived, so a reading's `time_s` is on the
-//! same time base as everything else the engine records, and no later than the weight it
-//! carries. MT-SICS replies carry no time of their own.
+//! origin). MT-SICS replies carry no time of their own, so a reading is stamped with the
+//! earliest time its weight can have been sampled, never its arrival: a polled weight with
+//! the time its `SI` was sent (the balance weighs after it hears the command), a streamed
+//! one with the time the previous read returned (every line that had arrived by then was
+//! consumed). A slow or silent balance then shows as an old reading, which the safety
+//! monitor's staleness check catches; stamped on arrival, every reading looked fresh.
 //!
 //! [`ReadMode::Poll`] sends `SI` for every read; [`ReadMode::Stream`] starts `SIR` on the
 //! first read and then returns the newest streamed line, dropping older ones, which halves
@@ -20,7 +23,7 @@ use super::client::{ClientConfig, MtSicsClient, Weighing};
 use super::error::MtSicsError;
 use super::transport::{connect_tcp, open_serial, SerialSettings};
 use quama_station::clock::StationClock;
-use quama_station::scale::{Scale, ScaleError, ScaleReading, WeightStatus};
+use quama_station::scale::{Scale, ScaleError, ScaleInfo, ScaleReading, WeightStatus};
 
 /// How [`MtSicsBalance::read`] gets its weight.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -62,6 +65,9 @@ pub struct MtSicsBalance<T, C> {
     client: MtSicsClient<T>,
     clock: C,
     mode: ReadMode,
+    info: ScaleInfo,
+    /// When the previous read returned (station time), while streaming.
+    last_read_s: Option<f64>,
 }
 
 impl<T, C> MtSicsBalance<T, C>
@@ -70,7 +76,14 @@ where
     C: StationClock,
 {
     pub fn new(client: MtSicsClient<T>, clock: C, mode: ReadMode) -> Self {
-        MtSicsBalance { client, clock, mode }
+        MtSicsBalance { client, clock, mode, info: ScaleInfo::UNDECLARED, last_read_s: None }
+    }
+
+    /// What the station file declares of this balance (MT-SICS does not report it in the
+    /// commands this client sends).
+    pub fn with_info(mut self, info: ScaleInfo) -> Self {
+        self.info = info;
+        self
     }
 
     /// The client, for commands beyond the trait (`I2`, `I4`, `TI`, `ZI`).
@@ -78,12 +91,17 @@ where
         &mut self.client
     }
 
-    async fn weigh(&mut self) -> Result<Weighing, MtSicsError> {
+    /// A weight and the earliest station time it can have been sampled at.
+    async fn weigh(&mut self) -> Result<(Weighing, f64), MtSicsError> {
+        let asked_s = self.clock.now_s();
         match self.mode {
-            ReadMode::Poll => self.client.weight_now().await,
+            ReadMode::Poll => Ok((self.client.weight_now().await?, asked_s)),
             ReadMode::Stream => {
+                let since_s = self.last_read_s.unwrap_or(asked_s);
                 self.client.start_streaming().await?;
-                self.client.latest_streamed().await
+                let weighing = self.client.latest_streamed().await?;
+                self.last_read_s = Some(self.clock.now_s());
+                Ok((weighing, since_s))
             }
         }
     }
@@ -106,17 +124,24 @@ where
     T: AsyncRead + AsyncWrite + Unpin + Send,
     C: StationClock,
 {
+    fn info(&self) -> ScaleInfo {
+        self.info
+    }
+
     async fn read(&mut self) -> Result<ScaleReading, ScaleError> {
-        let weighing = self.weigh().await?;
-        Ok(to_reading(weighing, self.clock.now_s()))
+        let (weighing, sampled_s) = self.weigh().await?;
+        Ok(to_reading(weighing, sampled_s))
     }
 
     async fn tare(&mut self) -> Result<(), ScaleError> {
+        // Tare and zero stop a stream: lines before them are of another zero.
+        self.last_read_s = None;
         self.client.tare().await?;
         Ok(())
     }
 
     async fn zero(&mut self) -> Result<(), ScaleError> {
+        self.last_read_s = None;
         self.client.zero().await?;
         Ok(())
     }

@@ -55,8 +55,9 @@ pub mod writer;
 
 pub use error::{AuditError, Result};
 pub use record::{
-    Abort, FileHash, Progress, Record, RecordBody, Resume, RunEnd, RunOutcome, RunStart,
-    StationInfo, StepEnd, StepOutcome, StepStart, TornTail, TraceCheckpoint, GENESIS_SHA256,
+    Abort, ControllerInfo, FileHash, Progress, Record, RecordBody, Resume, RunEnd, RunOutcome,
+    RunStart, StationInfo, StepEnd, StepOutcome, StepStart, TornTail, TraceCheckpoint,
+    GENESIS_SHA256,
 };
 pub use recover::{recover, DispensedEvidence, FinishedStep, InterruptedStep, RunState};
 pub use steps::{step_rows, StepRow, StepStatus};

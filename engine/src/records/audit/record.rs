@@ -54,6 +54,16 @@ pub struct StationInfo {
     pub file: Option<FileHash>,
 }
 
+/// The controller of a run, as it reported itself.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ControllerInfo {
+    pub name: String,
+    pub version: String,
+    /// Its settings (gains, thresholds) as JSON.
+    #[serde(default)]
+    pub parameters: serde_json::Value,
+}
+
 /// What a run was started with: everything needed to say months later what ran.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunStart {
@@ -67,6 +77,10 @@ pub struct RunStart {
     pub profiles: Vec<FileHash>,
     /// Model weight files used (empty for controllers without learned models).
     pub model_weights: Vec<FileHash>,
+    /// The controller that poured: its name, code version and settings (absent in trails
+    /// written before controllers reported their provenance).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub controller: Option<ControllerInfo>,
     pub software_version: String,
     /// From `--operator` or the login name; resolved by the binary.
     pub operator: String,
@@ -232,6 +246,9 @@ pub struct RunEnd {
 }
 
 /// The body of a record, tagged by `"record"`.
+// A trail has one run_start among thousands of small records only while they are read
+// back; boxing it would only add indirection to every match on the body.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "record", rename_all = "snake_case")]
 pub enum RecordBody {

@@ -7,18 +7,31 @@
 //! timing and recording, so a learned controller (skill policy plus MPAR) plugs in here
 //! without reshaping it.
 //!
+//! The boundary: a [`PourContext`] says everything known before the pour (target, the
+//! material and container profiles, the fill, the time budget, the balance's declared
+//! resolution, rate and lag); each [`Observation`] carries the reading's own sample time.
+//! `act` may fail with a [`ControlError`]: the executor then aborts the step with the
+//! reason and rights the container. Whatever a controller commands, the executor bounds
+//! the true tilt to the container's safe tilt and the position to an envelope around the
+//! pour pose. [`Controller::provenance`] goes into the audit trail's run start.
+//!
 //! - [`pd::PdController`]: the paper's PD baseline (its reference [18]).
 
 pub mod pd;
 
-use quama_station::Pose;
+use quama_station::{Pose, ScaleInfo};
 use serde::{Deserialize, Serialize};
+
+use crate::language::profile::{ContainerProfile, MaterialProfile};
 
 /// What a controller sees at one control tick.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Observation {
-    /// Station time, seconds.
+    /// Station time of the tick, seconds.
     pub time_s: f64,
+    /// Station time at which the balance sampled this reading, seconds (at most `time_s`;
+    /// `time_s - reading_time_s` is the reading's age, before the balance's own lag).
+    pub reading_time_s: f64,
     /// Quantity poured in this step so far as the balance reads it (net of the step's
     /// starting reading), grams.
     pub quantity_g: f64,
@@ -29,24 +42,46 @@ pub struct Observation {
 }
 
 /// What a controller may know about the pour before it starts.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct PourContext {
+    /// The step's whole target, grams (observations count towards it from the step's
+    /// start, including an interrupted attempt's mass).
     pub target_g: f64,
     pub tolerance_g: f64,
     /// The upright pose above the receiving vessel where the pour begins.
     pub start_pose: Pose,
-    /// Never tilt further than this.
+    /// The true tilt (the container axis from vertical, all three rotations) the executor
+    /// allows: the container's safe tilt. Commands beyond it are cut back to it.
     pub max_tilt_deg: f64,
-    /// Whether the material is a granule (particles) rather than a liquid.
-    pub granular: bool,
+    /// Largest distance from `start_pose`'s position the executor lets a command go, mm.
+    pub envelope_mm: f64,
     /// The control period, seconds (0.1 at 10 Hz).
     pub period_s: f64,
+    /// Longest the pouring phase may take, seconds; the executor aborts the step after it.
+    pub time_budget_s: f64,
+    /// What is poured.
+    pub material: MaterialProfile,
+    /// The source container held in the gripper.
+    pub container: ContainerProfile,
+    /// Mass in the source container as this attempt starts, grams (the station file's fill
+    /// less earlier pours from it).
+    pub fill_g: f64,
+    /// What the balance declares about its readings.
+    pub scale: ScaleInfo,
+}
+
+impl PourContext {
+    /// Whether the material is a granule (particles) rather than a liquid.
+    pub fn granular(&self) -> bool {
+        self.material.is_granular()
+    }
 }
 
 /// The history of one pour: observations and the pose targets commanded after each.
 ///
 /// `actions[i]` was commanded after `observations[i]`; while the controller decides,
-/// `observations` is one longer than `actions`.
+/// `observations` is one longer than `actions`. Actions are the poses the executor sent,
+/// after its tilt and envelope bounds.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct PourHistory {
     pub observations: Vec<Observation>,
@@ -74,12 +109,68 @@ pub enum Decision {
     Stop,
 }
 
+/// Why a controller could not decide. The executor aborts the step with the message,
+/// rights the container and records it.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ControlError {
+    /// The context or history is outside what the controller can act on (a material or
+    /// container it was not trained for, a history of the wrong shape).
+    #[error("the controller cannot act on this pour: {0}")]
+    Unsupported(String),
+    /// A learned model failed (loading weights, running inference).
+    #[error("the controller's model failed: {0}")]
+    Model(String),
+    /// The controller produced a pose that is not a number.
+    #[error("the controller produced a non-finite {0}")]
+    NotFinite(String),
+}
+
+/// Where a controller comes from, for the audit's run start: enough to say months later
+/// which controller poured and with which weights.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Provenance {
+    /// The registry name (`pd`, `quama`).
+    pub name: String,
+    /// The version of the controller's code (the crate version for built-in ones).
+    pub version: String,
+    /// The settings it runs with (gains, thresholds), as JSON.
+    pub parameters: serde_json::Value,
+    /// Every weights file it loaded, with its SHA-256; empty for controllers without
+    /// learned parts.
+    pub weights: Vec<WeightsHash>,
+}
+
+/// One weights file a controller loaded.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct WeightsHash {
+    /// The file as given (path or name).
+    pub file: String,
+    /// SHA-256 of its bytes, lower-case hex.
+    pub sha256: String,
+}
+
+impl WeightsHash {
+    /// The hash of weights already read into memory (hash the bytes the model was built
+    /// from, not the file again, so the record is of what ran).
+    pub fn of_bytes(file: impl Into<String>, bytes: &[u8]) -> Self {
+        use sha2::Digest;
+        WeightsHash { file: file.into(), sha256: hex::encode(sha2::Sha256::digest(bytes)) }
+    }
+}
+
 /// Decides the next pose of a pour from its history.
 pub trait Controller: Send {
     /// A short name for tables and audit records (`pd`, `quama`).
     fn name(&self) -> &str;
+    /// Where it comes from (version, settings, weights' hashes), for the audit trail.
+    fn provenance(&self) -> Provenance;
     /// Prepares for a new pour.
-    fn reset(&mut self, context: &PourContext);
+    fn reset(&mut self, context: &PourContext) -> Result<(), ControlError>;
     /// The next action, given everything observed and commanded in this pour so far.
-    fn act(&mut self, history: &PourHistory, context: &PourContext) -> Decision;
+    fn act(
+        &mut self,
+        history: &PourHistory,
+        context: &PourContext,
+    ) -> Result<Decision, ControlError>;
 }

@@ -11,7 +11,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{Controller, Decision, PourContext, PourHistory};
+use super::{ControlError, Controller, Decision, PourContext, PourHistory, Provenance};
 
 /// Gains and limits of the PD baseline.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -64,18 +64,32 @@ impl Controller for PdController {
         "pd"
     }
 
-    fn reset(&mut self, context: &PourContext) {
-        self.tilt_deg = context.start_pose.roll_deg;
-        self.previous_error_g = None;
+    fn provenance(&self) -> Provenance {
+        Provenance {
+            name: self.name().into(),
+            version: env!("CARGO_PKG_VERSION").into(),
+            parameters: serde_json::to_value(self.gains).unwrap_or(serde_json::Value::Null),
+            weights: Vec::new(),
+        }
     }
 
-    fn act(&mut self, history: &PourHistory, context: &PourContext) -> Decision {
+    fn reset(&mut self, context: &PourContext) -> Result<(), ControlError> {
+        self.tilt_deg = context.start_pose.roll_deg;
+        self.previous_error_g = None;
+        Ok(())
+    }
+
+    fn act(
+        &mut self,
+        history: &PourHistory,
+        context: &PourContext,
+    ) -> Result<Decision, ControlError> {
         let Some(latest) = history.latest() else {
-            return Decision::Move(context.start_pose);
+            return Ok(Decision::Move(context.start_pose));
         };
         let error_g = context.target_g - latest.quantity_g;
         if error_g <= 0.0 {
-            return Decision::Stop;
+            return Ok(Decision::Stop);
         }
         let error_rate_g_per_s =
             self.previous_error_g.map_or(0.0, |previous| (error_g - previous) / context.period_s);
@@ -85,31 +99,39 @@ impl Controller for PdController {
             .clamp(-self.gains.max_rate_deg_per_s, self.gains.max_rate_deg_per_s);
         self.tilt_deg =
             (self.tilt_deg + rate_deg_per_s * context.period_s).clamp(0.0, context.max_tilt_deg);
-        Decision::Move(context.start_pose.with_roll_deg(self.tilt_deg))
+        Ok(Decision::Move(context.start_pose.with_roll_deg(self.tilt_deg)))
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use quama_station::Pose;
+    use quama_station::{Pose, ScaleInfo};
 
     use super::*;
     use crate::run::control::Observation;
+    use crate::ProfileLibrary;
 
     fn context() -> PourContext {
+        let library = ProfileLibrary::builtin().unwrap();
         PourContext {
             target_g: 20.0,
             tolerance_g: 1.0,
             start_pose: Pose::new(300.0, 0.0, 200.0, 0.0, 0.0, 0.0),
             max_tilt_deg: 110.0,
-            granular: false,
+            envelope_mm: 50.0,
             period_s: 0.1,
+            time_budget_s: 60.0,
+            material: library.material("water").unwrap().clone(),
+            container: library.container("A").unwrap().clone(),
+            fill_g: 200.0,
+            scale: ScaleInfo::UNDECLARED,
         }
     }
 
     fn observe(history: &mut PourHistory, time_s: f64, quantity_g: f64) {
         history.observations.push(Observation {
             time_s,
+            reading_time_s: time_s,
             quantity_g,
             stable: false,
             pose: Pose::default(),
@@ -120,26 +142,26 @@ mod tests {
     fn tilts_while_far_from_target_and_stops_at_it() {
         let ctx = context();
         let mut pd = PdController::default();
-        pd.reset(&ctx);
+        pd.reset(&ctx).unwrap();
         let mut history = PourHistory::default();
         observe(&mut history, 0.0, 0.0);
-        let Decision::Move(first) = pd.act(&history, &ctx) else { panic!("stopped at 0 g") };
+        let Ok(Decision::Move(first)) = pd.act(&history, &ctx) else { panic!("stopped at 0 g") };
         assert!(first.roll_deg > 0.0, "no tilt with 20 g to go");
         observe(&mut history, 0.1, 20.0);
-        assert_eq!(pd.act(&history, &ctx), Decision::Stop);
+        assert_eq!(pd.act(&history, &ctx), Ok(Decision::Stop));
     }
 
     #[test]
     fn rising_reading_brakes_the_tilt() {
         let ctx = context();
         let mut pd = PdController::default();
-        pd.reset(&ctx);
+        pd.reset(&ctx).unwrap();
         let mut history = PourHistory::default();
         observe(&mut history, 0.0, 10.0);
-        let Decision::Move(a) = pd.act(&history, &ctx) else { panic!() };
+        let Ok(Decision::Move(a)) = pd.act(&history, &ctx) else { panic!() };
         // 4 g in 0.1 s: the derivative term outweighs the proportional one.
         observe(&mut history, 0.1, 14.0);
-        let Decision::Move(b) = pd.act(&history, &ctx) else { panic!() };
+        let Ok(Decision::Move(b)) = pd.act(&history, &ctx) else { panic!() };
         assert!(b.roll_deg < a.roll_deg, "tilt {} did not fall below {}", b.roll_deg, a.roll_deg);
         // Only the roll moves.
         assert_eq!((b.x_mm, b.y_mm, b.z_mm, b.pitch_deg), (300.0, 0.0, 200.0, 0.0));
@@ -150,11 +172,11 @@ mod tests {
         let mut ctx = context();
         ctx.max_tilt_deg = 30.0;
         let mut pd = PdController::default();
-        pd.reset(&ctx);
+        pd.reset(&ctx).unwrap();
         let mut history = PourHistory::default();
         for i in 0..200 {
             observe(&mut history, i as f64 * 0.1, 0.0);
-            if let Decision::Move(p) = pd.act(&history, &ctx) {
+            if let Ok(Decision::Move(p)) = pd.act(&history, &ctx) {
                 assert!(p.roll_deg <= 30.0 + 1e-9);
             }
         }

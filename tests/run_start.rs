@@ -1,0 +1,31 @@
+//! The audit trail's run start says which controller poured: its name, code version and
+//! settings, and the hashes of any weights it loaded.
+
+use std::path::Path;
+use std::process::Command;
+
+use quama_engine::records::audit::AuditLog;
+
+#[test]
+fn the_run_start_records_the_controllers_provenance() {
+    let dir = tempfile::tempdir().unwrap();
+    let audit_dir = dir.path().join("audit");
+    let recipe = Path::new(env!("CARGO_MANIFEST_DIR")).join("recipes/calibration-series.yaml");
+    let out = Command::new(env!("CARGO_BIN_EXE_quama-dose"))
+        .args(["run", "--quiet", "--format", "json", "--audit-dir"])
+        .arg(&audit_dir)
+        .arg(&recipe)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let json: serde_json::Value =
+        serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("no JSON ({e}): {stderr}"));
+    let audit = json["audit"].as_str().expect("an audit path");
+    let log = AuditLog::read(Path::new(audit)).unwrap();
+    let start = log.run_start().expect("a run_start");
+    let controller = start.controller.as_ref().expect("the controller's provenance");
+    assert_eq!(controller.name, "pd");
+    assert_eq!(controller.version, env!("CARGO_PKG_VERSION"));
+    assert_eq!(controller.parameters["kp_deg_per_s_per_g"], 0.5, "{:?}", controller.parameters);
+    assert!(start.model_weights.is_empty(), "the PD baseline loads no weights");
+}
