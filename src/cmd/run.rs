@@ -19,7 +19,7 @@ use quama_engine::records::audit::{
 use quama_engine::records::run_audit::AuditRecorder;
 use quama_engine::run::control::pd::PdController;
 use quama_engine::run::control::{Controller, Provenance};
-use quama_engine::run::executor::{ExecutorConfig, Phase, TickRecord};
+use quama_engine::run::executor::{ExecutorConfig, ObserverError, Phase, TickRecord};
 use quama_engine::run::run_loop::{
     run_plan, InterruptedPour, ResumePoint, RunObserver, RunReport, StepReport, StepStarted,
 };
@@ -249,7 +249,7 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
         &interrupt,
     )
     .await;
-    observer.save_sim().map_err(|e| anyhow::anyhow!(e))?;
+    observer.save_sim()?;
     let completed = report.steps.iter().filter(|s| !s.skipped && s.aborted().is_none()).count();
     let outcome =
         if report.stopped.is_some() { RunOutcome::Aborted } else { RunOutcome::Completed };
@@ -427,23 +427,23 @@ impl Pace {
 }
 
 impl CliObserver {
-    fn save_sim(&self) -> Result<(), String> {
+    fn save_sim(&self) -> Result<(), ObserverError> {
         match &self.sim {
-            Some(sim) => sim.save(&self.sim_state),
+            Some(sim) => sim.save(&self.sim_state).map_err(ObserverError::StationState),
             None => Ok(()),
         }
     }
 }
 
 impl RunObserver for CliObserver {
-    fn step_started(&mut self, step: &StepStarted) -> Result<(), String> {
+    fn step_started(&mut self, step: &StepStarted) -> Result<(), ObserverError> {
         self.recorder.step_started(step)?;
         self.save_sim()?;
         self.display.step_started(step);
         Ok(())
     }
 
-    fn tick(&mut self, index: usize, tick: &TickRecord) -> Result<(), String> {
+    fn tick(&mut self, index: usize, tick: &TickRecord) -> Result<(), ObserverError> {
         // State first: on a crash between the two, the audit's evidence is never ahead of
         // the station's.
         if matches!(tick.phase, Phase::Pour | Phase::Right | Phase::Settle) {
@@ -457,7 +457,7 @@ impl RunObserver for CliObserver {
         Ok(())
     }
 
-    fn step_finished(&mut self, step: &StepReport) -> Result<(), String> {
+    fn step_finished(&mut self, step: &StepReport) -> Result<(), ObserverError> {
         self.recorder.step_finished(step)?;
         self.save_sim()?;
         self.display.step_finished(step);

@@ -9,7 +9,7 @@
 
 use quama_models::demo::{Episode, Frame};
 
-use crate::run::executor::{Phase, PourResult, StepObserver, TickRecord};
+use crate::run::executor::{ObserverError, Phase, PourResult, StepObserver, TickRecord};
 
 /// Collects the frames of one pour.
 #[derive(Debug, Clone, Default)]
@@ -46,9 +46,9 @@ impl DemoRecorder {
 }
 
 impl StepObserver for DemoRecorder {
-    fn on_tick(&mut self, tick: &TickRecord) {
+    fn on_tick(&mut self, tick: &TickRecord) -> Result<(), ObserverError> {
         if tick.phase == Phase::Baseline {
-            return;
+            return Ok(());
         }
         let start_s = *self.start_s.get_or_insert(tick.time_s);
         let pose = tick.pose.to_array();
@@ -68,6 +68,7 @@ impl StepObserver for DemoRecorder {
             environment_state: [q, self.target_g as f32],
             action: action.map(|v| v as f32),
         });
+        Ok(())
     }
 }
 

@@ -3,7 +3,7 @@
 //! passes in (the engine never reads the clock itself).
 
 use crate::records::audit::{Abort, AuditTime, AuditWriter, StepEnd, StepOutcome, StepStart, Tick};
-use crate::run::executor::{StepOutcome as PourOutcome, TickRecord};
+use crate::run::executor::{ObserverError, StepOutcome as PourOutcome, TickRecord};
 use crate::run::run_loop::{RunObserver, StepReport, StepStarted};
 
 /// Ticks between progress records: a crash loses at most this many ticks of evidence of
@@ -28,14 +28,17 @@ impl AuditRecorder {
     }
 
     /// Closes the trail with its run_end record; returns the chain head.
-    pub fn finish(mut self, end: crate::records::audit::RunEnd) -> Result<String, String> {
+    pub fn finish(
+        mut self,
+        end: crate::records::audit::RunEnd,
+    ) -> Result<String, crate::records::audit::AuditError> {
         let time = (self.now)();
-        self.writer.run_end(end, time).map_err(|e| e.to_string())
+        self.writer.run_end(end, time)
     }
 }
 
 impl RunObserver for AuditRecorder {
-    fn step_started(&mut self, step: &StepStarted) -> Result<(), String> {
+    fn step_started(&mut self, step: &StepStarted) -> Result<(), ObserverError> {
         let start = StepStart {
             index: step.index,
             kind: step.kind.to_string(),
@@ -50,10 +53,10 @@ impl RunObserver for AuditRecorder {
         self.ticks_since_progress = 0;
         self.open_step = true;
         let time = (self.now)();
-        self.writer.step_start(start, time).map_err(|e| e.to_string())
+        Ok(self.writer.step_start(start, time)?)
     }
 
-    fn tick(&mut self, _index: usize, tick: &TickRecord) -> Result<(), String> {
+    fn tick(&mut self, _index: usize, tick: &TickRecord) -> Result<(), ObserverError> {
         if !self.open_step {
             // Ticks before the step opens (taking the baseline) carry no dispensed mass.
             return Ok(());
@@ -67,22 +70,22 @@ impl RunObserver for AuditRecorder {
             action: tick.action.map_or(pose, |a| a.to_array()),
             tilt_deg: tick.pose.roll_deg,
         };
-        self.writer.tick(&record).map_err(|e| e.to_string())?;
+        self.writer.tick(&record)?;
         self.ticks_since_progress += 1;
         if self.ticks_since_progress >= PROGRESS_EVERY_TICKS {
             self.ticks_since_progress = 0;
             let time = (self.now)();
-            self.writer.progress(time).map_err(|e| e.to_string())?;
+            self.writer.progress(time)?;
         }
         Ok(())
     }
 
-    fn step_finished(&mut self, step: &StepReport) -> Result<(), String> {
+    fn step_finished(&mut self, step: &StepReport) -> Result<(), ObserverError> {
         self.open_step = false;
         let time = (self.now)();
         let Some(pour) = &step.pour else {
             let end = StepEnd::measured(step.index, 0.0, 0.0, None, step.duration_s, "-");
-            return self.writer.step_end(end, time).map_err(|e| e.to_string());
+            return Ok(self.writer.step_end(end, time)?);
         };
         if let PourOutcome::Aborted { reason } = &pour.outcome {
             let abort = Abort {
@@ -90,7 +93,7 @@ impl RunObserver for AuditRecorder {
                 reason: reason.to_string(),
                 dispensed_g: pour.final_g,
             };
-            return self.writer.abort(abort, time).map_err(|e| e.to_string());
+            return Ok(self.writer.abort(abort, time)?);
         }
         let mut end = StepEnd::measured(
             step.index,
@@ -104,6 +107,6 @@ impl RunObserver for AuditRecorder {
             PourOutcome::WithinTolerance => StepOutcome::WithinTolerance,
             _ => StepOutcome::OutOfTolerance,
         };
-        self.writer.step_end(end, time).map_err(|e| e.to_string())
+        Ok(self.writer.step_end(end, time)?)
     }
 }

@@ -116,21 +116,36 @@ pub struct TickRecord {
     pub action: Option<Pose>,
 }
 
-/// Receives the ticks of a step as they happen.
+/// Receives the ticks of a step as they happen. An error stops the pour at this tick:
+/// nothing more is commanded, the container is righted and the step is aborted with
+/// [`AbortReason::RecordFault`] (a run must not go on unrecorded).
 pub trait StepObserver {
-    fn on_tick(&mut self, tick: &TickRecord);
+    fn on_tick(&mut self, tick: &TickRecord) -> Result<(), ObserverError>;
+}
+
+/// Why an observer could not take a tick, a step or a run's end.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ObserverError {
+    #[error("cannot write the audit trail: {0}")]
+    Audit(#[from] crate::records::audit::AuditError),
+    #[error("cannot save the simulated station's state: {0}")]
+    StationState(String),
 }
 
 /// An observer that keeps nothing.
 pub struct NoObserver;
 
 impl StepObserver for NoObserver {
-    fn on_tick(&mut self, _tick: &TickRecord) {}
+    fn on_tick(&mut self, _tick: &TickRecord) -> Result<(), ObserverError> {
+        Ok(())
+    }
 }
 
 impl<F: FnMut(&TickRecord)> StepObserver for F {
-    fn on_tick(&mut self, tick: &TickRecord) {
-        self(tick)
+    fn on_tick(&mut self, tick: &TickRecord) -> Result<(), ObserverError> {
+        self(tick);
+        Ok(())
     }
 }
 
@@ -297,15 +312,17 @@ impl<'a> Executor<'a> {
                 Decision::Move(target) => bound_command(target, &context)?,
                 Decision::Stop => context.start_pose,
             };
-            observer.on_tick(&TickRecord {
-                phase: Phase::Pour,
-                time_s: now_s,
-                quantity_g,
-                reading_g: reading.grams,
-                stable: reading.is_stable(),
-                pose,
-                action: Some(action),
-            });
+            observer
+                .on_tick(&TickRecord {
+                    phase: Phase::Pour,
+                    time_s: now_s,
+                    quantity_g,
+                    reading_g: reading.grams,
+                    stable: reading.is_stable(),
+                    pose,
+                    action: Some(action),
+                })
+                .map_err(record_fault)?;
             self.station.arm.command_pose(action).await.map_err(arm_fault)?;
             history.actions.push(action);
             next_tick_s += self.config.period_s;
@@ -336,7 +353,7 @@ impl<'a> Executor<'a> {
                 // The next phase records this instant as its first tick.
                 return Ok(());
             }
-            self.record(phase, spec, progress, &reading, pose, Some(target), observer);
+            self.record(phase, spec, progress, &reading, pose, Some(target), observer)?;
             if now_s > deadline_s {
                 return Err(AbortReason::ArmFault {
                     message: format!(
@@ -363,15 +380,17 @@ impl<'a> Executor<'a> {
             self.check_interrupt()?;
             let (reading, pose) = self.observe(&mut progress).await?;
             let now_s = self.station.clock.now_s();
-            observer.on_tick(&TickRecord {
-                phase: Phase::Baseline,
-                time_s: now_s,
-                quantity_g: 0.0,
-                reading_g: reading.grams,
-                stable: reading.is_stable(),
-                pose,
-                action: None,
-            });
+            observer
+                .on_tick(&TickRecord {
+                    phase: Phase::Baseline,
+                    time_s: now_s,
+                    quantity_g: 0.0,
+                    reading_g: reading.grams,
+                    stable: reading.is_stable(),
+                    pose,
+                    action: None,
+                })
+                .map_err(record_fault)?;
             if !reading.has_weight() {
                 return Err(AbortReason::ScaleRange);
             }
@@ -397,7 +416,7 @@ impl<'a> Executor<'a> {
         loop {
             let (reading, pose) = self.observe(progress).await?;
             let now_s = self.station.clock.now_s();
-            self.record(Phase::Settle, spec, progress, &reading, pose, None, observer);
+            self.record(Phase::Settle, spec, progress, &reading, pose, None, observer)?;
             if !reading.has_weight() {
                 return Err(AbortReason::ScaleRange);
             }
@@ -451,7 +470,19 @@ impl<'a> Executor<'a> {
                 if reading.has_weight() {
                     progress.last_reading = Some(reading.grams);
                 }
-                self.record(Phase::Right, spec, progress, &reading, pose, Some(upright), observer);
+                // Righting goes on whatever the observer says: the fault may be its own.
+                let recorded = self.record(
+                    Phase::Right,
+                    spec,
+                    progress,
+                    &reading,
+                    pose,
+                    Some(upright),
+                    observer,
+                );
+                if let Err(err) = recorded {
+                    tracing::error!("while righting the container: {err}");
+                }
             }
             let (distance_mm, distance_deg) = pose.distance(&upright);
             if distance_mm <= self.config.arrive_mm && distance_deg <= self.config.arrive_deg {
@@ -498,16 +529,18 @@ impl<'a> Executor<'a> {
         pose: Pose,
         action: Option<Pose>,
         observer: &mut dyn StepObserver,
-    ) {
-        observer.on_tick(&TickRecord {
-            phase,
-            time_s: self.station.clock.now_s(),
-            quantity_g: spec.already_dispensed_g + progress.net_g().unwrap_or(0.0),
-            reading_g: reading.grams,
-            stable: reading.is_stable(),
-            pose,
-            action,
-        });
+    ) -> Result<(), Fault> {
+        observer
+            .on_tick(&TickRecord {
+                phase,
+                time_s: self.station.clock.now_s(),
+                quantity_g: spec.already_dispensed_g + progress.net_g().unwrap_or(0.0),
+                reading_g: reading.grams,
+                stable: reading.is_stable(),
+                pose,
+                action,
+            })
+            .map_err(record_fault)
     }
 
     async fn sleep_until(&mut self, t_s: f64) -> Result<(), Fault> {
@@ -551,6 +584,10 @@ impl Progress {
 
 fn arm_fault(err: quama_station::ArmError) -> AbortReason {
     AbortReason::ArmFault { message: err.to_string() }
+}
+
+fn record_fault(err: ObserverError) -> AbortReason {
+    AbortReason::RecordFault { message: err.to_string() }
 }
 
 fn controller_fault(err: ControlError) -> AbortReason {

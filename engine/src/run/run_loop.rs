@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use crate::language::plan::{Plan, PlanStep, PourStep};
 use crate::run::control::Controller;
 use crate::run::executor::{
-    Executor, ExecutorConfig, PourResult, PourSpec, StepObserver, TickRecord,
+    Executor, ExecutorConfig, ObserverError, PourResult, PourSpec, StepObserver, TickRecord,
 };
 use crate::run::safety::AbortReason;
 use crate::run::station::Station;
@@ -115,12 +115,32 @@ impl RunReport {
     }
 }
 
-/// Sees a run as it happens. An error stops the run after the current step (a tick error
-/// aborts the running pour at its next tick).
+/// Sees a run as it happens. An error stops the run: a step start's before the step moves
+/// anything, a tick's at that tick (the running pour is aborted with
+/// [`AbortReason::RecordFault`] and the container righted), a step end's before the next
+/// step.
 pub trait RunObserver {
-    fn step_started(&mut self, step: &StepStarted) -> Result<(), String>;
-    fn tick(&mut self, index: usize, tick: &TickRecord) -> Result<(), String>;
-    fn step_finished(&mut self, step: &StepReport) -> Result<(), String>;
+    fn step_started(&mut self, step: &StepStarted) -> Result<(), ObserverError>;
+    fn tick(&mut self, index: usize, tick: &TickRecord) -> Result<(), ObserverError>;
+    fn step_finished(&mut self, step: &StepReport) -> Result<(), ObserverError>;
+}
+
+/// Why a step could not run (a pour that runs and fails is an aborted step instead).
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum StepError {
+    #[error(transparent)]
+    Record(#[from] ObserverError),
+    #[error("pick: {0}")]
+    Pick(String),
+    #[error("put back: {0}")]
+    PutBack(String),
+    #[error("wait: {0}")]
+    Wait(quama_station::ClockError),
+    #[error("tare: {0}")]
+    Tare(quama_station::ScaleError),
+    #[error("baseline: {0}")]
+    Baseline(AbortReason),
 }
 
 /// Runs `plan` to its end or to the first aborted step.
@@ -172,12 +192,12 @@ pub async fn run_plan(
                     break;
                 }
                 if let Err(e) = recorded {
-                    report.stopped = Some(e);
+                    report.stopped = Some(e.to_string());
                     break;
                 }
             }
             Err(e) => {
-                report.stopped = Some(e);
+                report.stopped = Some(e.to_string());
                 break;
             }
         }
@@ -196,7 +216,7 @@ async fn run_step(
     config: ExecutorConfig,
     observer: &mut dyn RunObserver,
     interrupt: &AtomicBool,
-) -> Result<StepReport, String> {
+) -> Result<StepReport, StepError> {
     let start_s = station.clock.now_s();
     let mut started = StepStarted {
         index,
@@ -213,23 +233,23 @@ async fn run_step(
     let pour = match step {
         PlanStep::Wait { seconds } => {
             observer.step_started(&started)?;
-            station.clock.sleep_until(start_s + seconds).await.map_err(|e| format!("wait: {e}"))?;
+            station.clock.sleep_until(start_s + seconds).await.map_err(StepError::Wait)?;
             None
         }
         PlanStep::Tare => {
             observer.step_started(&started)?;
-            station.scale.tare().await.map_err(|e| format!("tare: {e}"))?;
+            station.scale.tare().await.map_err(StepError::Tare)?;
             None
         }
         PlanStep::Pour(p) => {
-            station.sources.pick(&p.source_slot).await.map_err(|e| format!("pick: {e}"))?;
-            let mut ticks = TickForwarder { index, observer: &mut *observer, error: None };
+            station.sources.pick(&p.source_slot).await.map_err(StepError::Pick)?;
+            let mut ticks = TickForwarder { index, observer: &mut *observer };
             let mut executor = Executor::new(station, config).with_interrupt(interrupt);
             let (prior_g, baseline_g) = match resumed {
                 Some(r) => (r.prior_dispensed_g, r.baseline_g),
                 None => match executor.take_baseline(&mut ticks).await {
                     Ok(reading) => (0.0, reading.grams),
-                    Err(reason) => return Err(format!("baseline: {reason}")),
+                    Err(reason) => return Err(StepError::Baseline(reason)),
                 },
             };
             started.target_g = p.target_g;
@@ -242,10 +262,7 @@ async fn run_step(
             ticks.observer.step_started(&started)?;
             let spec = pour_spec(p, prior_g, baseline_g);
             let result = executor.pour(&spec, controller, &mut ticks).await;
-            if let Some(e) = ticks.error {
-                return Err(e);
-            }
-            station.sources.put_back().await.map_err(|e| format!("put back: {e}"))?;
+            station.sources.put_back().await.map_err(StepError::PutBack)?;
             Some(result)
         }
     };
@@ -274,21 +291,15 @@ fn pour_spec(p: &PourStep, prior_g: f64, baseline_g: f64) -> PourSpec {
     }
 }
 
-/// Hands executor ticks to the run observer, remembering the first failure.
+/// Hands executor ticks to the run observer; its error stops the pour.
 struct TickForwarder<'a> {
     index: usize,
     observer: &'a mut dyn RunObserver,
-    error: Option<String>,
 }
 
 impl StepObserver for TickForwarder<'_> {
-    fn on_tick(&mut self, tick: &TickRecord) {
-        if self.error.is_some() {
-            return;
-        }
-        if let Err(e) = self.observer.tick(self.index, tick) {
-            self.error = Some(e);
-        }
+    fn on_tick(&mut self, tick: &TickRecord) -> Result<(), ObserverError> {
+        self.observer.tick(self.index, tick)
     }
 }
 
@@ -328,4 +339,121 @@ pub fn step_label(step: &PlanStep) -> String {
 fn trim_g(v: f64) -> String {
     let s = format!("{v:.2}");
     s.trim_end_matches('0').trim_end_matches('.').to_string()
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use super::*;
+    use crate::records::audit::{
+        AuditError, AuditTime, AuditWriter, FileHash, RecordBody, RunStart, StationInfo,
+    };
+    use crate::records::run_audit::AuditRecorder;
+    use crate::run::control::pd::PdController;
+    use crate::run::executor::Phase;
+    use crate::{load_plan, ProfileLibrary, StationFile};
+
+    /// The audit recorder on a disk that fails at the `fail_at`-th tick of the pour and
+    /// stays broken.
+    struct FailingDisk {
+        recorder: AuditRecorder,
+        pour_ticks: usize,
+        fail_at: usize,
+        broken: bool,
+        pour_ticks_after_failure: usize,
+    }
+
+    impl FailingDisk {
+        fn check(&self) -> Result<(), ObserverError> {
+            if self.broken {
+                let io = std::io::Error::other("no space left on device");
+                return Err(AuditError::io("audit/run.audit.jsonl", io).into());
+            }
+            Ok(())
+        }
+    }
+
+    impl RunObserver for FailingDisk {
+        fn step_started(&mut self, step: &StepStarted) -> Result<(), ObserverError> {
+            self.check()?;
+            self.recorder.step_started(step)
+        }
+
+        fn tick(&mut self, index: usize, tick: &TickRecord) -> Result<(), ObserverError> {
+            if tick.phase == Phase::Pour {
+                if self.broken {
+                    self.pour_ticks_after_failure += 1;
+                }
+                self.pour_ticks += 1;
+                self.broken |= self.pour_ticks == self.fail_at;
+            }
+            self.check()?;
+            self.recorder.tick(index, tick)
+        }
+
+        fn step_finished(&mut self, step: &StepReport) -> Result<(), ObserverError> {
+            self.check()?;
+            self.recorder.step_finished(step)
+        }
+    }
+
+    #[tokio::test]
+    async fn a_failed_audit_write_stops_the_pour_at_that_tick_and_rights_the_container() {
+        let library = ProfileLibrary::builtin().unwrap();
+        let station_file = StationFile::builtin_default().unwrap();
+        let recipe =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../recipes/calibration-series.yaml");
+        let plan = load_plan(&recipe, &[], &library, &station_file).unwrap();
+        let (sim, mut station) =
+            crate::run::sim_station::build(&station_file, &library, 3).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let start = RunStart {
+            run_id: "disk-full".into(),
+            recipe: FileHash::of_bytes("calibration-series.yaml", b""),
+            parameters: serde_json::Value::Null,
+            station: StationInfo { description: "simulated".into(), file: None },
+            profiles: Vec::new(),
+            model_weights: Vec::new(),
+            controller: None,
+            software_version: "test".into(),
+            operator: "test".into(),
+            host: "test".into(),
+        };
+        let time = || AuditTime::from_unix_ms(1_797_134_297_000);
+        let writer = AuditWriter::create(dir.path(), start, time()).unwrap();
+        let audit_path = writer.audit_path().to_path_buf();
+        let mut observer = FailingDisk {
+            recorder: AuditRecorder::new(writer, Box::new(time)),
+            pour_ticks: 0,
+            fail_at: 30,
+            broken: false,
+            pour_ticks_after_failure: 0,
+        };
+        let report = run_plan(
+            &plan,
+            &mut station,
+            &mut PdController::default(),
+            ExecutorConfig::default(),
+            &ResumePoint::default(),
+            &mut observer,
+            &AtomicBool::new(false),
+        )
+        .await;
+
+        assert_eq!(report.steps.len(), 1, "the run went on after the failure: {report:?}");
+        let reason = report.steps[0].aborted().expect("the pour was aborted");
+        assert!(
+            matches!(reason, AbortReason::RecordFault { message } if message.contains("no space left")),
+            "{reason:?}"
+        );
+        let stopped = report.stopped.as_deref().unwrap_or_default();
+        assert!(stopped.starts_with("recording failed"), "{stopped}");
+        assert_eq!(observer.pour_ticks_after_failure, 0, "the pour went on unrecorded");
+        assert!(sim.sim.truth().tilt_deg <= 0.5, "left tilted: {:?}", sim.sim.truth());
+        // What reached the disk before the failure is intact, the step left open.
+        let log = crate::records::audit::AuditLog::read(&audit_path).unwrap();
+        assert!(log.records.iter().any(|(_, r)| matches!(r.body, RecordBody::StepStart(_))));
+        assert!(!log.records.iter().any(|(_, r)| matches!(r.body, RecordBody::StepEnd(_))));
+    }
 }

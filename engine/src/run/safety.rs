@@ -46,6 +46,10 @@ pub enum AbortReason {
     ClockFault { message: String },
     #[error("controller failed: {message}")]
     ControllerFault { message: String },
+    /// An observer (the audit trail, the persisted station state) failed: the run must not
+    /// go on unrecorded.
+    #[error("recording failed: {message}")]
+    RecordFault { message: String },
     #[error("interrupted by the operator")]
     Interrupted,
 }
