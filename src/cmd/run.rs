@@ -14,13 +14,13 @@ use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
 use quama_engine::language::plan::FillOrigin;
 use quama_engine::records::audit::{
-    AuditLog, AuditWriter, FileHash, RecordBody, ResumeContext, RunEnd, RunOutcome, RunStart,
-    StationInfo,
+    AuditLog, AuditWriter, ControllerInfo, FileHash, RecordBody, ResumeContext, RunEnd, RunOutcome,
+    RunStart, StationInfo,
 };
 use quama_engine::records::run_audit::AuditRecorder;
 use quama_engine::run::control::pd::PdController;
-use quama_engine::run::control::Controller;
-use quama_engine::run::executor::{ExecutorConfig, Phase, TickRecord};
+use quama_engine::run::control::{Controller, Provenance};
+use quama_engine::run::executor::{ExecutorConfig, ObserverError, Phase, TickRecord};
 use quama_engine::run::run_loop::{
     run_plan, InterruptedPour, ResumePoint, RunObserver, RunReport, StepReport, StepStarted,
 };
@@ -166,12 +166,15 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
         }
     };
 
+    let mut controller = make_controller(&params.controller)?;
     // The audit trail, new or reopened.
     let (writer, resume, sim_state) = match &resume_from {
         None => {
             let run_id =
                 quama_engine::records::audit::suggest_run_id(context::now(), &plan.recipe_name);
-            let start = run_start(&run_id, &plan, &params, &station_file, &library, &args)?;
+            let provenance = controller.provenance();
+            let start =
+                run_start(&run_id, &plan, &params, &station_file, &library, &args, provenance)?;
             let writer = AuditWriter::create(&args.audit_dir, start, context::now())
                 .context("cannot create the audit trail")?;
             let sim_state = sim_state_path(writer.audit_path());
@@ -242,7 +245,6 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
             Pace { factor, wall_start: std::time::Instant::now(), station_start_s: None }
         }),
     };
-    let mut controller = make_controller(&params.controller)?;
     let config = ExecutorConfig::default();
     let report = run_plan(
         &plan,
@@ -254,7 +256,7 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
         &interrupt,
     )
     .await;
-    observer.save_sim().map_err(|e| anyhow::anyhow!(e))?;
+    observer.save_sim()?;
     let completed = report.steps.iter().filter(|s| !s.skipped && s.aborted().is_none()).count();
     let outcome =
         if report.stopped.is_some() { RunOutcome::Aborted } else { RunOutcome::Completed };
@@ -325,6 +327,7 @@ fn run_start(
     station: &StationFile,
     library: &ProfileLibrary,
     args: &Args,
+    controller: Provenance,
 ) -> anyhow::Result<RunStart> {
     let recipe_bytes = std::fs::read(&plan.source_path)
         .with_context(|| format!("cannot read {}", plan.source_path.display()))?;
@@ -359,7 +362,16 @@ fn run_start(
             resolution_g: Some(station.resolution_g()),
         },
         profiles,
-        model_weights: Vec::new(),
+        model_weights: controller
+            .weights
+            .iter()
+            .map(|w| FileHash { path: w.file.clone(), sha256: w.sha256.clone() })
+            .collect(),
+        controller: Some(ControllerInfo {
+            name: controller.name,
+            version: controller.version,
+            parameters: controller.parameters,
+        }),
         software_version: env!("CARGO_PKG_VERSION").into(),
         operator: context::operator(args.operator.as_deref()),
         host: context::host(),
@@ -423,23 +435,23 @@ impl Pace {
 }
 
 impl CliObserver {
-    fn save_sim(&self) -> Result<(), String> {
+    fn save_sim(&self) -> Result<(), ObserverError> {
         match &self.sim {
-            Some(sim) => sim.save(&self.sim_state),
+            Some(sim) => sim.save(&self.sim_state).map_err(ObserverError::StationState),
             None => Ok(()),
         }
     }
 }
 
 impl RunObserver for CliObserver {
-    fn step_started(&mut self, step: &StepStarted) -> Result<(), String> {
+    fn step_started(&mut self, step: &StepStarted) -> Result<(), ObserverError> {
         self.recorder.step_started(step)?;
         self.save_sim()?;
         self.display.step_started(step);
         Ok(())
     }
 
-    fn tick(&mut self, index: usize, tick: &TickRecord) -> Result<(), String> {
+    fn tick(&mut self, index: usize, tick: &TickRecord) -> Result<(), ObserverError> {
         // State first: on a crash between the two, the audit's evidence is never ahead of
         // the station's.
         if matches!(tick.phase, Phase::Pour | Phase::Right | Phase::Settle) {
@@ -453,7 +465,7 @@ impl RunObserver for CliObserver {
         Ok(())
     }
 
-    fn step_finished(&mut self, step: &StepReport) -> Result<(), String> {
+    fn step_finished(&mut self, step: &StepReport) -> Result<(), ObserverError> {
         self.recorder.step_finished(step)?;
         self.save_sim()?;
         self.display.step_finished(step);

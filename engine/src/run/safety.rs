@@ -44,6 +44,12 @@ pub enum AbortReason {
     ArmFault { message: String },
     #[error("station clock failed: {message}")]
     ClockFault { message: String },
+    #[error("controller failed: {message}")]
+    ControllerFault { message: String },
+    /// An observer (the audit trail, the persisted station state) failed: the run must not
+    /// go on unrecorded.
+    #[error("recording failed: {message}")]
+    RecordFault { message: String },
     #[error("interrupted by the operator")]
     Interrupted,
 }
