@@ -417,3 +417,61 @@ fn the_pre_commit_hook_rejects_a_bad_recipe_in_a_scratch_repository_with_its_loc
     let (o, _) = text(&out);
     assert!(o.contains("::error file=recipes/bad.yaml,line=3,col=15"), "{o}");
 }
+
+// 3. `run`'s exit statuses are distinct and documented; a missing file is 2 in both commands.
+
+#[test]
+fn run_exit_statuses_are_distinct_documented_and_agree_with_validate() {
+    let (help, _) = text(&run(&["run", "--help"]));
+    let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
+    let readme = readme.split_whitespace().collect::<Vec<_>>().join(" ");
+    for (code, meaning) in [
+        ("0", "every step within tolerance"),
+        ("1", "a step out of tolerance"),
+        ("2", "usage or input error"),
+        ("3", "a step aborted by a fault or a safety trip"),
+        ("130", "interrupted"),
+    ] {
+        let line = format!("{code:<5}{meaning}");
+        assert!(help.contains(&line), "--help lacks '{line}':\n{help}");
+        assert!(readme.contains(&format!("`{code}` {meaning}")), "the README lacks {code}");
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let audit = dir.path().join("audit");
+    let status = |args: &[&str]| {
+        let mut all = vec!["run", "--quiet", "--audit-dir", s(&audit)];
+        all.extend_from_slice(args);
+        let out = run(&all);
+        (out.status.code(), text(&out).1)
+    };
+    let missing = "no/such/recipe.yaml";
+    assert_eq!(status(&[missing]).0, Some(2));
+    assert_eq!(run(&["validate", missing]).status.code(), Some(2), "the same status");
+    let bad = write(dir.path(), "bad.yaml", "recipe: t\nsteps:\n  - pour 15 g mlik from B\n");
+    assert_eq!(status(&[s(&bad)]).0, Some(2));
+    let ok = write(dir.path(), "ok.yaml", "recipe: t\nsteps:\n  - pour 10 g water from A\n");
+    assert_eq!(status(&[s(&ok), "--set", "servings"]).0, Some(2), "a bad --set");
+    assert_eq!(status(&[s(&ok)]).0, Some(0));
+    // Honey drains off the lip after the PD baseline rights the cup (see the README).
+    let honey = write(
+        dir.path(),
+        "honey.yaml",
+        "recipe: t\nsteps:\n  - pour 1 tbsp honey from D within 0.1 g\n",
+    );
+    let (code, err) = status(&[s(&honey)]);
+    assert_eq!(code, Some(1), "{err}");
+    // Ctrl-C mid-pour (paced in real time, so the pour is still running).
+    let mut child = quama()
+        .args(["run", "--quiet", "--sim-speed", "1", "--audit-dir", s(&audit), s(&ok)])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_secs(3));
+    let kill = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
+    assert!(kill.success());
+    let code = child.wait().unwrap().code();
+    assert_eq!(code, Some(130));
+    // 3 (a step aborted by a fault) is asserted where a fault can be made: tests/wire_e2e.rs
+    // kills the balance mid-pour.
+}

@@ -212,7 +212,7 @@ fn a_pour_over_the_wire_matches_the_in_process_station() {
     std::fs::write(&from_b, "recipe: milk\nsteps:\n  - pour 5 g milk from B\n").unwrap();
     let mut run = spawn_run(&from_b, Some(&wire.station_file), &dir.path().join("audit-b"));
     let (status, refused) = finish_run(&mut run);
-    assert_eq!(status.code(), Some(1), "{refused}");
+    assert_eq!(status.code(), Some(3), "{refused}");
     let stopped = refused["report"]["stopped"].as_str().unwrap_or_default();
     assert!(stopped.contains("load slot B") || stopped.contains("Load slot B"), "{refused}");
     assert!(stopped.contains("held: B"), "{refused}");
@@ -248,7 +248,7 @@ fn killing_sim_balance_mid_pour_aborts_rights_the_container_and_keeps_the_audit(
     wire.balance.kill();
 
     let (status, summary) = finish_run(&mut run);
-    assert_eq!(status.code(), Some(1), "an aborted step exits 1: {summary}");
+    assert_eq!(status.code(), Some(3), "an aborted step exits 3: {summary}");
     let pour = pour_of(&summary);
     assert_eq!(pour["outcome"]["outcome"], "aborted", "{summary}");
     assert_eq!(pour["outcome"]["reason"]["kind"], "scale_fault", "{summary}");

@@ -1,8 +1,9 @@
 //! `quama-dose run RECIPE`: pours a recipe on a station, with a live line or progress bar
 //! per step, a table (or JSON) at the end, and the audit trail in `--audit-dir`.
 //!
-//! Exit status: 0 when every step is within tolerance, 1 when a step is out of tolerance or
-//! the run was aborted, 2 for usage or I/O errors (bad recipe: 1, with its diagnostics).
+//! Exit status ([`EXIT_STATUSES`], also in `--help` and the README): 0 every step within
+//! tolerance, 1 a step out of tolerance, 2 a usage or input error, 3 a step aborted by a
+//! fault or safety trip, 130 interrupted.
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -29,7 +30,17 @@ use quama_engine::{load_plan, Plan, ProfileLibrary, StationFile};
 
 use super::audit::context;
 
+/// `run`'s exit statuses, for `--help`.
+pub const EXIT_STATUSES: &str = "Exit status:
+  0    every step within tolerance
+  1    a step out of tolerance
+  2    usage or input error (missing or bad recipe or station file, bad --set), or the
+       station could not be opened
+  3    a step aborted by a fault or a safety trip (the container was righted)
+  130  interrupted (Ctrl-C); resume with --resume AUDIT";
+
 #[derive(Debug, clap::Args)]
+#[command(after_help = EXIT_STATUSES)]
 pub struct Args {
     /// The recipe to pour (omit with --resume).
     #[arg(required_unless_present = "resume")]
@@ -95,7 +106,11 @@ struct RunParameters {
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    // One worker thread besides this one, so that the Ctrl-C listener runs even while the
+    // run loop blocks (pacing sleeps the thread): without it, SIGINT killed the process
+    // mid-pour instead of stopping the pour and exiting 130.
+    let runtime =
+        tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build()?;
     runtime.block_on(run_async(args))
 }
 
@@ -288,7 +303,18 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
             println!("audit: {} (head {})", audit_path.display(), &head[..16.min(head.len())]);
         }
     }
-    Ok(if report.all_within_tolerance() { ExitCode::SUCCESS } else { ExitCode::from(1) })
+    Ok(exit_status(&report, interrupt.load(Ordering::SeqCst)))
+}
+
+/// The exit status of a finished run (see [`EXIT_STATUSES`]).
+fn exit_status(report: &RunReport, interrupted: bool) -> ExitCode {
+    let aborted = report.stopped.is_some() || report.steps.iter().any(|s| s.aborted().is_some());
+    ExitCode::from(match () {
+        _ if interrupted => 130,
+        _ if aborted => 3,
+        _ if report.all_within_tolerance() => 0,
+        _ => 1,
+    })
 }
 
 fn make_controller(name: &str) -> anyhow::Result<Box<dyn Controller>> {
@@ -311,7 +337,8 @@ fn print_diagnostics(d: &quama_engine::Diagnostics) -> ExitCode {
     for diagnostic in d.iter() {
         eprintln!("{}", diagnostic.render_human());
     }
-    ExitCode::from(1)
+    // An input error, as `validate` gives a file it cannot read.
+    ExitCode::from(2)
 }
 
 fn sim_state_path(audit: &Path) -> PathBuf {
