@@ -1,0 +1,686 @@
+//! MPAR as a tree search over the candidates' shared prefixes.
+//!
+//! The QPM is causal, so a future token's activations depend only on the history and the
+//! actions up to it: every candidate with the same first `k + 1` deltas has the same
+//! activations at step `k`. Those form an m-ary tree with `m^(k+1)` distinct nodes at level
+//! `k` (9,840 nodes for 3^8 candidates instead of 52,488 tokens). The search runs:
+//!
+//! 1. the history through every layer once, keeping its keys and values;
+//! 2. one batched pass per level over its nodes, each attending to the history, the
+//!    cached keys and values of its ancestors (`node / m^j` at `j` levels up) and itself;
+//!    at the last layer, interior nodes compute only their keys and values (their output
+//!    is read by nobody);
+//! 3. the leaves' final LayerNorm and head, Eq. 12 over them, and one single-node pass per
+//!    level along the chosen path for its intermediate predictions.
+//!
+//! Weights come from [`Qpm::export_weights`](crate::qpm::Qpm::export_weights), folded for
+//! speed: LayerNorm scales and shifts into the next matmul, biases into the matmul as an
+//! extra row (against a constant 1 column), `1/sqrt(head_dim)` into the queries, and the
+//! query/key/value columns reordered head-interleaved (`e * heads + h`) so that per-head
+//! dot products are plain vertical vector operations.
+
+use super::kernels::{dot, exp_approx, gelu_tanh, gemm, normalize, relu, silu};
+use super::{check_query, refinement, select, MparConfig, MparError, MparQuery, Refinement};
+use crate::qpm::{
+    Activation, DenseWeights, LayerNormWeights, QpmVariant, QpmWeights, ACTION_DIM, LAYER_NORM_EPS,
+};
+
+/// Rows of a level processed together, small enough that a block's activations stay in
+/// the L2 cache, large enough for the sgemm to run at speed.
+const BLOCK: usize = 256;
+/// Levels with fewer nodes run on one thread: below this the spawn costs more than it saves.
+const MIN_SPLIT: usize = 243;
+
+#[derive(Debug, Clone)]
+struct FoldedLayer {
+    /// (d + 1) x d: LN1 folded, interleaved, scaled by 1/sqrt(head_dim).
+    wq: Vec<f32>,
+    /// (d + 1) x 2d: LN1 folded, `[k | v]`, each interleaved.
+    wkv: Vec<f32>,
+    /// (d + 1) x d: rows in interleaved order.
+    wo: Vec<f32>,
+    /// (d + 1) x f: LN2 folded.
+    wup: Vec<f32>,
+    /// (f + 1) x d.
+    wdown: Vec<f32>,
+}
+
+#[derive(Debug, Clone)]
+struct Folded {
+    history: usize,
+    d: usize,
+    heads: usize,
+    f: usize,
+    activation: Activation,
+    variant: QpmVariant,
+    eps: f32,
+    action_mean: [f32; ACTION_DIM],
+    action_std: [f32; ACTION_DIM],
+    q_offset_g: f32,
+    q_scale_g: f32,
+    hist_embed: DenseWeights,
+    future_embed: DenseWeights,
+    pos: Vec<f32>,
+    layers: Vec<FoldedLayer>,
+    head_w: Vec<f32>,
+    head_b: f32,
+}
+
+/// The original index of interleaved column `c` (`c = e * heads + h` holds `h * hd + e`).
+fn interleaved(d: usize, heads: usize) -> Vec<usize> {
+    let hd = d / heads;
+    (0..d).map(|c| (c % heads) * hd + c / heads).collect()
+}
+
+/// `(in + 1) x cols` row-major: row `r < in` is input `in_rows[r]` of the layer, the last
+/// row the bias; column `c` is output `out_cols[c]`; an optional LayerNorm before the
+/// layer is folded in (`W diag(gamma)`, bias `b + W beta`).
+fn fold(
+    w: &DenseWeights,
+    ln: Option<&LayerNormWeights>,
+    in_rows: &[usize],
+    out_cols: &[usize],
+    scale: f32,
+) -> Result<Vec<f32>, MparError> {
+    let (n_in, n_out) = (w.in_dim, w.out_dim);
+    if w.weight.len() != n_in * n_out
+        || w.bias.len() != n_out
+        || in_rows.len() != n_in
+        || in_rows.iter().chain(out_cols).any(|&i| i >= n_in.max(n_out))
+        || out_cols.iter().any(|&o| o >= n_out)
+        || ln.is_some_and(|l| l.weight.len() != n_in || l.bias.len() != n_in)
+    {
+        return Err(MparError::Internal("exported weights have inconsistent shapes"));
+    }
+    let cols = out_cols.len();
+    let mut b = vec![0f32; (n_in + 1) * cols];
+    for (c, &o) in out_cols.iter().enumerate() {
+        let row = &w.weight[o * n_in..(o + 1) * n_in];
+        let mut bias = w.bias[o];
+        for (r, &i) in in_rows.iter().enumerate() {
+            let gamma = ln.map_or(1.0, |l| l.weight[i]);
+            b[r * cols + c] = row[i] * gamma * scale;
+        }
+        if let Some(l) = ln {
+            bias += dot(row, &l.bias);
+        }
+        b[n_in * cols + c] = bias * scale;
+    }
+    Ok(b)
+}
+
+impl Folded {
+    fn new(w: &QpmWeights) -> Result<Self, MparError> {
+        let cfg = &w.config;
+        cfg.validate()?;
+        let (d, heads, f) = (cfg.d_model, cfg.heads, cfg.ffn_dim());
+        let ident_d: Vec<usize> = (0..d).collect();
+        let ident_f: Vec<usize> = (0..f).collect();
+        let inter = interleaved(d, heads);
+        let q_cols: Vec<usize> = inter.clone();
+        let kv_cols: Vec<usize> =
+            inter.iter().map(|&i| d + i).chain(inter.iter().map(|&i| 2 * d + i)).collect();
+        let q_scale = 1.0 / (cfg.head_dim() as f32).sqrt();
+        if w.layers.len() != cfg.layers {
+            return Err(MparError::Internal("exported layer count differs from config"));
+        }
+        let layers = w
+            .layers
+            .iter()
+            .map(|l| {
+                Ok(FoldedLayer {
+                    wq: fold(&l.qkv, Some(&l.ln1), &ident_d, &q_cols, q_scale)?,
+                    wkv: fold(&l.qkv, Some(&l.ln1), &ident_d, &kv_cols, 1.0)?,
+                    wo: fold(&l.out, None, &inter, &ident_d, 1.0)?,
+                    wup: fold(&l.up, Some(&l.ln2), &ident_d, &ident_f, 1.0)?,
+                    wdown: fold(&l.down, None, &ident_f, &ident_d, 1.0)?,
+                })
+            })
+            .collect::<Result<Vec<_>, MparError>>()?;
+        let head = fold(&w.head, Some(&w.ln_f), &ident_d, &[0], 1.0)?;
+        let t = cfg.sequence_len();
+        if w.pos.len() != t * d
+            || w.hist_embed.weight.len() != d * (1 + ACTION_DIM)
+            || w.hist_embed.bias.len() != d
+            || w.future_embed.weight.len() != d * ACTION_DIM
+            || w.future_embed.bias.len() != d
+        {
+            return Err(MparError::Internal("exported embeddings have inconsistent shapes"));
+        }
+        let n = &w.normalizer;
+        Ok(Self {
+            history: cfg.history,
+            d,
+            heads,
+            f,
+            activation: cfg.activation,
+            variant: cfg.variant,
+            eps: LAYER_NORM_EPS as f32,
+            action_mean: n.action_mean,
+            action_std: n.action_std,
+            q_offset_g: n.quantity_offset_g,
+            q_scale_g: n.quantity_scale_g,
+            hist_embed: w.hist_embed.clone(),
+            future_embed: w.future_embed.clone(),
+            pos: w.pos.clone(),
+            layers,
+            head_w: head[..d].to_vec(),
+            head_b: head[d],
+        })
+    }
+
+    /// `W input + b + pos[position]` into `out` (d).
+    fn embed(&self, dense: &DenseWeights, input: &[f32], position: usize, out: &mut [f32]) {
+        let d = self.d;
+        let pos = &self.pos[position * d..(position + 1) * d];
+        for (o, out_v) in out.iter_mut().enumerate().take(d) {
+            let row = &dense.weight[o * dense.in_dim..(o + 1) * dense.in_dim];
+            *out_v =
+                row.iter().zip(input).map(|(w, x)| w * x).sum::<f32>() + dense.bias[o] + pos[o];
+        }
+    }
+
+    fn normalized_action(&self, a: &[f32; ACTION_DIM]) -> [f32; ACTION_DIM] {
+        let mut n = [0f32; ACTION_DIM];
+        for j in 0..ACTION_DIM {
+            n[j] = (a[j] - self.action_mean[j]) / self.action_std[j];
+        }
+        n
+    }
+
+    fn activate(&self, xs: &mut [f32]) {
+        match self.activation {
+            Activation::Relu => xs.iter_mut().for_each(|x| *x = relu(*x)),
+            Activation::Silu => xs.iter_mut().for_each(|x| *x = silu(*x)),
+            Activation::Gelu => xs.iter_mut().for_each(|x| *x = gelu_tanh(*x)),
+        }
+    }
+
+    /// A predicted quantity, grams, from the head's normalised output.
+    fn quantity_g(&self, y: f32, q_now_g: f32) -> f32 {
+        let raw = y * self.q_scale_g + self.q_offset_g;
+        match self.variant {
+            QpmVariant::Delta => q_now_g + raw,
+            QpmVariant::Absolute => raw,
+        }
+    }
+}
+
+/// Per-thread buffers for one block of rows.
+#[derive(Debug, Clone)]
+struct Scratch {
+    /// BLOCK x d residual stream.
+    x: Vec<f32>,
+    /// BLOCK x (d + 1): normalised rows and a constant 1 (the bias row's partner).
+    ln: Vec<f32>,
+    /// BLOCK x d queries.
+    q: Vec<f32>,
+    /// BLOCK x (d + 1): attention output and a constant 1.
+    att: Vec<f32>,
+    /// BLOCK x (f + 1): feed-forward hidden and a constant 1.
+    hid: Vec<f32>,
+    /// (H + K) x heads attention weights of one row.
+    scores: Vec<f32>,
+    maxes: Vec<f32>,
+    inv_sums: Vec<f32>,
+}
+
+fn with_ones(rows: usize, width: usize) -> Vec<f32> {
+    let mut v = vec![0f32; rows * (width + 1)];
+    for r in 0..rows {
+        v[r * (width + 1) + width] = 1.0;
+    }
+    v
+}
+
+impl Scratch {
+    fn new(net: &Folded, tokens: usize) -> Self {
+        let (d, f) = (net.d, net.f);
+        let rows = BLOCK.max(net.history);
+        Self {
+            x: vec![0f32; rows * d],
+            ln: with_ones(rows, d),
+            q: vec![0f32; rows * d],
+            att: with_ones(rows, d),
+            hid: with_ones(rows, f),
+            scores: vec![0f32; tokens * net.heads],
+            maxes: vec![0f32; net.heads],
+            inv_sums: vec![0f32; net.heads],
+        }
+    }
+}
+
+/// Where a row's keys and values are: the history's (`None` when the rows themselves are
+/// the history), the ancestors' rows, and the row's own.
+#[derive(Clone, Copy)]
+struct KeySource<'a> {
+    /// `[layer]`: H x 2d.
+    hist: Option<&'a [Vec<f32>]>,
+    /// Levels above the current one, each `[layer]`: nodes x 2d.
+    prev: &'a [Vec<Vec<f32>>],
+    level: usize,
+    /// `m^j` for j = 0..=K.
+    pows: &'a [usize],
+}
+
+/// Per-head dot products of interleaved `q` and `k` into `s` (`heads` long).
+#[inline(always)]
+fn head_dots<const NH: usize>(q: &[f32], k: &[f32], s: &mut [f32]) {
+    let mut acc = [0f32; NH];
+    for (qc, kc) in q.chunks_exact(NH).zip(k.chunks_exact(NH)) {
+        for h in 0..NH {
+            acc[h] += qc[h] * kc[h];
+        }
+    }
+    s[..NH].copy_from_slice(&acc);
+}
+
+/// `out += p[h] * v` per head, interleaved.
+#[inline(always)]
+fn head_axpy<const NH: usize>(p: &[f32], v: &[f32], out: &mut [f32]) {
+    let mut w = [0f32; NH];
+    w.copy_from_slice(&p[..NH]);
+    for (oc, vc) in out.chunks_exact_mut(NH).zip(v.chunks_exact(NH)) {
+        for h in 0..NH {
+            oc[h] += w[h] * vc[h];
+        }
+    }
+}
+
+fn head_dots_dyn(heads: usize, q: &[f32], k: &[f32], s: &mut [f32]) {
+    match heads {
+        1 => head_dots::<1>(q, k, s),
+        2 => head_dots::<2>(q, k, s),
+        4 => head_dots::<4>(q, k, s),
+        8 => head_dots::<8>(q, k, s),
+        _ => {
+            s[..heads].fill(0.0);
+            for (qc, kc) in q.chunks_exact(heads).zip(k.chunks_exact(heads)) {
+                for h in 0..heads {
+                    s[h] += qc[h] * kc[h];
+                }
+            }
+        }
+    }
+}
+
+fn head_axpy_dyn(heads: usize, p: &[f32], v: &[f32], out: &mut [f32]) {
+    match heads {
+        1 => head_axpy::<1>(p, v, out),
+        2 => head_axpy::<2>(p, v, out),
+        4 => head_axpy::<4>(p, v, out),
+        8 => head_axpy::<8>(p, v, out),
+        _ => {
+            for (oc, vc) in out.chunks_exact_mut(heads).zip(v.chunks_exact(heads)) {
+                for h in 0..heads {
+                    oc[h] += p[h] * vc[h];
+                }
+            }
+        }
+    }
+}
+
+/// Softmax attention of one interleaved query over `keys` (rows `[k | v]`, 2d wide) into
+/// `out` (d).
+#[allow(clippy::too_many_arguments)]
+fn attend<'k>(
+    q: &[f32],
+    keys: impl Iterator<Item = &'k [f32]> + Clone,
+    d: usize,
+    heads: usize,
+    scores: &mut [f32],
+    maxes: &mut [f32],
+    inv_sums: &mut [f32],
+    out: &mut [f32],
+) {
+    let mut n = 0;
+    for row in keys.clone() {
+        head_dots_dyn(heads, q, &row[..d], &mut scores[n * heads..(n + 1) * heads]);
+        n += 1;
+    }
+    let s = &mut scores[..n * heads];
+    maxes.fill(f32::NEG_INFINITY);
+    for chunk in s.chunks_exact(heads) {
+        for (m, &v) in maxes.iter_mut().zip(chunk) {
+            *m = m.max(v);
+        }
+    }
+    for chunk in s.chunks_exact_mut(heads) {
+        for (v, &m) in chunk.iter_mut().zip(maxes.iter()) {
+            *v -= m;
+        }
+    }
+    for v in s.iter_mut() {
+        *v = exp_approx(*v);
+    }
+    inv_sums.fill(0.0);
+    for chunk in s.chunks_exact(heads) {
+        for (acc, &v) in inv_sums.iter_mut().zip(chunk) {
+            *acc += v;
+        }
+    }
+    for v in inv_sums.iter_mut() {
+        *v = 1.0 / *v;
+    }
+    out[..d].fill(0.0);
+    for (j, row) in keys.enumerate() {
+        head_axpy_dyn(heads, &s[j * heads..(j + 1) * heads], &row[d..2 * d], &mut out[..d]);
+    }
+    for chunk in out[..d].chunks_exact_mut(heads) {
+        for (v, &inv) in chunk.iter_mut().zip(inv_sums.iter()) {
+            *v *= inv;
+        }
+    }
+}
+
+/// Runs `rows` rows (whose embeddings are already in `sc.x`) through every layer.
+///
+/// `kv_dst[l]` receives the rows' keys and values at layer `l` (rows x 2d). `first_node`
+/// is the level index of the first row (unused for the history). With `full_last`, the
+/// last layer and the head run too and `head_out` receives the normalised predictions;
+/// otherwise the last layer stops after the keys and values.
+#[allow(clippy::too_many_arguments)]
+fn run_rows(
+    net: &Folded,
+    sc: &mut Scratch,
+    src: &KeySource,
+    first_node: usize,
+    rows: usize,
+    kv_dst: &mut [&mut [f32]],
+    full_last: bool,
+    head_out: &mut [f32],
+) -> Result<(), MparError> {
+    let (d, f, heads) = (net.d, net.f, net.heads);
+    let n_layers = net.layers.len();
+    let Scratch { x, ln, q, att, hid, scores, maxes, inv_sums } = sc;
+    for (l, layer) in net.layers.iter().enumerate() {
+        let last = l + 1 == n_layers;
+        for r in 0..rows {
+            normalize(&x[r * d..(r + 1) * d], &mut ln[r * (d + 1)..], net.eps);
+        }
+        let dst = kv_dst.get_mut(l).ok_or(MparError::Internal("missing key/value buffer"))?;
+        gemm(rows, d + 1, 2 * d, ln, d + 1, &layer.wkv, 0.0, dst, 2 * d)?;
+        if last && !full_last {
+            break;
+        }
+        gemm(rows, d + 1, d, ln, d + 1, &layer.wq, 0.0, q, d)?;
+        let own: &[f32] = dst;
+        for r in 0..rows {
+            let qr = &q[r * d..(r + 1) * d];
+            let out = &mut att[r * (d + 1)..r * (d + 1) + d];
+            match src.hist {
+                // History rows attend to every history row (the block itself).
+                None => {
+                    let keys = own.chunks_exact(2 * d).take(rows);
+                    attend(qr, keys, d, heads, scores, maxes, inv_sums, out);
+                }
+                Some(hist) => {
+                    let hist = hist.get(l).ok_or(MparError::Internal("missing history keys"))?;
+                    let node = first_node + r;
+                    let level = src.level;
+                    let ancestors = (0..level).map(|i| {
+                        let a = node / src.pows[level - i];
+                        let buf = &src.prev[i][l];
+                        &buf[a * 2 * d..(a + 1) * 2 * d]
+                    });
+                    let keys = hist
+                        .chunks_exact(2 * d)
+                        .chain(ancestors)
+                        .chain(std::iter::once(&own[r * 2 * d..(r + 1) * 2 * d]));
+                    attend(qr, keys, d, heads, scores, maxes, inv_sums, out);
+                }
+            }
+        }
+        gemm(rows, d + 1, d, att, d + 1, &layer.wo, 1.0, x, d)?;
+        for r in 0..rows {
+            normalize(&x[r * d..(r + 1) * d], &mut ln[r * (d + 1)..], net.eps);
+        }
+        gemm(rows, d + 1, f, ln, d + 1, &layer.wup, 0.0, hid, f + 1)?;
+        for r in 0..rows {
+            net.activate(&mut hid[r * (f + 1)..r * (f + 1) + f]);
+        }
+        gemm(rows, f + 1, d, hid, f + 1, &layer.wdown, 1.0, x, d)?;
+    }
+    if full_last {
+        for (r, out) in head_out.iter_mut().enumerate().take(rows) {
+            let row = &mut ln[r * (d + 1)..r * (d + 1) + d];
+            normalize(&x[r * d..(r + 1) * d], row, net.eps);
+            *out = dot(row, &net.head_w) + net.head_b;
+        }
+    }
+    Ok(())
+}
+
+/// Runs nodes `first..first + count` of `level` in blocks; `kv[l]` covers exactly those
+/// nodes, as does `leaf` (normalised head outputs) when it is given.
+#[allow(clippy::too_many_arguments)]
+fn run_range(
+    net: &Folded,
+    sc: &mut Scratch,
+    src: &KeySource,
+    embeds: &[f32],
+    m: usize,
+    first: usize,
+    count: usize,
+    mut kv: Vec<&mut [f32]>,
+    mut leaf: Option<&mut [f32]>,
+) -> Result<(), MparError> {
+    let d = net.d;
+    let mut done = 0;
+    while done < count {
+        let rows = BLOCK.min(count - done);
+        for r in 0..rows {
+            let j = (first + done + r) % m;
+            sc.x[r * d..(r + 1) * d].copy_from_slice(&embeds[j * d..(j + 1) * d]);
+        }
+        let mut dst: Vec<&mut [f32]> =
+            kv.iter_mut().map(|buf| &mut buf[done * 2 * d..(done + rows) * 2 * d]).collect();
+        let mut none: [f32; 0] = [];
+        let (full, out) = match leaf.as_deref_mut() {
+            Some(l) => (true, &mut l[done..done + rows]),
+            None => (false, &mut none[..]),
+        };
+        run_rows(net, sc, src, first + done, rows, &mut dst, full, out)?;
+        done += rows;
+    }
+    Ok(())
+}
+
+/// MPAR's tree search on plain f32 weights; reusable (its buffers are allocated once).
+#[derive(Debug, Clone)]
+pub struct TreeMpar {
+    net: Folded,
+    cfg: MparConfig,
+    /// One per thread.
+    scratch: Vec<Scratch>,
+    /// `[layer]`: H x 2d.
+    hist_kv: Vec<Vec<f32>>,
+    /// `[level][layer]`: m^(level+1) x 2d.
+    levels: Vec<Vec<Vec<f32>>>,
+    /// `[level]`: m x d embeddings of the level's candidate tokens.
+    embeds: Vec<Vec<f32>>,
+    /// Normalised head output per leaf, then the predicted final quantity, grams.
+    leaf_g: Vec<f32>,
+    pows: Vec<usize>,
+    /// `[layer]`: one row's keys and values for the path pass.
+    path_kv: Vec<Vec<f32>>,
+}
+
+impl TreeMpar {
+    /// Prepares the search for a QPM's exported weights.
+    pub fn new(weights: &QpmWeights, cfg: MparConfig) -> Result<Self, MparError> {
+        cfg.validate(weights.config.horizon)?;
+        let net = Folded::new(weights)?;
+        let m = cfg.deltas.len();
+        let n_leaves = cfg.candidates().ok_or(MparError::Internal("candidate count"))?;
+        let d = net.d;
+        let n_layers = net.layers.len();
+        let tokens = net.history + cfg.horizon;
+        let scratch = (0..cfg.threads).map(|_| Scratch::new(&net, tokens)).collect();
+        let mut pows = vec![1usize; cfg.horizon + 1];
+        for j in 1..pows.len() {
+            pows[j] = pows[j - 1] * m;
+        }
+        let levels =
+            (0..cfg.horizon).map(|k| vec![vec![0f32; pows[k + 1] * 2 * d]; n_layers]).collect();
+        Ok(Self {
+            scratch,
+            hist_kv: vec![vec![0f32; net.history * 2 * d]; n_layers],
+            levels,
+            embeds: vec![vec![0f32; m * d]; cfg.horizon],
+            leaf_g: vec![0f32; n_leaves],
+            pows,
+            path_kv: vec![vec![0f32; 2 * d]; n_layers],
+            net,
+            cfg,
+        })
+    }
+
+    pub fn config(&self) -> &MparConfig {
+        &self.cfg
+    }
+
+    /// Every candidate's predicted final quantity from the last [`TreeMpar::refine`],
+    /// grams.
+    pub fn leaf_finals_g(&self) -> &[f32] {
+        &self.leaf_g
+    }
+
+    /// Refines `query.proposal`'s first action.
+    pub fn refine(&mut self, query: &MparQuery) -> Result<Refinement, MparError> {
+        check_query(query, self.net.history, self.cfg.horizon)?;
+        self.run_history(query)?;
+        self.embed_levels(query);
+        for level in 0..self.cfg.horizon {
+            self.run_level(level)?;
+        }
+        let q_now = query.history.q_now_g;
+        for y in self.leaf_g.iter_mut() {
+            *y = self.net.quantity_g(*y, q_now);
+        }
+        let j = select(&self.leaf_g, query.target_g, self.cfg.unrefined_candidate())?;
+        let path = self.path(j, q_now)?;
+        Ok(refinement(&self.cfg, query, &self.leaf_g, j, path))
+    }
+
+    fn run_history(&mut self, query: &MparQuery) -> Result<(), MparError> {
+        let net = &self.net;
+        let d = net.d;
+        let h = query.history;
+        let sc = self.scratch.first_mut().ok_or(MparError::Internal("no scratch"))?;
+        for i in 0..net.history {
+            let q = match net.variant {
+                QpmVariant::Delta => h.hist_dq_g[i],
+                QpmVariant::Absolute => h.hist_dq_g[i] + h.q_now_g,
+            };
+            let mut input = [0f32; 1 + ACTION_DIM];
+            input[0] = (q - net.q_offset_g) / net.q_scale_g;
+            input[1..].copy_from_slice(&net.normalized_action(&h.hist_actions[i]));
+            net.embed(&net.hist_embed, &input, i, &mut sc.x[i * d..(i + 1) * d]);
+        }
+        let src = KeySource { hist: None, prev: &[], level: 0, pows: &self.pows };
+        let mut dst: Vec<&mut [f32]> = self.hist_kv.iter_mut().map(|v| &mut v[..]).collect();
+        run_rows(net, sc, &src, 0, net.history, &mut dst, false, &mut [])
+    }
+
+    fn embed_levels(&mut self, query: &MparQuery) {
+        let net = &self.net;
+        let d = net.d;
+        let dim = self.cfg.dimension.index();
+        for (k, emb) in self.embeds.iter_mut().enumerate() {
+            for (j, &delta) in self.cfg.deltas.iter().enumerate() {
+                let mut a = query.proposal[k];
+                a[dim] += delta;
+                let input = net.normalized_action(&a);
+                net.embed(&net.future_embed, &input, net.history + k, &mut emb[j * d..(j + 1) * d]);
+            }
+        }
+    }
+
+    fn run_level(&mut self, level: usize) -> Result<(), MparError> {
+        let net = &self.net;
+        let d = net.d;
+        let m = self.cfg.deltas.len();
+        let nodes = self.pows[level + 1];
+        let is_leaf = level + 1 == self.cfg.horizon;
+        let threads = if nodes >= MIN_SPLIT { self.cfg.threads.min(nodes) } else { 1 };
+        let part = nodes.div_ceil(threads);
+        let (prev, rest) = self.levels.split_at_mut(level);
+        let cur = rest.first_mut().ok_or(MparError::Internal("missing level buffer"))?;
+        let mut per_thread: Vec<Vec<&mut [f32]>> = (0..threads).map(|_| Vec::new()).collect();
+        for buf in cur.iter_mut() {
+            for (t, chunk) in buf.chunks_mut(part * 2 * d).enumerate() {
+                per_thread[t].push(chunk);
+            }
+        }
+        let mut leaves: Vec<Option<&mut [f32]>> = if is_leaf {
+            self.leaf_g.chunks_mut(part).map(Some).collect()
+        } else {
+            (0..threads).map(|_| None).collect()
+        };
+        leaves.resize_with(threads, || None);
+        let hist_kv = &self.hist_kv;
+        let pows = &self.pows[..];
+        let prev: &[Vec<Vec<f32>>] = prev;
+        let embeds = &self.embeds[level][..];
+        let src = KeySource { hist: Some(hist_kv), prev, level, pows };
+        let work = per_thread
+            .into_iter()
+            .zip(leaves)
+            .zip(self.scratch.iter_mut())
+            .enumerate()
+            .map(|(t, ((kv, leaf), sc))| (t, kv, leaf, sc));
+        let run = |(t, kv, leaf, sc): (
+            usize,
+            Vec<&mut [f32]>,
+            Option<&mut [f32]>,
+            &mut Scratch,
+        )|
+         -> Result<(), MparError> {
+            let first = t * part;
+            let count = part.min(nodes - first);
+            run_range(net, sc, &src, embeds, m, first, count, kv, leaf)
+        };
+        std::thread::scope(|s| {
+            let mut work = work;
+            let own = work.next();
+            let handles: Vec<_> = work.map(|w| s.spawn(move || run(w))).collect();
+            let mut result = own.map_or(Ok(()), run);
+            for h in handles {
+                let r = h.join().map_err(|_| MparError::Worker).and_then(|r| r);
+                if result.is_ok() {
+                    result = r;
+                }
+            }
+            result
+        })
+    }
+
+    /// The chosen candidate's predicted quantities at every step: one single-node pass per
+    /// level along its path, the caches of its ancestors being those of the search.
+    fn path(&mut self, leaf: usize, q_now_g: f32) -> Result<Vec<f32>, MparError> {
+        let horizon = self.cfg.horizon;
+        let m = self.cfg.deltas.len();
+        let mut path = Vec::with_capacity(horizon);
+        for level in 0..horizon - 1 {
+            let node = leaf / self.pows[horizon - 1 - level];
+            let net = &self.net;
+            let d = net.d;
+            let sc = self.scratch.first_mut().ok_or(MparError::Internal("no scratch"))?;
+            let j = node % m;
+            sc.x[..d].copy_from_slice(&self.embeds[level][j * d..(j + 1) * d]);
+            let src = KeySource {
+                hist: Some(&self.hist_kv),
+                prev: &self.levels[..level],
+                level,
+                pows: &self.pows,
+            };
+            let mut dst: Vec<&mut [f32]> = self.path_kv.iter_mut().map(|v| &mut v[..]).collect();
+            let mut y = [0f32];
+            run_rows(net, sc, &src, node, 1, &mut dst, true, &mut y)?;
+            path.push(net.quantity_g(y[0], q_now_g));
+        }
+        path.push(self.leaf_g[leaf]);
+        Ok(path)
+    }
+}
