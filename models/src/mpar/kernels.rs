@@ -68,7 +68,8 @@ pub(crate) fn exp_approx(x: f32) -> f32 {
     // rounding mode without a `round` instruction (not in baseline x86-64).
     const ROUND: f32 = 12_582_912.0;
     let x = x.clamp(-87.0, 88.0);
-    let n = (x * LOG2E + ROUND) - ROUND;
+    let t = x * LOG2E + ROUND;
+    let n = t - ROUND;
     let r = x - n * LN2_HI - n * LN2_LO;
     let r2 = r * r;
     let p = 1.987_569_1e-4_f32;
@@ -78,48 +79,44 @@ pub(crate) fn exp_approx(x: f32) -> f32 {
     let p = p * r + 1.666_666_5e-1;
     let p = p * r + 5.000_000_1e-1;
     let y = p * r2 + r + 1.0;
-    let bits = ((n as i32 + 127) as u32) << 23;
+    // The low bits of `t` hold n (t = 1.5 * 2^23 + n exactly), so 2^n's exponent field is
+    // integer arithmetic on them; a float-to-int cast would instead be Rust's saturating
+    // conversion, which does not vectorise.
+    let bits = t.to_bits().wrapping_sub(ROUND.to_bits()).wrapping_add(127) << 23;
     y * f32::from_bits(bits)
 }
 
 /// Sum with eight lanes.
 #[inline(always)]
 pub(crate) fn sum(xs: &[f32]) -> f32 {
+    let (chunks, rest) = xs.as_chunks::<LANES>();
     let mut acc = [0f32; LANES];
-    let mut chunks = xs.chunks_exact(LANES);
-    for c in &mut chunks {
+    for c in chunks {
         for i in 0..LANES {
             acc[i] += c[i];
         }
     }
-    let mut s: f32 = acc.iter().sum();
-    for &v in chunks.remainder() {
-        s += v;
-    }
-    s
+    acc.iter().sum::<f32>() + rest.iter().sum::<f32>()
 }
 
 /// Dot product with eight lanes.
 #[inline(always)]
 pub(crate) fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let n = a.len().min(b.len());
+    let (ca, ra) = a[..n].as_chunks::<LANES>();
+    let (cb, rb) = b[..n].as_chunks::<LANES>();
     let mut acc = [0f32; LANES];
-    let mut ca = a.chunks_exact(LANES);
-    let mut cb = b.chunks_exact(LANES);
-    for (x, y) in (&mut ca).zip(&mut cb) {
+    for (x, y) in ca.iter().zip(cb) {
         for i in 0..LANES {
             acc[i] += x[i] * y[i];
         }
     }
-    let mut s: f32 = acc.iter().sum();
-    for (x, y) in ca.remainder().iter().zip(cb.remainder()) {
-        s += x * y;
-    }
-    s
+    acc.iter().sum::<f32>() + ra.iter().zip(rb).map(|(x, y)| x * y).sum::<f32>()
 }
 
 /// Normalises `x` to zero mean and unit variance into `out` (LayerNorm without its scale
 /// and shift, which the tree folds into the following matmul).
-#[inline]
+#[inline(always)]
 pub(crate) fn normalize(x: &[f32], out: &mut [f32], eps: f32) {
     let d = x.len() as f32;
     let mean = sum(x) / d;

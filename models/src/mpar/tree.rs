@@ -188,6 +188,7 @@ impl Folded {
         n
     }
 
+    #[inline(always)]
     fn activate(&self, xs: &mut [f32]) {
         match self.activation {
             Activation::Relu => xs.iter_mut().for_each(|x| *x = relu(*x)),
@@ -263,134 +264,243 @@ struct KeySource<'a> {
     pows: &'a [usize],
 }
 
-/// Per-head dot products of interleaved `q` and `k` into `s` (`heads` long).
-#[inline(always)]
-fn head_dots<const NH: usize>(q: &[f32], k: &[f32], s: &mut [f32]) {
-    let mut acc = [0f32; NH];
-    for (qc, kc) in q.chunks_exact(NH).zip(k.chunks_exact(NH)) {
-        for h in 0..NH {
-            acc[h] += qc[h] * kc[h];
-        }
-    }
-    s[..NH].copy_from_slice(&acc);
-}
+/// Lanes of the vectorised attention loops (one AVX register of f32).
+const LANES: usize = 8;
+/// Most tree levels (MPAR steps) supported: bounds the per-row ancestor list.
+pub(crate) const MAX_STEPS: usize = 32;
 
-/// `out += p[h] * v` per head, interleaved.
-#[inline(always)]
-fn head_axpy<const NH: usize>(p: &[f32], v: &[f32], out: &mut [f32]) {
-    let mut w = [0f32; NH];
-    w.copy_from_slice(&p[..NH]);
-    for (oc, vc) in out.chunks_exact_mut(NH).zip(v.chunks_exact(NH)) {
-        for h in 0..NH {
-            oc[h] += w[h] * vc[h];
-        }
-    }
-}
+/// Most keys one row attends to (history plus steps), which bounds its key list.
+pub(crate) const MAX_KEYS: usize = 64;
 
-fn head_dots_dyn(heads: usize, q: &[f32], k: &[f32], s: &mut [f32]) {
-    match heads {
-        1 => head_dots::<1>(q, k, s),
-        2 => head_dots::<2>(q, k, s),
-        4 => head_dots::<4>(q, k, s),
-        8 => head_dots::<8>(q, k, s),
-        _ => {
-            s[..heads].fill(0.0);
-            for (qc, kc) in q.chunks_exact(heads).zip(k.chunks_exact(heads)) {
-                for h in 0..heads {
-                    s[h] += qc[h] * kc[h];
-                }
-            }
-        }
-    }
-}
-
-fn head_axpy_dyn(heads: usize, p: &[f32], v: &[f32], out: &mut [f32]) {
-    match heads {
-        1 => head_axpy::<1>(p, v, out),
-        2 => head_axpy::<2>(p, v, out),
-        4 => head_axpy::<4>(p, v, out),
-        8 => head_axpy::<8>(p, v, out),
-        _ => {
-            for (oc, vc) in out.chunks_exact_mut(heads).zip(v.chunks_exact(heads)) {
-                for h in 0..heads {
-                    oc[h] += p[h] * vc[h];
-                }
-            }
-        }
-    }
-}
-
-/// Softmax attention of one interleaved query over `keys` (rows `[k | v]`, 2d wide) into
-/// `out` (d).
+/// Softmax attention of one interleaved query over `keys` into `out` (d).
+///
+/// `NH` is the head count when it divides [`LANES`] (lane `i` of a chunk of eight then
+/// always belongs to head `i % NH`, so every loop is a plain vertical vector operation),
+/// or 0 for any other count (scalar loops over `nh` heads).
 #[allow(clippy::too_many_arguments)]
-fn attend<'k>(
+#[inline(always)]
+fn attend<const NH: usize>(
     q: &[f32],
-    keys: impl Iterator<Item = &'k [f32]> + Clone,
+    keys: &[&[f32]],
     d: usize,
-    heads: usize,
+    nh: usize,
     scores: &mut [f32],
     maxes: &mut [f32],
     inv_sums: &mut [f32],
     out: &mut [f32],
 ) {
-    let mut n = 0;
-    for row in keys.clone() {
-        head_dots_dyn(heads, q, &row[..d], &mut scores[n * heads..(n + 1) * heads]);
-        n += 1;
+    let two_d = 2 * d;
+    let n = keys.len();
+    let s = &mut scores[..n * nh];
+    let out = &mut out[..d];
+    if NH == 0 {
+        let (maxes, inv_sums) = (&mut maxes[..nh], &mut inv_sums[..nh]);
+        for (j, row) in keys.iter().enumerate() {
+            let sj = &mut s[j * nh..(j + 1) * nh];
+            sj.fill(0.0);
+            for (qc, kc) in q.chunks_exact(nh).zip(row[..d].chunks_exact(nh)) {
+                for h in 0..nh {
+                    sj[h] += qc[h] * kc[h];
+                }
+            }
+        }
+        maxes.fill(f32::NEG_INFINITY);
+        for chunk in s.chunks_exact(nh) {
+            for h in 0..nh {
+                maxes[h] = maxes[h].max(chunk[h]);
+            }
+        }
+        for chunk in s.chunks_exact_mut(nh) {
+            for h in 0..nh {
+                chunk[h] = exp_approx(chunk[h] - maxes[h]);
+            }
+        }
+        inv_sums.fill(0.0);
+        for chunk in s.chunks_exact(nh) {
+            for h in 0..nh {
+                inv_sums[h] += chunk[h];
+            }
+        }
+        out.fill(0.0);
+        let s: &[f32] = s;
+        for (j, row) in keys.iter().enumerate() {
+            let p = &s[j * nh..(j + 1) * nh];
+            for (oc, vc) in out.chunks_exact_mut(nh).zip(row[d..].chunks_exact(nh)) {
+                for h in 0..nh {
+                    oc[h] += p[h] * vc[h];
+                }
+            }
+        }
+        for chunk in out.chunks_exact_mut(nh) {
+            for h in 0..nh {
+                chunk[h] /= inv_sums[h];
+            }
+        }
+        return;
     }
-    let s = &mut scores[..n * heads];
-    maxes.fill(f32::NEG_INFINITY);
-    for chunk in s.chunks_exact(heads) {
-        for (m, &v) in maxes.iter_mut().zip(chunk) {
-            *m = m.max(v);
+    // Scores: eight products per step, folded into heads at the end. Fixed-size chunks
+    // (`as_chunks`) make each step one vector operation; iterator chunks left the
+    // compiler a loop it vectorised only from 64 elements up, i.e. never at d = 32.
+    let (q_chunks, q_rest) = q.as_chunks::<LANES>();
+    for (j, row) in keys.iter().enumerate() {
+        let (k_chunks, k_rest) = row[..d].as_chunks::<LANES>();
+        let mut acc = [0f32; LANES];
+        for (qc, kc) in q_chunks.iter().zip(k_chunks) {
+            for i in 0..LANES {
+                acc[i] += qc[i] * kc[i];
+            }
+        }
+        let mut head = [0f32; LANES];
+        for i in 0..LANES {
+            head[i % NH] += acc[i];
+        }
+        for (i, (a, b)) in q_rest.iter().zip(k_rest).enumerate() {
+            head[i % NH] += a * b;
+        }
+        s[j * NH..(j + 1) * NH].copy_from_slice(&head[..NH]);
+    }
+    // Softmax per head over the keys; `s` is (key, head) so chunks of eight follow the
+    // lane pattern too.
+    let (s_chunks, s_rest) = s.as_chunks::<LANES>();
+    let mut lane_max = [f32::NEG_INFINITY; LANES];
+    for c in s_chunks {
+        for i in 0..LANES {
+            lane_max[i] = lane_max[i].max(c[i]);
         }
     }
-    for chunk in s.chunks_exact_mut(heads) {
-        for (v, &m) in chunk.iter_mut().zip(maxes.iter()) {
-            *v -= m;
+    for (i, &v) in s_rest.iter().enumerate() {
+        lane_max[i] = lane_max[i].max(v);
+    }
+    let mut head_max = [f32::NEG_INFINITY; LANES];
+    for i in 0..LANES {
+        head_max[i % NH] = head_max[i % NH].max(lane_max[i]);
+    }
+    let mut pattern = [0f32; LANES];
+    for i in 0..LANES {
+        pattern[i] = head_max[i % NH];
+    }
+    let mut lane_sum = [0f32; LANES];
+    let (s_chunks, s_rest) = s.as_chunks_mut::<LANES>();
+    for c in s_chunks {
+        for i in 0..LANES {
+            c[i] = exp_approx(c[i] - pattern[i]);
+            lane_sum[i] += c[i];
         }
     }
-    for v in s.iter_mut() {
-        *v = exp_approx(*v);
+    for (i, v) in s_rest.iter_mut().enumerate() {
+        *v = exp_approx(*v - pattern[i]);
+        lane_sum[i] += *v;
     }
-    inv_sums.fill(0.0);
-    for chunk in s.chunks_exact(heads) {
-        for (acc, &v) in inv_sums.iter_mut().zip(chunk) {
-            *acc += v;
+    let mut head_sum = [0f32; LANES];
+    for i in 0..LANES {
+        head_sum[i % NH] += lane_sum[i];
+    }
+    // Values, unnormalised, then one scale per head.
+    out.fill(0.0);
+    let s: &[f32] = s;
+    let (out_chunks, out_rest) = out.as_chunks_mut::<LANES>();
+    for (j, row) in keys.iter().enumerate() {
+        let mut p = [0f32; LANES];
+        for i in 0..LANES {
+            p[i] = s[j * NH + i % NH];
+        }
+        let (v_chunks, v_rest) = row[d..two_d].as_chunks::<LANES>();
+        for (oc, vc) in out_chunks.iter_mut().zip(v_chunks) {
+            for i in 0..LANES {
+                oc[i] += p[i] * vc[i];
+            }
+        }
+        for (i, (o, &vv)) in out_rest.iter_mut().zip(v_rest).enumerate() {
+            *o += p[i] * vv;
         }
     }
-    for v in inv_sums.iter_mut() {
-        *v = 1.0 / *v;
+    let mut scale = [0f32; LANES];
+    for i in 0..LANES {
+        scale[i] = 1.0 / head_sum[i % NH];
     }
-    out[..d].fill(0.0);
-    for (j, row) in keys.enumerate() {
-        head_axpy_dyn(heads, &s[j * heads..(j + 1) * heads], &row[d..2 * d], &mut out[..d]);
-    }
-    for chunk in out[..d].chunks_exact_mut(heads) {
-        for (v, &inv) in chunk.iter_mut().zip(inv_sums.iter()) {
-            *v *= inv;
+    for c in out_chunks.iter_mut() {
+        for i in 0..LANES {
+            c[i] *= scale[i];
         }
+    }
+    for (i, v) in out_rest.iter_mut().enumerate() {
+        *v *= scale[i];
+    }
+    let _ = (maxes, inv_sums);
+}
+
+/// What [`run_rows`] runs: `rows` rows whose embeddings are already in the scratch's `x`,
+/// the first being node `first_node` of the level (unused for the history). With
+/// `full_last`, the last layer and the head run too; otherwise the last layer stops after
+/// the keys and values (nobody reads an interior node's output).
+#[derive(Clone, Copy)]
+struct RowsJob<'a> {
+    net: &'a Folded,
+    src: KeySource<'a>,
+    first_node: usize,
+    rows: usize,
+    full_last: bool,
+}
+
+/// Runs a [`RowsJob`] through every layer. `kv_dst[l]` receives the rows' keys and values
+/// at layer `l` (rows x 2d); with `full_last`, `head_out` the normalised predictions.
+///
+/// Dispatches once per call to a copy specialised for the head count and, where the CPU
+/// has it, compiled for AVX2 (the crate is built for baseline x86-64, SSE2, so without
+/// this the row-wise loops run four lanes wide; the sgemm dispatches by itself).
+fn run_rows(
+    job: RowsJob,
+    sc: &mut Scratch,
+    kv_dst: &mut [&mut [f32]],
+    head_out: &mut [f32],
+) -> Result<(), MparError> {
+    match job.net.heads {
+        1 => dispatch::<1>(job, sc, kv_dst, head_out),
+        2 => dispatch::<2>(job, sc, kv_dst, head_out),
+        4 => dispatch::<4>(job, sc, kv_dst, head_out),
+        8 => dispatch::<8>(job, sc, kv_dst, head_out),
+        _ => dispatch::<0>(job, sc, kv_dst, head_out),
     }
 }
 
-/// Runs `rows` rows (whose embeddings are already in `sc.x`) through every layer.
-///
-/// `kv_dst[l]` receives the rows' keys and values at layer `l` (rows x 2d). `first_node`
-/// is the level index of the first row (unused for the history). With `full_last`, the
-/// last layer and the head run too and `head_out` receives the normalised predictions;
-/// otherwise the last layer stops after the keys and values.
-#[allow(clippy::too_many_arguments)]
-fn run_rows(
-    net: &Folded,
+#[inline(always)]
+fn dispatch<const NH: usize>(
+    job: RowsJob,
     sc: &mut Scratch,
-    src: &KeySource,
-    first_node: usize,
-    rows: usize,
     kv_dst: &mut [&mut [f32]],
-    full_last: bool,
     head_out: &mut [f32],
 ) -> Result<(), MparError> {
-    let (d, f, heads) = (net.d, net.f, net.heads);
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the only requirement for calling a function compiled with
+        // `target_feature(enable = "avx2")` is that the CPU has AVX2, checked just above.
+        return unsafe { run_rows_avx2::<NH>(job, sc, kv_dst, head_out) };
+    }
+    run_rows_impl::<NH>(job, sc, kv_dst, head_out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn run_rows_avx2<const NH: usize>(
+    job: RowsJob,
+    sc: &mut Scratch,
+    kv_dst: &mut [&mut [f32]],
+    head_out: &mut [f32],
+) -> Result<(), MparError> {
+    run_rows_impl::<NH>(job, sc, kv_dst, head_out)
+}
+
+/// The body of [`run_rows`]; `NH` is the head count, or 0 for "read it from the model".
+#[inline(always)]
+fn run_rows_impl<const NH: usize>(
+    job: RowsJob,
+    sc: &mut Scratch,
+    kv_dst: &mut [&mut [f32]],
+    head_out: &mut [f32],
+) -> Result<(), MparError> {
+    let RowsJob { net, src, first_node, rows, full_last } = job;
+    let (d, f) = (net.d, net.f);
+    let nh = if NH > 0 { NH } else { net.heads };
     let n_layers = net.layers.len();
     let Scratch { x, ln, q, att, hid, scores, maxes, inv_sums } = sc;
     for (l, layer) in net.layers.iter().enumerate() {
@@ -405,31 +515,64 @@ fn run_rows(
         }
         gemm(rows, d + 1, d, ln, d + 1, &layer.wq, 0.0, q, d)?;
         let own: &[f32] = dst;
+        let hist_l = match src.hist {
+            Some(hist) => {
+                Some(hist.get(l).ok_or(MparError::Internal("missing history keys"))?.as_slice())
+            }
+            None => None,
+        };
+        let level = src.level;
+        // The ancestors' key/value rows of the current node, advanced like an odometer
+        // from row to row (a division per ancestor and row measured as a visible cost).
+        let mut digits = [0usize; MAX_STEPS];
+        let mut prefix = [0usize; MAX_STEPS];
+        let m = src.pows.get(1).copied().unwrap_or(1);
+        for i in 0..level {
+            prefix[i] = first_node / src.pows[level - i];
+            digits[i + 1] = (first_node / src.pows[level - i - 1]) % m;
+        }
+        // The row's key list: the history (or, for history rows, the whole block) first,
+        // shared by all rows, then the ancestors and the row itself.
+        let mut keys: [&[f32]; MAX_KEYS] = [&[]; MAX_KEYS];
+        let block = hist_l.unwrap_or(&own[..rows * 2 * d]);
+        let n_block = block.len() / (2 * d);
+        for (slot, row) in keys.iter_mut().zip(block.chunks_exact(2 * d)) {
+            *slot = row;
+        }
         for r in 0..rows {
-            let qr = &q[r * d..(r + 1) * d];
-            let out = &mut att[r * (d + 1)..r * (d + 1) + d];
-            match src.hist {
-                // History rows attend to every history row (the block itself).
-                None => {
-                    let keys = own.chunks_exact(2 * d).take(rows);
-                    attend(qr, keys, d, heads, scores, maxes, inv_sums, out);
+            if r > 0 && level > 0 {
+                // node = first_node + r: add one to the last digit and carry; every
+                // prefix that contains the digit that finally went up moves to the next
+                // node (digit 0, the root level's, is not tracked: p == 0 means it).
+                let mut p = level;
+                loop {
+                    digits[p] += 1;
+                    if digits[p] < m {
+                        break;
+                    }
+                    digits[p] = 0;
+                    p -= 1;
+                    if p == 0 {
+                        break;
+                    }
                 }
-                Some(hist) => {
-                    let hist = hist.get(l).ok_or(MparError::Internal("missing history keys"))?;
-                    let node = first_node + r;
-                    let level = src.level;
-                    let ancestors = (0..level).map(|i| {
-                        let a = node / src.pows[level - i];
-                        let buf = &src.prev[i][l];
-                        &buf[a * 2 * d..(a + 1) * 2 * d]
-                    });
-                    let keys = hist
-                        .chunks_exact(2 * d)
-                        .chain(ancestors)
-                        .chain(std::iter::once(&own[r * 2 * d..(r + 1) * 2 * d]));
-                    attend(qr, keys, d, heads, scores, maxes, inv_sums, out);
+                for a in &mut prefix[p..level] {
+                    *a += 1;
                 }
             }
+            let n_keys = if hist_l.is_some() {
+                for i in 0..level {
+                    let a = prefix[i];
+                    keys[n_block + i] = &src.prev[i][l][a * 2 * d..(a + 1) * 2 * d];
+                }
+                keys[n_block + level] = &own[r * 2 * d..(r + 1) * 2 * d];
+                n_block + level + 1
+            } else {
+                n_block
+            };
+            let qr = &q[r * d..(r + 1) * d];
+            let out = &mut att[r * (d + 1)..r * (d + 1) + d];
+            attend::<NH>(qr, &keys[..n_keys], d, nh, scores, maxes, inv_sums, out);
         }
         gemm(rows, d + 1, d, att, d + 1, &layer.wo, 1.0, x, d)?;
         for r in 0..rows {
@@ -480,7 +623,8 @@ fn run_range(
             Some(l) => (true, &mut l[done..done + rows]),
             None => (false, &mut none[..]),
         };
-        run_rows(net, sc, src, first + done, rows, &mut dst, full, out)?;
+        let job = RowsJob { net, src: *src, first_node: first + done, rows, full_last: full };
+        run_rows(job, sc, &mut dst, out)?;
         done += rows;
     }
     Ok(())
@@ -511,6 +655,14 @@ impl TreeMpar {
     pub fn new(weights: &QpmWeights, cfg: MparConfig) -> Result<Self, MparError> {
         cfg.validate(weights.config.horizon)?;
         let net = Folded::new(weights)?;
+        if net.history + cfg.horizon > MAX_KEYS || cfg.horizon > MAX_STEPS {
+            return Err(MparError::Config(format!(
+                "the tree search supports at most {MAX_KEYS} history and future tokens and \
+                 {MAX_STEPS} steps, not {} and {}",
+                net.history + cfg.horizon,
+                cfg.horizon
+            )));
+        }
         let m = cfg.deltas.len();
         let n_leaves = cfg.candidates().ok_or(MparError::Internal("candidate count"))?;
         let d = net.d;
@@ -580,7 +732,8 @@ impl TreeMpar {
         }
         let src = KeySource { hist: None, prev: &[], level: 0, pows: &self.pows };
         let mut dst: Vec<&mut [f32]> = self.hist_kv.iter_mut().map(|v| &mut v[..]).collect();
-        run_rows(net, sc, &src, 0, net.history, &mut dst, false, &mut [])
+        let job = RowsJob { net, src, first_node: 0, rows: net.history, full_last: false };
+        run_rows(job, sc, &mut dst, &mut [])
     }
 
     fn embed_levels(&mut self, query: &MparQuery) {
@@ -677,7 +830,8 @@ impl TreeMpar {
             };
             let mut dst: Vec<&mut [f32]> = self.path_kv.iter_mut().map(|v| &mut v[..]).collect();
             let mut y = [0f32];
-            run_rows(net, sc, &src, node, 1, &mut dst, true, &mut y)?;
+            let job = RowsJob { net, src, first_node: node, rows: 1, full_last: true };
+            run_rows(job, sc, &mut dst, &mut y)?;
             path.push(net.quantity_g(y[0], q_now_g));
         }
         path.push(self.leaf_g[leaf]);
