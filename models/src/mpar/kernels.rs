@@ -77,7 +77,7 @@ pub(crate) fn exp_approx(x: f32) -> f32 {
     let p = p * r + 8.333_452e-3;
     let p = p * r + 4.166_579_6e-2;
     let p = p * r + 1.666_666_5e-1;
-    let p = p * r + 5.000_000_1e-1;
+    let p = p * r + 0.5;
     let y = p * r2 + r + 1.0;
     // The low bits of `t` hold n (t = 1.5 * 2^23 + n exactly), so 2^n's exponent field is
     // integer arithmetic on them; a float-to-int cast would instead be Rust's saturating

@@ -95,7 +95,7 @@ impl QpmConfig {
                 return Err(QpmError::Config(format!("{field} must be at least 1")));
             }
         }
-        if self.d_model % self.heads != 0 {
+        if !self.d_model.is_multiple_of(self.heads) {
             return Err(QpmError::Config(format!(
                 "d_model {} is not a multiple of heads {}",
                 self.d_model, self.heads

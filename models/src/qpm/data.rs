@@ -191,7 +191,7 @@ impl QpmBatch {
         let h = history.hist_dq_g.len();
         check_len("hist_actions", h, history.hist_actions.len())?;
         let per = horizon * ACTION_DIM;
-        if per == 0 || candidates.len() % per != 0 {
+        if per == 0 || !candidates.len().is_multiple_of(per) {
             return Err(QpmError::Length {
                 what: "candidates",
                 expected: per,
