@@ -77,6 +77,7 @@ impl GainArgs {
             kp_deg_per_s_per_g: self.kp.unwrap_or(d.kp_deg_per_s_per_g),
             kd_deg_per_g: self.kd.unwrap_or(d.kd_deg_per_g),
             max_rate_deg_per_s: self.max_rate.unwrap_or(d.max_rate_deg_per_s),
+            ..d
         }
     }
 }
@@ -206,6 +207,7 @@ async fn tune(library: &ProfileLibrary, args: TuneArgs) -> anyhow::Result<ExitCo
                     kp_deg_per_s_per_g: kp,
                     kd_deg_per_g: kd,
                     max_rate_deg_per_s: max_rate,
+                    ..PdGains::default()
                 };
                 let results = evaluate(library, args.trials, args.seed, gains).await?;
                 let (l, g) = summarize_by_kind(&results);

@@ -524,6 +524,10 @@ fn step_result(step: &StepReport) -> String {
                 quama_engine::run::executor::StepOutcome::OutOfTolerance => {
                     "OUT OF TOLERANCE".to_string()
                 }
+                quama_engine::run::executor::StepOutcome::BudgetReached { within_tolerance } => {
+                    let t = if *within_tolerance { "within" } else { "OUT OF" };
+                    format!("time budget reached, {t} tolerance")
+                }
                 quama_engine::run::executor::StepOutcome::Aborted { reason } => {
                     format!("ABORTED ({reason})")
                 }
@@ -555,6 +559,9 @@ fn summary_table(report: &RunReport) -> String {
                     quama_engine::run::executor::StepOutcome::WithinTolerance => "ok".to_string(),
                     quama_engine::run::executor::StepOutcome::OutOfTolerance => {
                         "out of tolerance".to_string()
+                    }
+                    quama_engine::run::executor::StepOutcome::BudgetReached { .. } => {
+                        "budget reached".to_string()
                     }
                     quama_engine::run::executor::StepOutcome::Aborted { .. } => {
                         "aborted".to_string()

@@ -1,6 +1,7 @@
 //! The recipe language, from file to plan: reading YAML with positions, recipes, profiles,
 //! station files, resolving them into a [`plan::Plan`], and `validate`.
 
+pub mod budget;
 pub mod diagnostic;
 pub mod plan;
 pub mod profile;

@@ -16,8 +16,9 @@ use quama_station::Pose;
 use serde::Serialize;
 use sha2::Digest;
 
+use crate::language::budget;
 use crate::language::diagnostic::{did_you_mean, Diagnostics, Issue, Source};
-use crate::language::profile::{ContainerProfile, MaterialProfile, ProfileLibrary};
+use crate::language::profile::{ContainerProfile, MaterialKind, MaterialProfile, ProfileLibrary};
 use crate::language::recipe::units::{Dimension, Quantity, Term};
 use crate::language::recipe::{read_recipe, PourSpec, Recipe, Step};
 use crate::language::station_file::{default_tolerance_g, SlotConfig, StationFile, Vessel};
@@ -49,6 +50,9 @@ pub struct PourStep {
     pub vessel: Vessel,
     /// Line of the step in the recipe file (1-based), for messages and the audit trail.
     pub line: usize,
+    /// The pour's time budget, seconds: its own, the station's default, or the protocol
+    /// rule ([`crate::language::budget`]).
+    pub time_limit_s: f64,
 }
 
 // Pours dominate a plan; boxing them would only add indirection to the run loop's match.
@@ -181,6 +185,10 @@ impl<'a> Resolver<'a> {
             .tolerance
             .as_ref()
             .and_then(|t| quantity_value(t, self.parameters, path, "tolerance", &mut self.out));
+        let time_limit_s = p
+            .time_limit
+            .as_ref()
+            .and_then(|q| time_limit_seconds(q, self.parameters, path, &mut self.out));
         let (found, amount, vessel) = (found?, amount?, self.vessel.clone()?);
         if self.out.len() > errors_before {
             return None;
@@ -202,6 +210,10 @@ impl<'a> Resolver<'a> {
             self.check_tolerance(q, path, tolerance_g, target_g);
         }
         self.check_opening(&found, p, path);
+        self.check_minimum(&found, p, path, target_g);
+        let time_limit_s = time_limit_s
+            .or(self.station.pour_time_limit_s)
+            .unwrap_or_else(|| budget::default_time_limit_s(target_g));
         Some(PourStep {
             index,
             target_g,
@@ -213,6 +225,7 @@ impl<'a> Resolver<'a> {
             source_fill_g,
             vessel,
             line: p.span.line,
+            time_limit_s,
         })
     }
 
@@ -350,6 +363,31 @@ impl<'a> Resolver<'a> {
         }
     }
 
+    /// The target is no less than the station can pour: one particle of a granule (a pour
+    /// lands whole particles), or for a liquid ten steps of the balance's readability (the
+    /// reading it stops on is the only measure of the pour).
+    fn check_minimum(&mut self, f: &Found<'_>, p: &PourSpec, path: &str, target_g: f64) {
+        let (minimum_g, why) = match &f.material.kind {
+            MaterialKind::Granular(g) => {
+                (g.particle_mass_mean_g.value, format!("one {} particle", f.material.id))
+            }
+            MaterialKind::Liquid(_) => (
+                10.0 * self.station.resolution_g(),
+                "ten steps of the balance's readability".into(),
+            ),
+        };
+        if target_g + 1e-12 < minimum_g {
+            let m =
+                format!("{target_g} g is below what the station can pour: {why} is {minimum_g} g");
+            self.out.push(
+                Issue::new("below-minimum-pour", m)
+                    .at(p.amount.span)
+                    .at_path(format!("{path}.pour"))
+                    .help(format!("pour at least {minimum_g} g")),
+            );
+        }
+    }
+
     /// Granules pass the source's opening without jamming.
     fn check_opening(&mut self, f: &Found<'_>, p: &PourSpec, path: &str) {
         let Some(size) = f.material.particle_size_mm() else { return };
@@ -433,7 +471,7 @@ fn quantity_value(
     out: &mut Vec<Issue>,
 ) -> Option<f64> {
     let at = format!("{path}.{field}");
-    if field != "wait" && q.unit.dimension == Dimension::Time {
+    if field != "wait" && field != "time_limit" && q.unit.dimension == Dimension::Time {
         out.push(
             Issue::new(
                 "wrong-unit",
@@ -469,6 +507,43 @@ fn quantity_value(
         return None;
     }
     Some(v)
+}
+
+/// A pour's time limit: a time, positive, at most [`budget::MAX_TIME_LIMIT_S`].
+fn time_limit_seconds(
+    q: &Quantity,
+    params: &BTreeMap<String, f64>,
+    path: &str,
+    out: &mut Vec<Issue>,
+) -> Option<f64> {
+    let at = format!("{path}.time_limit");
+    if q.unit.dimension != Dimension::Time {
+        out.push(
+            Issue::new(
+                "wrong-unit",
+                format!("'{}' is not a time; a time limit takes s, ms or min", q.unit.name),
+            )
+            .at(q.span)
+            .at_path(at),
+        );
+        return None;
+    }
+    let s = quantity_value(q, params, path, "time_limit", out)?;
+    if s > budget::MAX_TIME_LIMIT_S {
+        out.push(
+            Issue::new(
+                "time-limit-too-long",
+                format!(
+                    "a time limit of {s} s is longer than the limit of {} s",
+                    budget::MAX_TIME_LIMIT_S
+                ),
+            )
+            .at(q.span)
+            .at_path(at),
+        );
+        return None;
+    }
+    Some(s)
 }
 
 fn wait_seconds(
@@ -546,6 +621,40 @@ mod tests {
         assert!(matches!(plan.steps[3], PlanStep::Wait { seconds } if seconds == 3.0));
         assert_eq!(plan.content_sha256.len(), 64);
         assert_eq!(plan.recipe_name, "soy vinaigrette");
+    }
+
+    fn plan_of(text: &str, station: &StationFile) -> Result<Plan, Diagnostics> {
+        let lib = ProfileLibrary::builtin().unwrap();
+        plan_from_text(Path::new("t.yaml"), text, &[], &lib, station)
+    }
+
+    #[test]
+    fn time_limits_come_from_the_step_the_station_or_the_protocol_rule() {
+        let (_, mut station) = setup();
+        let text = "recipe: t\nsteps:\n  - pour 10 g water from A in 0.5 min\n  - pour 10 g water from A\n  - pour 70 g water from A\n";
+        let limits = |plan: &Plan| pours(plan).iter().map(|p| p.time_limit_s).collect::<Vec<_>>();
+        assert_eq!(limits(&plan_of(text, &station).unwrap()), [30.0, 15.0, 25.0]);
+        station.pour_time_limit_s = Some(40.0);
+        assert_eq!(limits(&plan_of(text, &station).unwrap()), [30.0, 40.0, 40.0]);
+        let code = |t: &str| {
+            let e = plan_of(&format!("recipe: t\nsteps:\n  - {t}\n"), &station).unwrap_err();
+            (e.0[0].issue.code, e.0[0].issue.path.clone())
+        };
+        let at = Some("steps[0].time_limit".to_string());
+        assert_eq!(code("pour 10 g water from A in 5 g"), ("wrong-unit", at.clone()));
+        assert_eq!(code("pour 10 g water from A in 11 min"), ("time-limit-too-long", at.clone()));
+        assert_eq!(code("pour 10 g water from A in 0 s"), ("not-positive", at));
+    }
+
+    #[test]
+    fn a_target_below_what_the_station_can_pour_is_refused() {
+        let (_, station) = setup();
+        let e = plan_of("recipe: t\nsteps:\n  - pour 0.05 g water from A\n", &station).unwrap_err();
+        assert_eq!(e.0[0].issue.code, "below-minimum-pour");
+        assert_eq!(e.0[0].issue.help.as_deref(), Some("pour at least 0.1 g"));
+        let e = plan_of("recipe: t\nsteps:\n  - pour 0.02 g coix from E\n", &station).unwrap_err();
+        assert_eq!(e.0[0].issue.code, "below-minimum-pour", "{e}");
+        assert!(plan_of("recipe: t\nsteps:\n  - pour 0.5 g water from A\n", &station).is_ok());
     }
 
     #[test]

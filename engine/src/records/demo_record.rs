@@ -92,6 +92,7 @@ mod tests {
             target_g: 10.0,
             fill_fraction: 0.6,
             seed: 3,
+            time_limit_s: 15.0,
         };
         let mut recorder = DemoRecorder::new(trial.target_g);
         let mut pd = PdController::default();

@@ -102,6 +102,7 @@ impl RunObserver for AuditRecorder {
         );
         end.outcome = match pour.outcome {
             PourOutcome::WithinTolerance => StepOutcome::WithinTolerance,
+            PourOutcome::BudgetReached { .. } => StepOutcome::BudgetReached,
             _ => StepOutcome::OutOfTolerance,
         };
         self.writer.step_end(end, time).map_err(|e| e.to_string())

@@ -10,6 +10,7 @@ use quama_sim::{SimConfig, SourceContainer};
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
+use crate::language::budget;
 use crate::language::profile::ProfileLibrary;
 use crate::records::metrics::Summary;
 use crate::run::control::Controller;
@@ -27,6 +28,8 @@ pub struct Trial {
     /// Initial fill as a fraction of the container's capacity.
     pub fill_fraction: f64,
     pub seed: u64,
+    /// The pour's time budget, seconds.
+    pub time_limit_s: f64,
 }
 
 /// A trial and how it went.
@@ -63,6 +66,7 @@ pub fn baseline_trials(per_cell: usize, seed: u64) -> Vec<Trial> {
                     target_g,
                     fill_fraction: rng.gen_range(0.3..0.9),
                     seed: rng.gen(),
+                    time_limit_s: budget::default_time_limit_s(target_g),
                 });
             }
         }
@@ -106,6 +110,7 @@ pub async fn run_trial(
         pour_pose,
         max_tilt_deg: container.max_safe_tilt_deg,
         granular: material.is_granular(),
+        time_budget_s: Some(trial.time_limit_s),
         already_dispensed_g: 0.0,
         baseline_g,
     };

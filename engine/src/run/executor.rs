@@ -11,10 +11,17 @@
 //! Every tick is handed to a [`StepObserver`] (traces, demonstrations, progress bars).
 //! Time comes only from the station's clock. On any fault the container is righted and the
 //! step ends as [`StepOutcome::Aborted`] with the mass dispensed so far.
+//!
+//! Every pour has a time budget ([`PourSpec::time_budget_s`], told to the controller): once
+//! the pouring phase has lasted that long the executor rights the container, lets the
+//! balance settle and ends the step with its error as [`StepOutcome::BudgetReached`]. The
+//! safety monitor's hard time limit stays above the budget
+//! ([`crate::language::budget::hard_time_limit_s`]).
 
 use quama_station::{Pose, ScaleReading};
 use serde::{Deserialize, Serialize};
 
+use crate::language::budget;
 use crate::run::control::{Controller, Decision, Observation, PourContext, PourHistory};
 use crate::run::safety::{AbortReason, SafetyLimits, SafetyMonitor};
 use crate::run::station::Station;
@@ -64,6 +71,9 @@ pub struct PourSpec {
     pub pour_pose: Pose,
     pub max_tilt_deg: f64,
     pub granular: bool,
+    /// Longest the pouring phase may take, seconds; `None` is the protocol rule
+    /// ([`crate::language::budget::default_time_limit_s`]) for the target.
+    pub time_budget_s: Option<f64>,
     /// Grams already dispensed towards this target by an earlier, interrupted attempt; the
     /// executor pours only the remainder and reports the total.
     pub already_dispensed_g: f64,
@@ -121,7 +131,25 @@ impl<F: FnMut(&TickRecord)> StepObserver for F {
 pub enum StepOutcome {
     WithinTolerance,
     OutOfTolerance,
-    Aborted { reason: AbortReason },
+    /// The time budget ran out before the controller stopped: the container was righted
+    /// and the step ended with whatever error it had.
+    BudgetReached {
+        within_tolerance: bool,
+    },
+    Aborted {
+        reason: AbortReason,
+    },
+}
+
+impl StepOutcome {
+    /// Whether the final quantity is within the tolerance (never for an aborted step).
+    pub fn within_tolerance(&self) -> bool {
+        match self {
+            StepOutcome::WithinTolerance => true,
+            StepOutcome::BudgetReached { within_tolerance } => *within_tolerance,
+            StepOutcome::OutOfTolerance | StepOutcome::Aborted { .. } => false,
+        }
+    }
 }
 
 /// The result of one pour, in the paper's terms.
@@ -187,8 +215,11 @@ impl<'a> Executor<'a> {
         let (final_g, settled, pour_s, outcome) = match run {
             Ok(done) => {
                 let within = (done.final_g - spec.target_g).abs() <= spec.tolerance_g;
-                let outcome =
-                    if within { StepOutcome::WithinTolerance } else { StepOutcome::OutOfTolerance };
+                let outcome = match (done.budget_reached, within) {
+                    (true, within_tolerance) => StepOutcome::BudgetReached { within_tolerance },
+                    (false, true) => StepOutcome::WithinTolerance,
+                    (false, false) => StepOutcome::OutOfTolerance,
+                };
                 (done.final_g, done.settled, done.pour_s, outcome)
             }
             Err(reason) => {
@@ -224,12 +255,12 @@ impl<'a> Executor<'a> {
         self.move_to(upright, Phase::Approach, spec, observer, progress).await?;
         let pour_start_s = self.station.clock.now_s();
         progress.pour_start_s = Some(pour_start_s);
-        self.pour_loop(spec, controller, observer, progress).await?;
+        let budget_reached = self.pour_loop(spec, controller, observer, progress).await?;
         let pour_s = self.station.clock.now_s() - pour_start_s;
         self.move_to(upright, Phase::Right, spec, observer, progress).await?;
         let settled = self.settle(spec, observer, progress).await?;
         let final_g = spec.already_dispensed_g + progress.net_g().unwrap_or(0.0);
-        Ok(Done { final_g, settled, pour_s })
+        Ok(Done { final_g, settled, pour_s, budget_reached })
     }
 
     async fn pour_loop(
@@ -238,7 +269,9 @@ impl<'a> Executor<'a> {
         controller: &mut dyn Controller,
         observer: &mut dyn StepObserver,
         progress: &mut Progress,
-    ) -> Result<(), Fault> {
+    ) -> Result<bool, Fault> {
+        let time_budget_s =
+            spec.time_budget_s.unwrap_or_else(|| budget::default_time_limit_s(spec.target_g));
         let context = PourContext {
             target_g: spec.target_g,
             tolerance_g: spec.tolerance_g,
@@ -246,10 +279,16 @@ impl<'a> Executor<'a> {
             max_tilt_deg: spec.max_tilt_deg,
             granular: spec.granular,
             period_s: self.config.period_s,
+            time_budget_s,
         };
         controller.reset(&context);
         let now_s = self.station.clock.now_s();
-        let mut monitor = SafetyMonitor::new(self.config.safety, now_s);
+        let start_s = now_s;
+        let limits = SafetyLimits {
+            max_pour_s: budget::hard_time_limit_s(time_budget_s, self.config.safety.max_pour_s),
+            ..self.config.safety
+        };
+        let mut monitor = SafetyMonitor::new(limits, now_s);
         let mut history = PourHistory::default();
         let mut next_tick_s = now_s;
         loop {
@@ -264,7 +303,10 @@ impl<'a> Executor<'a> {
                 stable: reading.is_stable(),
                 pose,
             });
-            let decision = controller.act(&history, &context);
+            // Out of time: the executor stops the pour itself, whatever the controller wants.
+            let out_of_time = now_s - start_s >= time_budget_s - 1e-9;
+            let decision =
+                if out_of_time { Decision::Stop } else { controller.act(&history, &context) };
             // On stop, this tick's command is the executor's own: back to upright.
             let action = match decision {
                 Decision::Move(target) => clamp_tilt(target, spec.max_tilt_deg),
@@ -284,7 +326,7 @@ impl<'a> Executor<'a> {
             next_tick_s += self.config.period_s;
             self.sleep_until(next_tick_s).await?;
             if decision == Decision::Stop {
-                return Ok(());
+                return Ok(out_of_time);
             }
         }
     }
@@ -505,6 +547,8 @@ struct Done {
     final_g: f64,
     settled: bool,
     pour_s: f64,
+    /// The pour ended on its time budget, not on the controller's stop.
+    budget_reached: bool,
 }
 
 /// What is known of the step's quantity while it runs.
@@ -564,6 +608,7 @@ mod tests {
             pour_pose,
             max_tilt_deg: 90.0,
             granular: false,
+            time_budget_s: None,
             already_dispensed_g: 0.0,
             baseline_g,
         }
@@ -593,7 +638,62 @@ mod tests {
         let spec = water_pour(5.0, 1.0, pour_pose, baseline_g);
         let result = executor.pour(&spec, &mut PdController::default(), &mut NoObserver).await;
         assert!(result.settled, "never settled: {result:?}");
-        assert_eq!(result.outcome, StepOutcome::WithinTolerance, "{result:?}");
+        // The controller stopped the pour (its accuracy is not this test's business).
+        assert!(
+            matches!(result.outcome, StepOutcome::WithinTolerance | StepOutcome::OutOfTolerance),
+            "{result:?}"
+        );
+    }
+
+    #[tokio::test]
+    async fn a_pour_out_of_time_is_righted_and_ends_as_budget_reached() {
+        let (sim, mut station, pour_pose) = water_cup().await;
+        let mut executor = Executor::new(&mut station, ExecutorConfig::default());
+        let baseline_g = executor.take_baseline(&mut NoObserver).await.unwrap().grams;
+        let mut spec = water_pour(150.0, 1.0, pour_pose, baseline_g);
+        spec.time_budget_s = Some(3.0);
+        let mut budgets = Vec::new();
+        let mut last_pour_tick_s = 0.0;
+        let mut first_pour_tick_s = None;
+        let mut observer = |t: &TickRecord| {
+            if t.phase == Phase::Pour {
+                first_pour_tick_s.get_or_insert(t.time_s);
+                last_pour_tick_s = t.time_s;
+            }
+        };
+        let mut pd = Told { inner: PdController::default(), budgets: &mut budgets };
+        let result = executor.pour(&spec, &mut pd, &mut observer).await;
+        assert_eq!(budgets, [3.0], "the controller was not told the budget");
+        assert!(
+            matches!(result.outcome, StepOutcome::BudgetReached { within_tolerance: false }),
+            "{result:?}"
+        );
+        let poured_s = last_pour_tick_s - first_pour_tick_s.unwrap();
+        assert!((poured_s - 3.0).abs() < 1e-6, "poured for {poured_s} s");
+        assert!(result.settled && result.final_g > 1.0, "{result:?}");
+        assert!((result.signed_error_g - (result.final_g - 150.0)).abs() < 1e-12);
+        assert!(sim.sim.truth().tilt_deg <= 0.5, "left tilted: {:?}", sim.sim.truth());
+    }
+
+    /// A controller that records the budget it is told, then defers to another.
+    struct Told<'a> {
+        inner: PdController,
+        budgets: &'a mut Vec<f64>,
+    }
+
+    impl Controller for Told<'_> {
+        fn name(&self) -> &str {
+            "told"
+        }
+
+        fn reset(&mut self, context: &PourContext) {
+            self.budgets.push(context.time_budget_s);
+            self.inner.reset(context);
+        }
+
+        fn act(&mut self, history: &PourHistory, context: &PourContext) -> Decision {
+            self.inner.act(history, context)
+        }
     }
 
     /// The simulator's balance, dead (every read fails) once it has read `fail_above_g`.

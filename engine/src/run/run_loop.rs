@@ -85,9 +85,7 @@ pub struct StepReport {
 impl StepReport {
     /// Whether the step met its tolerance (non-pour steps always do).
     pub fn ok(&self) -> bool {
-        self.pour
-            .as_ref()
-            .is_none_or(|p| matches!(p.outcome, crate::run::executor::StepOutcome::WithinTolerance))
+        self.pour.as_ref().is_none_or(|p| p.outcome.within_tolerance())
     }
 
     pub fn aborted(&self) -> Option<&AbortReason> {
@@ -267,6 +265,9 @@ fn pour_spec(p: &PourStep, prior_g: f64, baseline_g: f64) -> PourSpec {
         pour_pose: p.vessel.pose.with_roll_deg(0.0),
         max_tilt_deg: p.source.max_safe_tilt_deg,
         granular: p.material.is_granular(),
+        // A resumed attempt gets the whole budget again: the interruption, not the pour,
+        // spent the time in between.
+        time_budget_s: Some(p.time_limit_s),
         already_dispensed_g: prior_g,
         baseline_g,
     }

@@ -11,6 +11,8 @@
 //!   - pour: 1 * servings tbsp                       # structured: a mapping
 //!     material: honey
 //!     from: D
+//!     time_limit: 20 s                              # the pour's time budget
+//!   - pour 10 g water from A in 15 s                # compact: the same budget clause
 //!   - wait 2 s
 //!   - tare
 //! ```
@@ -33,11 +35,11 @@ pub const RECIPE_FIELDS: &[&str] = &["recipe", "description", "parameters", "ste
 /// Fields of a parameter declaration.
 pub const PARAMETER_FIELDS: &[&str] = &["default", "min", "max", "description"];
 /// Fields of a structured pour step.
-pub const POUR_FIELDS: &[&str] = &["pour", "material", "from", "into", "tolerance"];
+pub const POUR_FIELDS: &[&str] = &["pour", "material", "from", "into", "tolerance", "time_limit"];
 /// Step kinds, the first word of a compact step or the key of a structured one.
 pub const STEP_KINDS: &[&str] = &["pour", "wait", "tare"];
 /// Words of a compact pour after the slot.
-const POUR_CLAUSES: &[&str] = &["into", "within"];
+const POUR_CLAUSES: &[&str] = &["into", "within", "in"];
 
 /// A name as written, with where it was written.
 #[derive(Debug, Clone, PartialEq)]
@@ -67,6 +69,9 @@ pub struct PourSpec {
     pub from: Named,
     pub into: Option<Named>,
     pub tolerance: Option<Quantity>,
+    /// The pour's time budget (`in 15 s`, `time_limit: 15 s`); when absent, the station's
+    /// or the built-in default ([`crate::language::budget`]).
+    pub time_limit: Option<Quantity>,
 }
 
 // Pours dominate a recipe; boxing them would only add indirection.
@@ -293,7 +298,7 @@ fn parse_parameters(node: &Node, out: &mut Vec<Issue>) -> Vec<Parameter> {
         if !is_identifier(name)
             || unit(name).is_some()
             || STEP_KINDS.contains(&name)
-            || ["from", "into", "within"].contains(&name)
+            || ["from", "into", "within", "in"].contains(&name)
         {
             out.push(
                 Issue::new(
@@ -482,7 +487,7 @@ impl StepContext<'_> {
         };
         let from = Named { text: slot.text.to_string(), span: loc.token(slot) };
         pos += 1;
-        let (mut into, mut tolerance) = (None, None);
+        let (mut into, mut tolerance, mut time_limit) = (None, None, None);
         while let Some(word) = tokens.get(pos) {
             pos += 1;
             match word.text {
@@ -500,7 +505,10 @@ impl StepContext<'_> {
                 "within" if tolerance.is_none() => {
                     tolerance = Some(self.quantity(tokens, &mut pos, loc, "the tolerance")?);
                 }
-                "into" | "within" => {
+                "in" if time_limit.is_none() => {
+                    time_limit = Some(self.quantity(tokens, &mut pos, loc, "the time limit")?);
+                }
+                "into" | "within" | "in" => {
                     return Err(Issue::new(
                         "duplicate-key",
                         format!("'{}' is given twice", word.text),
@@ -515,13 +523,13 @@ impl StepContext<'_> {
                     .at(loc.token(word))
                     .help(
                         did_you_mean(other, POUR_CLAUSES.iter().copied()).unwrap_or_else(|| {
-                            "a pour may end with 'into <vessel>' and 'within <tolerance>'".into()
+                            "a pour may end with 'into <vessel>', 'within <tolerance>' and 'in <time limit>'".into()
                         }),
                     ))
                 }
             }
         }
-        Ok(PourSpec { span: node.span, amount, material, from, into, tolerance })
+        Ok(PourSpec { span: node.span, amount, material, from, into, tolerance, time_limit })
     }
 
     fn structured(
@@ -557,6 +565,10 @@ impl StepContext<'_> {
                     .get("tolerance")
                     .map(|n| self.quantity_field(n, &join(path, "tolerance"), "the tolerance"))
                     .transpose()?;
+                let time_limit = node
+                    .get("time_limit")
+                    .map(|n| self.quantity_field(n, &join(path, "time_limit"), "the time limit"))
+                    .transpose()?;
                 Ok(Step::Pour(PourSpec {
                     span: node.span,
                     amount,
@@ -564,6 +576,7 @@ impl StepContext<'_> {
                     from,
                     into,
                     tolerance,
+                    time_limit,
                 }))
             }
             ["wait"] => {
@@ -674,6 +687,24 @@ mod tests {
             (a.material.span.line, a.material.span.column, a.material.span.length),
             (3, 15, 14)
         );
+    }
+
+    #[test]
+    fn both_spellings_give_the_same_time_limit() {
+        let r = parse(
+            "recipe: t\nsteps:\n  - pour 15 g milk from B within 0.5 g in 12 s\n  - pour: 15 g\n    material: milk\n    from: B\n    time_limit: 12000 ms\n  - pour 15 g milk from B\n",
+        )
+        .unwrap();
+        let limit = |i: usize| match &r.steps[i].1 {
+            Step::Pour(p) => p.time_limit.as_ref().map(|q| q.evaluate(|_| None)),
+            _ => panic!("not a pour"),
+        };
+        assert_eq!(limit(0), Some(Some(12.0)));
+        assert_eq!(limit(1), Some(Some(12.0)));
+        assert_eq!(limit(2), None);
+        let code = |t: &str| parse(&format!("recipe: t\nsteps:\n  - {t}\n")).unwrap_err()[0].code;
+        assert_eq!(code("pour 15 g milk from B in 5 s in 6 s"), "duplicate-key");
+        assert_eq!(code("pour 15 g milk from B in"), "missing-amount");
     }
 
     #[test]

@@ -15,10 +15,12 @@ pub const QUANTITY_PATTERN: &str = concat!(
     r"^\s*(([0-9]*\.?[0-9]+([eE][-+]?[0-9]+)?|[a-z_][a-z0-9_]*)\s*\*\s*)*",
     r"([0-9]*\.?[0-9]+([eE][-+]?[0-9]+)?\s*|[a-z_][a-z0-9_]*\s+)[A-Za-z]+\s*$"
 );
-/// `pour <amount> <material> from <slot> [into <vessel>] [within <tolerance>]`, `wait <time>`
-/// or `tare`.
-pub const COMPACT_STEP_PATTERN: &str =
-    r"^\s*(pour\s+\S.*\s+from\s+\S+(\s+(into\s+\S+|within\s+\S.*))*|wait\s+\S.*|tare)\s*$";
+/// `pour <amount> <material> from <slot> [into <vessel>] [within <tolerance>] [in <time>]`,
+/// `wait <time>` or `tare`.
+pub const COMPACT_STEP_PATTERN: &str = concat!(
+    r"^\s*(pour\s+\S.*\s+from\s+\S+(\s+(into\s+\S+|within\s+\S.*|in\s+\S.*))*",
+    r"|wait\s+\S.*|tare)\s*$"
+);
 
 /// A quantity with its unit.
 #[derive(Serialize, JsonSchema)]
@@ -54,6 +56,11 @@ pub struct PourDoc {
     /// How far from the target the result may be (mass or volume); default from the balance.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub tolerance: Option<QuantityText>,
+    /// The pour's time budget (s, ms, min): when it runs out the container is righted and
+    /// the step ends with its error as `budget_reached`. Default: the station's
+    /// `pour_time_limit_s`, else 15 s up to 30 g plus 0.25 s a gram above.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub time_limit: Option<QuantityText>,
 }
 
 /// The structured spelling of a wait.

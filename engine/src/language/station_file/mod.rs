@@ -48,6 +48,10 @@ pub struct StationFile {
     /// A directory of extra material and container profiles, relative to this file.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub profiles: Option<String>,
+    /// The time budget of a pour that sets none, seconds (default: 15 s up to 30 g plus
+    /// 0.25 s a gram above). At most 600 s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pour_time_limit_s: Option<f64>,
     /// Where the file was read from (not part of the file).
     #[serde(skip)]
     #[schemars(skip)]
@@ -452,6 +456,16 @@ impl StationFile {
         let mut bad = |path: &[&str], code: &'static str, msg: String| {
             out.push(issue_at(root, path, Issue::new(code, msg)))
         };
+        if let Some(limit_s) = self.pour_time_limit_s {
+            let max_s = crate::language::budget::MAX_TIME_LIMIT_S;
+            if !(limit_s > 0.0 && limit_s <= max_s) {
+                bad(
+                    &["pour_time_limit_s"],
+                    "out-of-range",
+                    format!("pour time limit {limit_s} s is outside 0 to {max_s} s"),
+                );
+            }
+        }
         match &self.arm {
             ArmConfig::Xarm(x) => {
                 if !valid_address(&x.address) {

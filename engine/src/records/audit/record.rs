@@ -104,6 +104,8 @@ pub struct StepStart {
 pub enum StepOutcome {
     WithinTolerance,
     OutOfTolerance,
+    /// The pour's time budget ran out; the step ended with its error.
+    BudgetReached,
     Aborted,
 }
 
@@ -112,6 +114,7 @@ impl StepOutcome {
         match self {
             StepOutcome::WithinTolerance => "within_tolerance",
             StepOutcome::OutOfTolerance => "out_of_tolerance",
+            StepOutcome::BudgetReached => "budget_reached",
             StepOutcome::Aborted => "aborted",
         }
     }

@@ -14,6 +14,7 @@ use super::verify::AuditLog;
 pub enum StepStatus {
     WithinTolerance,
     OutOfTolerance,
+    BudgetReached,
     Aborted,
     /// Started, then the run stopped (crash) without an end.
     Interrupted,
@@ -24,6 +25,7 @@ impl StepStatus {
         match self {
             StepStatus::WithinTolerance => "within_tolerance",
             StepStatus::OutOfTolerance => "out_of_tolerance",
+            StepStatus::BudgetReached => "budget_reached",
             StepStatus::Aborted => "aborted",
             StepStatus::Interrupted => "interrupted",
         }
@@ -35,6 +37,7 @@ impl From<StepOutcome> for StepStatus {
         match o {
             StepOutcome::WithinTolerance => StepStatus::WithinTolerance,
             StepOutcome::OutOfTolerance => StepStatus::OutOfTolerance,
+            StepOutcome::BudgetReached => StepStatus::BudgetReached,
             StepOutcome::Aborted => StepStatus::Aborted,
         }
     }

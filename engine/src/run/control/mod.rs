@@ -41,6 +41,9 @@ pub struct PourContext {
     pub granular: bool,
     /// The control period, seconds (0.1 at 10 Hz).
     pub period_s: f64,
+    /// Longest the pouring phase may take, seconds: at the first tick this long after the
+    /// pour's first observation the executor rights the container itself.
+    pub time_budget_s: f64,
 }
 
 /// The history of one pour: observations and the pose targets commanded after each.

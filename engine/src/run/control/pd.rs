@@ -8,6 +8,14 @@
 //! derivative term brakes. It sees only the current reading, so it cannot anticipate the
 //! mass in flight, the balance's lag or the drain-down: that is why it overshoots.
 //! It never shakes: all other pose axes stay at the start pose.
+//!
+//! A rate proportional to the error alone would never reach the flow onset on a small
+//! target (0.9 g of error tilts at under half a degree a second, and the onset is tens of
+//! degrees away), so while the reading shows no flow the tilt rate is at least the
+//! approach rate: the controller tips towards the onset at a steady pace until the balance
+//! rises, and again whenever the flow has stopped short of the target. A flow counts as
+//! seen when the reading rose by more than `flow_threshold_g` over the last
+//! `flow_window_s` (noise and the odd drop stay below it).
 
 use serde::{Deserialize, Serialize};
 
@@ -22,6 +30,11 @@ pub struct PdGains {
     pub kd_deg_per_g: f64,
     /// Largest tilt rate the controller commands, deg/s.
     pub max_rate_deg_per_s: f64,
+    /// Smallest tilt rate while no flow is seen, deg/s.
+    pub approach_rate_deg_per_s: f64,
+    /// A rise of the reading above this over `flow_window_s` is a flow, grams.
+    pub flow_threshold_g: f64,
+    pub flow_window_s: f64,
 }
 
 impl Default for PdGains {
@@ -31,7 +44,14 @@ impl Default for PdGains {
     /// the lowest mean of the liquid and granular MAE. No limit on pour time was imposed, so
     /// the tuned PD pours water slowly (about 30 s).
     fn default() -> Self {
-        PdGains { kp_deg_per_s_per_g: 0.5, kd_deg_per_g: 2.0, max_rate_deg_per_s: 20.0 }
+        PdGains {
+            kp_deg_per_s_per_g: 0.5,
+            kd_deg_per_g: 2.0,
+            max_rate_deg_per_s: 20.0,
+            approach_rate_deg_per_s: 10.0,
+            flow_threshold_g: 0.05,
+            flow_window_s: 0.5,
+        }
     }
 }
 
@@ -50,6 +70,22 @@ impl PdController {
 
     pub fn gains(&self) -> PdGains {
         self.gains
+    }
+}
+
+impl PdController {
+    /// Whether the reading rose by more than the flow threshold over the last flow window
+    /// (or since the pour's first observation, early on).
+    fn flow_seen(&self, history: &PourHistory) -> bool {
+        let Some(latest) = history.latest() else { return false };
+        let since_s = latest.time_s - self.gains.flow_window_s;
+        let earlier = history
+            .observations
+            .iter()
+            .rev()
+            .find(|o| o.time_s <= since_s + 1e-9)
+            .or(history.observations.first());
+        earlier.is_some_and(|o| latest.quantity_g - o.quantity_g > self.gains.flow_threshold_g)
     }
 }
 
@@ -80,9 +116,15 @@ impl Controller for PdController {
         let error_rate_g_per_s =
             self.previous_error_g.map_or(0.0, |previous| (error_g - previous) / context.period_s);
         self.previous_error_g = Some(error_g);
+        let max_rate = self.gains.max_rate_deg_per_s;
+        let floor_deg_per_s = if self.flow_seen(history) {
+            -max_rate
+        } else {
+            self.gains.approach_rate_deg_per_s.min(max_rate)
+        };
         let rate_deg_per_s = (self.gains.kp_deg_per_s_per_g * error_g
             + self.gains.kd_deg_per_g * error_rate_g_per_s)
-            .clamp(-self.gains.max_rate_deg_per_s, self.gains.max_rate_deg_per_s);
+            .clamp(floor_deg_per_s, max_rate);
         self.tilt_deg =
             (self.tilt_deg + rate_deg_per_s * context.period_s).clamp(0.0, context.max_tilt_deg);
         Decision::Move(context.start_pose.with_roll_deg(self.tilt_deg))
@@ -104,6 +146,7 @@ mod tests {
             max_tilt_deg: 110.0,
             granular: false,
             period_s: 0.1,
+            time_budget_s: 15.0,
         }
     }
 
@@ -143,6 +186,30 @@ mod tests {
         assert!(b.roll_deg < a.roll_deg, "tilt {} did not fall below {}", b.roll_deg, a.roll_deg);
         // Only the roll moves.
         assert_eq!((b.x_mm, b.y_mm, b.z_mm, b.pitch_deg), (300.0, 0.0, 200.0, 0.0));
+    }
+
+    #[test]
+    fn a_small_error_still_tips_at_the_approach_rate_until_flow_is_seen() {
+        let mut ctx = context();
+        ctx.target_g = 0.9;
+        let mut pd = PdController::default();
+        pd.reset(&ctx);
+        let mut history = PourHistory::default();
+        let mut tilt = 0.0;
+        for i in 0..10 {
+            observe(&mut history, i as f64 * 0.1, 0.0);
+            let Decision::Move(p) = pd.act(&history, &ctx) else { panic!() };
+            tilt = p.roll_deg;
+        }
+        // 1 s at 10 deg/s; the proportional term alone would give 0.45 deg.
+        assert!((tilt - 10.0).abs() < 1e-9, "tilt {tilt}");
+        // The reading rises: the PD law takes over and may tilt back.
+        for i in 10..14 {
+            observe(&mut history, i as f64 * 0.1, 0.1 * (i - 9) as f64);
+            let Decision::Move(p) = pd.act(&history, &ctx) else { panic!() };
+            assert!(p.roll_deg < tilt, "still tipping at {} deg with flow seen", p.roll_deg);
+            tilt = p.roll_deg;
+        }
     }
 
     #[test]
