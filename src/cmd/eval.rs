@@ -104,7 +104,9 @@ async fn evaluate(
     gains: PdGains,
 ) -> anyhow::Result<Vec<TrialResult>> {
     let trials = baseline_trials(per_cell, seed);
-    let make = move || -> Box<dyn Controller> { Box::new(PdController::new(gains)) };
+    let make = move |_: &quama_engine::run::eval::Trial| -> Box<dyn Controller> {
+        Box::new(PdController::new(gains))
+    };
     run_trials(library, &trials, &SimConfig::default(), ExecutorConfig::default(), &make)
         .await
         .context("evaluation failed")

@@ -38,6 +38,8 @@ pub struct TrialResult {
     pub trial: Trial,
     pub granular: bool,
     pub result: PourResult,
+    /// Mass that missed the vessel (the simulator's books), grams.
+    pub spilled_g: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -97,7 +99,7 @@ pub async fn run_trial(
     };
     let config = SimConfig { seed: trial.seed, ..base.clone() };
     let pour_pose = config.home_pose;
-    let (_sim, mut station) = single_source(config, source).map_err(EvalError::Station)?;
+    let (sim, mut station) = single_source(config, source).map_err(EvalError::Station)?;
     station.sources.pick("A").await.map_err(EvalError::Station)?;
     let mut executor = Executor::new(&mut station, executor);
     let baseline_g = match executor.take_baseline(observer).await {
@@ -116,20 +118,22 @@ pub async fn run_trial(
         baseline_g,
     };
     let result = executor.pour(&spec, controller, observer).await;
-    Ok(TrialResult { trial: trial.clone(), granular: material.is_granular(), result })
+    let spilled_g = sim.sim.truth().spilled_g;
+    Ok(TrialResult { trial: trial.clone(), granular: material.is_granular(), result, spilled_g })
 }
 
-/// Runs trials one after another with a fresh controller from `make` for each.
+/// Runs trials one after another with a fresh controller from `make` for each (given the
+/// trial, so that a seeded controller can take the trial's seed).
 pub async fn run_trials(
     library: &ProfileLibrary,
     trials: &[Trial],
     base: &SimConfig,
     executor: ExecutorConfig,
-    make: &dyn Fn() -> Box<dyn Controller>,
+    make: &dyn Fn(&Trial) -> Box<dyn Controller>,
 ) -> Result<Vec<TrialResult>, EvalError> {
     let mut results = Vec::with_capacity(trials.len());
     for trial in trials {
-        let mut controller = make();
+        let mut controller = make(trial);
         results.push(
             run_trial(library, trial, base, executor, controller.as_mut(), &mut NoObserver).await?,
         );

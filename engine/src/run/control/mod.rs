@@ -16,8 +16,11 @@
 //! pour pose. [`Controller::provenance`] goes into the audit trail's run start.
 //!
 //! - [`pd::PdController`]: the paper's PD baseline (its reference [18]).
+//! - [`teleop::TeleopController`]: a scripted demonstrator standing in for the paper's human
+//!   operators (the source of training demonstrations).
 
 pub mod pd;
+pub mod teleop;
 
 use quama_station::{Pose, ScaleInfo};
 use serde::{Deserialize, Serialize};

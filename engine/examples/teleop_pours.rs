@@ -1,0 +1,65 @@
+//! N seeded pours by the scripted demonstrator, each on a fresh simulated station, with every
+//! tick kept: how demonstrations are recorded programmatically.
+//!
+//! `cargo run -p quama-engine --example teleop_pours -- water 20 10` pours 20 g of water
+//! from container A ten times (seeds 0 to 9) at the protocol's budget and prints each pour.
+
+use quama_engine::language::budget::default_time_limit_s;
+use quama_engine::run::control::teleop::TeleopController;
+use quama_engine::run::eval::{run_trial, Trial};
+use quama_engine::run::executor::{ExecutorConfig, Phase, TickRecord};
+use quama_engine::ProfileLibrary;
+use quama_sim::SimConfig;
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let material = args.first().map_or("water", String::as_str).to_string();
+    let target_g: f64 = args.get(1).map_or(Ok(20.0), |a| a.parse())?;
+    let pours: u64 = args.get(2).map_or(Ok(10), |a| a.parse())?;
+    let container = args.get(3).map_or("A", String::as_str).to_string();
+    let library = ProfileLibrary::builtin().map_err(|d| d.to_string())?;
+    let runtime = tokio::runtime::Builder::new_current_thread().build()?;
+    let mut errors = Vec::new();
+    for seed in 0..pours {
+        let trial = Trial {
+            material: material.clone(),
+            container: container.clone(),
+            target_g,
+            fill_fraction: 0.6,
+            seed,
+            time_limit_s: default_time_limit_s(target_g),
+        };
+        // The demonstrator's own seed (reaction times, onset guess) is the trial's.
+        let mut teleop = TeleopController::new(seed);
+        let mut ticks: Vec<TickRecord> = Vec::new();
+        let mut keep = |t: &TickRecord| ticks.push(*t);
+        let r = runtime.block_on(run_trial(
+            &library,
+            &trial,
+            &SimConfig::default(),
+            ExecutorConfig::default(),
+            &mut teleop,
+            &mut keep,
+        ))?;
+        if std::env::var_os("TELEOP_TRACE").is_some() {
+            for t in ticks.iter().filter(|t| t.phase == Phase::Pour) {
+                let a = t.action.unwrap_or(t.pose);
+                println!(
+                    "  t {:6.2} q {:7.3} roll {:5.1} -> {:5.1} pitch {:+4.1}",
+                    t.time_s, t.quantity_g, t.pose.roll_deg, a.roll_deg, a.pitch_deg
+                );
+            }
+        }
+        let pour_ticks = ticks.iter().filter(|t| t.phase == Phase::Pour).count();
+        let max_pitch =
+            ticks.iter().filter_map(|t| t.action).map(|a| a.pitch_deg.abs()).fold(0.0, f64::max);
+        println!(
+            "seed {seed}: {:.2} g ({:+.2} g) in {:.1} s, {pour_ticks} pour ticks, spilled {:.2} g, max pitch {max_pitch:.1} deg, {:?}",
+            r.result.final_g, r.result.signed_error_g, r.result.pour_s, r.spilled_g, r.result.outcome
+        );
+        errors.push(r.result.signed_error_g);
+    }
+    let mae = errors.iter().map(|e| e.abs()).sum::<f64>() / errors.len().max(1) as f64;
+    println!("MAE {mae:.3} g over {} pours", errors.len());
+    Ok(())
+}

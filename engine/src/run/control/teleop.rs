@@ -1,0 +1,377 @@
+//! A scripted demonstrator standing in for the paper's human operators: `run --controller
+//! teleop`, and the source of the learned policy's training demonstrations.
+//!
+//! It sees only what a person at the bench sees, late: the balance display (the
+//! observation's reading, with the balance's own lag) and the container's tilt (the arm's
+//! reported roll), each perceived after a reaction time drawn from 0.2 to 0.4 s at every
+//! tick. From the cup's shape and fill it guesses where the flow will start, with a
+//! person's error. It then acts as a careful person does:
+//!
+//! 1. **Approach**: tilts quickly towards a few degrees short of the guessed onset, easing
+//!    off as it gets there.
+//! 2. **Creep**: tilts slowly on until the display starts to rise.
+//! 3. **Pour**: steers the flow it reads off the display towards a rate that would finish
+//!    in a couple of seconds, slowing as the target nears (and hurrying when the budget
+//!    runs short).
+//! 4. **Back off**: once the display, plus the flow it expects still to land, reaches the
+//!    target, it tips back below the onset and watches the display settle; if it is still
+//!    clearly short and time is left, it creeps in again, else it stops. Its guess of what
+//!    is still in flight is drawn per pour, so it stops imperfectly.
+//!
+//! For granules it wobbles the container in pitch and yaw (small, a few hertz) while it
+//! creeps and pours, harder while nothing flows and softer while the flow is strong:
+//! agitation meters the avalanches a tilt alone would let go all at once.
+//!
+//! Every command is a whole 6D pose moving smoothly (the tilt rate is low-passed, the wobble
+//! fades in and out), so a policy can imitate it. Seeded: the same seed and the same
+//! observations give the same actions.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use super::{
+    ControlError, Controller, Decision, Observation, PourContext, PourHistory, Provenance,
+};
+use crate::run::sim_station::container_geometry;
+
+/// How the demonstrator pours: a careful person's reaction, pace and habits.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TeleopSettings {
+    /// Reaction time, drawn uniformly at every tick from this range, seconds.
+    pub reaction_min_s: f64,
+    pub reaction_max_s: f64,
+    /// Standard deviation of the person's guess of the onset tilt, degrees.
+    pub onset_guess_sd_deg: f64,
+    /// The approach ends this far short of the guessed onset, degrees.
+    pub approach_margin_deg: f64,
+    /// Tilt rate of the approach, deg/s.
+    pub approach_rate_deg_per_s: f64,
+    /// Tilt rate while creeping towards the flow, deg/s.
+    pub creep_rate_deg_per_s: f64,
+    /// A rise of the display by more than this within `flow_window_s` is a flow, grams.
+    pub flow_threshold_g: f64,
+    pub flow_window_s: f64,
+    /// The pour aims to finish in this long at the present flow, seconds.
+    pub finish_time_s: f64,
+    /// The bulk flow a careful person does not exceed, g/s.
+    pub max_flow_g_per_s: f64,
+    /// Tilt rate per g/s of flow error while pouring, deg/s per g/s.
+    pub flow_gain_deg_per_g: f64,
+    /// Largest tilt rate while pouring, deg/s.
+    pub max_pour_rate_deg_per_s: f64,
+    /// Mean and spread (per pour) of the time the person expects the flow to go on landing
+    /// after tipping back, seconds: the stop leads the target by that much flow.
+    pub anticipation_mean_s: f64,
+    pub anticipation_sd_s: f64,
+    /// Tip back this far below the angle at which the flow was first seen, degrees.
+    pub back_off_deg: f64,
+    /// Tilt rate of the back-off, deg/s.
+    pub back_off_rate_deg_per_s: f64,
+    /// After backing off, the display must hold within `settle_band_g` for this long.
+    pub settle_s: f64,
+    pub settle_band_g: f64,
+    /// Pour again only if at least this much (grams) is missing and `top_up_time_s` is left.
+    pub top_up_below_g: f64,
+    pub top_up_time_s: f64,
+    /// Time constant of the hand's tilt rate, seconds (smooth commands).
+    pub hand_lag_s: f64,
+    /// Granules: the wobble's frequency (Hz) and its amplitude while nothing flows and
+    /// while the flow is at its target, degrees of pitch and yaw.
+    pub wobble_hz: f64,
+    pub wobble_idle_deg: f64,
+    pub wobble_flowing_deg: f64,
+}
+
+impl Default for TeleopSettings {
+    /// A careful person: reaction 0.2 to 0.4 s (simple visual reaction times), a 5 degree
+    /// guess of the onset, bulk flow at most 4 g/s (the budget rule's pace), 2.5 s to
+    /// finish.
+    fn default() -> Self {
+        TeleopSettings {
+            reaction_min_s: 0.2,
+            reaction_max_s: 0.4,
+            onset_guess_sd_deg: 5.0,
+            approach_margin_deg: 8.0,
+            approach_rate_deg_per_s: 30.0,
+            creep_rate_deg_per_s: 5.0,
+            flow_threshold_g: 0.05,
+            flow_window_s: 0.5,
+            finish_time_s: 2.5,
+            max_flow_g_per_s: 4.0,
+            flow_gain_deg_per_g: 2.0,
+            max_pour_rate_deg_per_s: 10.0,
+            anticipation_mean_s: 0.6,
+            anticipation_sd_s: 0.2,
+            back_off_deg: 6.0,
+            back_off_rate_deg_per_s: 30.0,
+            settle_s: 1.0,
+            settle_band_g: 0.03,
+            top_up_below_g: 0.3,
+            top_up_time_s: 3.0,
+            hand_lag_s: 0.15,
+            wobble_hz: 2.5,
+            wobble_idle_deg: 4.0,
+            wobble_flowing_deg: 1.0,
+        }
+    }
+}
+
+/// Where the demonstrator is in its pour.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TeleopPhase {
+    Approach,
+    Creep,
+    Pour,
+    BackOff,
+}
+
+/// The scripted demonstrator.
+#[derive(Debug, Clone)]
+pub struct TeleopController {
+    settings: TeleopSettings,
+    seed: u64,
+    rng: ChaCha8Rng,
+    phase: TeleopPhase,
+    /// Commanded roll and its rate (the hand), degrees and deg/s.
+    roll_deg: f64,
+    rate_deg_per_s: f64,
+    /// Wobble amplitude (degrees) and phase (radians).
+    wobble_deg: f64,
+    wobble_phase_rad: f64,
+    /// The approach's end: the guessed onset less the margin.
+    approach_to_deg: f64,
+    /// This pour's anticipation of the flow still to land, seconds.
+    anticipation_s: f64,
+    /// The tilt perceived when the flow was first seen (the onset as experienced).
+    flow_tilt_deg: Option<f64>,
+    /// Station time of the latest perceived observation (perception never goes back).
+    perceived_s: f64,
+    /// When the back-off began, and when the display last moved out of the settle band.
+    settle_since_s: f64,
+    settle_ref_g: f64,
+    start_s: Option<f64>,
+}
+
+impl TeleopController {
+    /// A demonstrator with the default settings, seeded.
+    pub fn new(seed: u64) -> Self {
+        Self::with_settings(TeleopSettings::default(), seed)
+    }
+
+    pub fn with_settings(settings: TeleopSettings, seed: u64) -> Self {
+        TeleopController {
+            settings,
+            seed,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            phase: TeleopPhase::Approach,
+            roll_deg: 0.0,
+            rate_deg_per_s: 0.0,
+            wobble_deg: 0.0,
+            wobble_phase_rad: 0.0,
+            approach_to_deg: 0.0,
+            anticipation_s: settings.anticipation_mean_s,
+            flow_tilt_deg: None,
+            perceived_s: f64::NEG_INFINITY,
+            settle_since_s: 0.0,
+            settle_ref_g: 0.0,
+            start_s: None,
+        }
+    }
+
+    pub fn settings(&self) -> TeleopSettings {
+        self.settings
+    }
+
+    pub fn phase(&self) -> TeleopPhase {
+        self.phase
+    }
+
+    /// The guessed onset tilt from the cup's shape and fill: where a level surface of this
+    /// fill reaches the lip.
+    fn onset_tilt_deg(context: &PourContext) -> f64 {
+        let density = context.material.density_g_per_ml();
+        let volume_ml = if density > 0.0 { context.fill_g / density } else { 0.0 };
+        container_geometry(&context.container).lip_table().onset_tilt_deg(volume_ml)
+    }
+
+    /// What the person perceives now: the newest observation at least a reaction time old
+    /// (and never older than what was perceived before).
+    fn perceive<'h>(&mut self, history: &'h PourHistory) -> Option<&'h Observation> {
+        let latest = history.latest()?;
+        let reaction_s =
+            self.rng.gen_range(self.settings.reaction_min_s..=self.settings.reaction_max_s);
+        let until_s = (latest.time_s - reaction_s).max(self.perceived_s);
+        let seen = history
+            .observations
+            .iter()
+            .rev()
+            .find(|o| o.time_s <= until_s + 1e-9)
+            .or(history.observations.first())?;
+        self.perceived_s = seen.time_s;
+        Some(seen)
+    }
+
+    /// The display's rise over the flow window up to `seen`, as a rate (g/s).
+    fn perceived_flow_g_per_s(&self, history: &PourHistory, seen: &Observation) -> f64 {
+        let since_s = seen.time_s - self.settings.flow_window_s;
+        let earlier = history
+            .observations
+            .iter()
+            .rev()
+            .find(|o| o.time_s <= since_s + 1e-9)
+            .or(history.observations.first());
+        match earlier {
+            Some(o) if seen.time_s - o.time_s > 1e-9 => {
+                (seen.quantity_g - o.quantity_g) / (seen.time_s - o.time_s)
+            }
+            _ => 0.0,
+        }
+    }
+
+    fn flowing(&self, flow_g_per_s: f64) -> bool {
+        flow_g_per_s * self.settings.flow_window_s > self.settings.flow_threshold_g
+    }
+}
+
+impl Controller for TeleopController {
+    fn name(&self) -> &str {
+        "teleop"
+    }
+
+    fn provenance(&self) -> Provenance {
+        Provenance {
+            name: self.name().into(),
+            version: env!("CARGO_PKG_VERSION").into(),
+            parameters: serde_json::json!({ "seed": self.seed, "settings": self.settings }),
+            weights: Vec::new(),
+        }
+    }
+
+    fn reset(&mut self, context: &PourContext) -> Result<(), ControlError> {
+        let s = self.settings;
+        let guess_deg =
+            Self::onset_tilt_deg(context) + s.onset_guess_sd_deg * normal(&mut self.rng);
+        self.approach_to_deg = (guess_deg - s.approach_margin_deg).clamp(0.0, context.max_tilt_deg);
+        self.anticipation_s =
+            (s.anticipation_mean_s + s.anticipation_sd_s * normal(&mut self.rng)).max(0.0);
+        self.phase = TeleopPhase::Approach;
+        self.roll_deg = context.start_pose.roll_deg;
+        self.rate_deg_per_s = 0.0;
+        self.wobble_deg = 0.0;
+        self.wobble_phase_rad = self.rng.gen_range(0.0..std::f64::consts::TAU);
+        self.flow_tilt_deg = None;
+        self.perceived_s = f64::NEG_INFINITY;
+        self.start_s = None;
+        Ok(())
+    }
+
+    fn act(
+        &mut self,
+        history: &PourHistory,
+        context: &PourContext,
+    ) -> Result<Decision, ControlError> {
+        let Some(latest) = history.latest().copied() else {
+            return Ok(Decision::Move(context.start_pose));
+        };
+        let s = self.settings;
+        let start_s = *self.start_s.get_or_insert(latest.time_s);
+        let time_left_s = context.time_budget_s - (latest.time_s - start_s);
+        let Some(seen) = self.perceive(history).copied() else {
+            return Ok(Decision::Move(context.start_pose));
+        };
+        let flow_g_per_s = self.perceived_flow_g_per_s(history, &seen);
+        let flowing = self.flowing(flow_g_per_s);
+        let seen_tilt_deg = seen.pose.roll_deg;
+        let remaining_g = context.target_g - seen.quantity_g;
+        // The flow still to land once it tips back, as this person expects it.
+        let expected_g = seen.quantity_g + flow_g_per_s.max(0.0) * self.anticipation_s;
+        let mut desired_rate = 0.0;
+        match self.phase {
+            TeleopPhase::Approach => {
+                let to_go_deg = self.approach_to_deg - self.roll_deg;
+                // Ease off over the last few degrees: rate proportional to what is left.
+                desired_rate = (3.0 * to_go_deg).clamp(0.0, s.approach_rate_deg_per_s);
+                if to_go_deg <= 0.5 || flowing {
+                    self.phase = TeleopPhase::Creep;
+                }
+            }
+            TeleopPhase::Creep => {
+                desired_rate = s.creep_rate_deg_per_s;
+                if flowing {
+                    self.flow_tilt_deg.get_or_insert(seen_tilt_deg);
+                    self.phase = TeleopPhase::Pour;
+                }
+            }
+            TeleopPhase::Pour => {}
+            TeleopPhase::BackOff => {}
+        }
+        if self.phase == TeleopPhase::Pour {
+            if expected_g >= context.target_g || remaining_g <= 0.0 {
+                self.phase = TeleopPhase::BackOff;
+                self.settle_since_s = seen.time_s;
+                self.settle_ref_g = seen.quantity_g;
+            } else {
+                // Finish in a couple of seconds, sooner when the budget runs short.
+                let finish_s = s.finish_time_s.min(0.4 * time_left_s).max(0.5);
+                let want_g_per_s = (remaining_g / finish_s).min(s.max_flow_g_per_s);
+                desired_rate = (s.flow_gain_deg_per_g * (want_g_per_s - flow_g_per_s))
+                    .clamp(-s.max_pour_rate_deg_per_s, s.max_pour_rate_deg_per_s);
+            }
+        }
+        if self.phase == TeleopPhase::BackOff {
+            let onset_deg = self.flow_tilt_deg.unwrap_or(self.approach_to_deg);
+            let hold_deg = (onset_deg - s.back_off_deg).max(0.0);
+            desired_rate = (3.0 * (hold_deg - self.roll_deg))
+                .clamp(-s.back_off_rate_deg_per_s, s.back_off_rate_deg_per_s);
+            if (seen.quantity_g - self.settle_ref_g).abs() > s.settle_band_g {
+                self.settle_since_s = seen.time_s;
+                self.settle_ref_g = seen.quantity_g;
+            }
+            let settled = seen.time_s - self.settle_since_s >= s.settle_s;
+            if settled {
+                let short_g = context.target_g - seen.quantity_g;
+                if short_g >= s.top_up_below_g && time_left_s >= s.top_up_time_s {
+                    self.phase = TeleopPhase::Creep;
+                } else {
+                    return Ok(Decision::Stop);
+                }
+            }
+            if time_left_s < s.top_up_time_s && self.roll_deg <= hold_deg + 0.5 {
+                return Ok(Decision::Stop);
+            }
+        }
+        if remaining_g <= 0.0 && self.phase != TeleopPhase::BackOff {
+            return Ok(Decision::Stop);
+        }
+        // The hand: the rate follows the wish with a lag, so the tilt moves smoothly.
+        let k = 1.0 - (-context.period_s / s.hand_lag_s).exp();
+        self.rate_deg_per_s += (desired_rate - self.rate_deg_per_s) * k;
+        self.roll_deg = (self.roll_deg + self.rate_deg_per_s * context.period_s)
+            .clamp(0.0, context.max_tilt_deg);
+        let mut pose = context.start_pose.with_roll_deg(self.roll_deg);
+        if context.granular() {
+            let target_wobble = match self.phase {
+                TeleopPhase::Creep => s.wobble_idle_deg,
+                TeleopPhase::Pour => {
+                    let f = (flow_g_per_s / s.max_flow_g_per_s).clamp(0.0, 1.0);
+                    s.wobble_idle_deg + (s.wobble_flowing_deg - s.wobble_idle_deg) * f
+                }
+                TeleopPhase::Approach | TeleopPhase::BackOff => 0.0,
+            };
+            self.wobble_deg += (target_wobble - self.wobble_deg) * k;
+            self.wobble_phase_rad += std::f64::consts::TAU * s.wobble_hz * context.period_s;
+            pose.pitch_deg += self.wobble_deg * self.wobble_phase_rad.sin();
+            pose.yaw_deg += self.wobble_deg * self.wobble_phase_rad.cos();
+        }
+        Ok(Decision::Move(pose))
+    }
+}
+
+/// A standard normal draw (Box-Muller), so the demonstrator needs no distribution crate.
+fn normal(rng: &mut ChaCha8Rng) -> f64 {
+    let u1: f64 = rng.gen_range(f64::EPSILON..1.0);
+    let u2: f64 = rng.gen_range(0.0..1.0);
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
