@@ -20,7 +20,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let library = ProfileLibrary::builtin().map_err(|d| d.to_string())?;
     let runtime = tokio::runtime::Builder::new_current_thread().build()?;
     let mut errors = Vec::new();
-    for seed in 0..pours {
+    for seed in std::env::var("TELEOP_FIRST").ok().and_then(|v| v.parse().ok()).unwrap_or(0)..pours
+    {
         let trial = Trial {
             material: material.clone(),
             container: container.clone(),

@@ -33,6 +33,7 @@ use serde::{Deserialize, Serialize};
 use super::{
     ControlError, Controller, Decision, Observation, PourContext, PourHistory, Provenance,
 };
+use crate::language::profile::MaterialKind;
 use crate::run::sim_station::container_geometry;
 
 /// How the demonstrator pours: a careful person's reaction, pace and habits.
@@ -58,8 +59,10 @@ pub struct TeleopSettings {
     pub max_flow_g_per_s: f64,
     /// Tilt rate per g/s of flow error while pouring, deg/s per g/s.
     pub flow_gain_deg_per_g: f64,
-    /// Largest tilt rate while pouring, deg/s.
+    /// Largest tilt rates while pouring, deg/s: a careful person tips further slowly (the
+    /// flow answers steeply and late) and tips back fast.
     pub max_pour_rate_deg_per_s: f64,
+    pub max_pour_back_rate_deg_per_s: f64,
     /// Mean and spread (per pour) of the time the person expects the flow to go on landing
     /// after tipping back, seconds: the stop leads the target by that much flow.
     pub anticipation_mean_s: f64,
@@ -91,19 +94,20 @@ impl Default for TeleopSettings {
         TeleopSettings {
             reaction_min_s: 0.2,
             reaction_max_s: 0.4,
-            onset_guess_sd_deg: 5.0,
-            approach_margin_deg: 8.0,
+            onset_guess_sd_deg: 2.0,
+            approach_margin_deg: 3.0,
             approach_rate_deg_per_s: 30.0,
-            creep_rate_deg_per_s: 5.0,
+            creep_rate_deg_per_s: 3.0,
             flow_threshold_g: 0.05,
             flow_window_s: 0.5,
             finish_time_s: 2.5,
             max_flow_g_per_s: 4.0,
-            flow_gain_deg_per_g: 2.0,
-            max_pour_rate_deg_per_s: 10.0,
-            anticipation_mean_s: 0.6,
-            anticipation_sd_s: 0.2,
-            back_off_deg: 6.0,
+            flow_gain_deg_per_g: 0.8,
+            max_pour_rate_deg_per_s: 2.0,
+            max_pour_back_rate_deg_per_s: 15.0,
+            anticipation_mean_s: 0.35,
+            anticipation_sd_s: 0.15,
+            back_off_deg: 4.0,
             back_off_rate_deg_per_s: 30.0,
             settle_s: 1.0,
             settle_band_g: 0.03,
@@ -189,11 +193,28 @@ impl TeleopController {
     }
 
     /// The guessed onset tilt from the cup's shape and fill: where a level surface of this
-    /// fill reaches the lip.
+    /// fill reaches the lip; for granules, a pile's slope further (its static angle of
+    /// repose: the pile turns with the cup until it avalanches).
     fn onset_tilt_deg(context: &PourContext) -> f64 {
         let density = context.material.density_g_per_ml();
         let volume_ml = if density > 0.0 { context.fill_g / density } else { 0.0 };
-        container_geometry(&context.container).lip_table().onset_tilt_deg(volume_ml)
+        let level_deg =
+            container_geometry(&context.container).lip_table().onset_tilt_deg(volume_ml);
+        match &context.material.kind {
+            MaterialKind::Granular(g) => level_deg + g.static_repose_deg.value,
+            MaterialKind::Liquid(_) => level_deg,
+        }
+    }
+
+    /// How long after tipping back the person expects the flow to go on landing: longer for
+    /// a viscous liquid, whose stream keeps running off the lip (a quarter second more per
+    /// decade of viscosity above water's).
+    fn anticipation_base_s(&self, context: &PourContext) -> f64 {
+        let extra_s = match &context.material.kind {
+            MaterialKind::Liquid(l) => 0.25 * l.viscosity_mpa_s.value.max(1.0).log10(),
+            MaterialKind::Granular(_) => 0.0,
+        };
+        self.settings.anticipation_mean_s + extra_s
     }
 
     /// What the person perceives now: the newest observation at least a reaction time old
@@ -213,8 +234,8 @@ impl TeleopController {
         Some(seen)
     }
 
-    /// The display's rise over the flow window up to `seen`, as a rate (g/s).
-    fn perceived_flow_g_per_s(&self, history: &PourHistory, seen: &Observation) -> f64 {
+    /// The display's rise over the flow window up to `seen` (grams) and as a rate (g/s).
+    fn perceived_flow(&self, history: &PourHistory, seen: &Observation) -> (f64, f64) {
         let since_s = seen.time_s - self.settings.flow_window_s;
         let earlier = history
             .observations
@@ -224,14 +245,11 @@ impl TeleopController {
             .or(history.observations.first());
         match earlier {
             Some(o) if seen.time_s - o.time_s > 1e-9 => {
-                (seen.quantity_g - o.quantity_g) / (seen.time_s - o.time_s)
+                let rise_g = seen.quantity_g - o.quantity_g;
+                (rise_g, rise_g / (seen.time_s - o.time_s))
             }
-            _ => 0.0,
+            _ => (0.0, 0.0),
         }
-    }
-
-    fn flowing(&self, flow_g_per_s: f64) -> bool {
-        flow_g_per_s * self.settings.flow_window_s > self.settings.flow_threshold_g
     }
 }
 
@@ -254,8 +272,9 @@ impl Controller for TeleopController {
         let guess_deg =
             Self::onset_tilt_deg(context) + s.onset_guess_sd_deg * normal(&mut self.rng);
         self.approach_to_deg = (guess_deg - s.approach_margin_deg).clamp(0.0, context.max_tilt_deg);
-        self.anticipation_s =
-            (s.anticipation_mean_s + s.anticipation_sd_s * normal(&mut self.rng)).max(0.0);
+        self.anticipation_s = (self.anticipation_base_s(context)
+            + s.anticipation_sd_s * normal(&mut self.rng))
+        .max(0.0);
         self.phase = TeleopPhase::Approach;
         self.roll_deg = context.start_pose.roll_deg;
         self.rate_deg_per_s = 0.0;
@@ -281,8 +300,8 @@ impl Controller for TeleopController {
         let Some(seen) = self.perceive(history).copied() else {
             return Ok(Decision::Move(context.start_pose));
         };
-        let flow_g_per_s = self.perceived_flow_g_per_s(history, &seen);
-        let flowing = self.flowing(flow_g_per_s);
+        let (rise_g, flow_g_per_s) = self.perceived_flow(history, &seen);
+        let flowing = rise_g > s.flow_threshold_g;
         let seen_tilt_deg = seen.pose.roll_deg;
         let remaining_g = context.target_g - seen.quantity_g;
         // The flow still to land once it tips back, as this person expects it.
@@ -302,6 +321,8 @@ impl Controller for TeleopController {
                 if flowing {
                     self.flow_tilt_deg.get_or_insert(seen_tilt_deg);
                     self.phase = TeleopPhase::Pour;
+                    // Seeing the stream start, a person freezes the tilt before steering it.
+                    self.rate_deg_per_s = 0.0;
                 }
             }
             TeleopPhase::Pour => {}
@@ -317,7 +338,7 @@ impl Controller for TeleopController {
                 let finish_s = s.finish_time_s.min(0.4 * time_left_s).max(0.5);
                 let want_g_per_s = (remaining_g / finish_s).min(s.max_flow_g_per_s);
                 desired_rate = (s.flow_gain_deg_per_g * (want_g_per_s - flow_g_per_s))
-                    .clamp(-s.max_pour_rate_deg_per_s, s.max_pour_rate_deg_per_s);
+                    .clamp(-s.max_pour_back_rate_deg_per_s, s.max_pour_rate_deg_per_s);
             }
         }
         if self.phase == TeleopPhase::BackOff {
