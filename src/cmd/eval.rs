@@ -1,17 +1,27 @@
 //! `quama-dose eval`: the paper's evaluation protocol on the simulator.
 //!
 //! `eval baseline` runs Table I's in-distribution protocol (container A; water, honey,
-//! coix; 10/20/30 g; random fill levels) under a controller and prints the metrics beside
-//! the paper's; `eval tune-pd` grid-searches the PD gains on trials seeded apart from the
+//! coix; 10/20/30 g; random fill levels) under the PD baseline and the scripted
+//! demonstrator, every pour held to the protocol's time budget (15 s up to 30 g plus 0.25 s
+//! a gram above), and prints the metrics beside the paper's, with pour times and spilled
+//! mass per cell. With `--out DIR` it also sweeps the budget (5, 10, 15, 20, 30 s) and
+//! writes the accuracy-speed frontier as a Markdown table and an SVG plot. `eval tune-pd`
+//! grid-searches the PD gains under the same budget on trials seeded apart from the
 //! evaluation's, which is how the PD default was chosen.
 
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::Context;
+use quama_engine::language::budget;
 use quama_engine::records::metrics::Summary;
+use quama_engine::records::plot::{line_plot_svg, LinePlot, Series};
 use quama_engine::run::control::pd::{PdController, PdGains};
+use quama_engine::run::control::teleop::TeleopController;
 use quama_engine::run::control::Controller;
-use quama_engine::run::eval::{baseline_trials, run_trials, summarize_by_kind, TrialResult};
+use quama_engine::run::eval::{
+    baseline_trials, cells, run_trials, summarize_by_kind, with_budget, Trial, TrialResult,
+};
 use quama_engine::run::executor::ExecutorConfig;
 use quama_engine::ProfileLibrary;
 use quama_sim::SimConfig;
@@ -24,10 +34,26 @@ pub struct Args {
 
 #[derive(Debug, clap::Subcommand)]
 enum What {
-    /// Table I's in-distribution protocol under the PD baseline.
+    /// Table I's in-distribution protocol under PD and the scripted demonstrator.
     Baseline(BaselineArgs),
-    /// Grid search of the PD gains on tuning trials (seeded apart from `baseline`'s).
+    /// Grid search of the PD gains on tuning trials (seeded apart from `baseline`'s), under
+    /// the protocol's budget.
     TunePd(TuneArgs),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Which {
+    Pd,
+    Teleop,
+}
+
+impl Which {
+    fn name(self) -> &'static str {
+        match self {
+            Which::Pd => "pd",
+            Which::Teleop => "teleop",
+        }
+    }
 }
 
 #[derive(Debug, clap::Args)]
@@ -35,11 +61,20 @@ struct BaselineArgs {
     /// Trials per material and target.
     #[arg(long, default_value_t = 10)]
     trials: usize,
-    /// Seed of the trial set (fill levels, simulator noise).
+    /// Seed of the trial set (fill levels, simulator noise, the demonstrator's reactions).
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Controllers to evaluate (repeat the flag; default both).
+    #[arg(long, value_enum)]
+    controller: Vec<Which>,
     #[command(flatten)]
     gains: GainArgs,
+    /// Also sweep the time budget and write tables, JSON and the SVG frontier here.
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Budgets of the sweep, seconds (with --out).
+    #[arg(long, value_delimiter = ',', default_value = "5,10,15,20,30")]
+    sweep: Vec<f64>,
     /// Print every trial too.
     #[arg(long)]
     verbose: bool,
@@ -68,6 +103,9 @@ struct GainArgs {
     /// Largest tilt rate the PD controller commands, deg/s.
     #[arg(long)]
     max_rate: Option<f64>,
+    /// Smallest tilt rate of PD while no flow is seen, deg/s.
+    #[arg(long)]
+    approach_rate: Option<f64>,
 }
 
 impl GainArgs {
@@ -77,6 +115,7 @@ impl GainArgs {
             kp_deg_per_s_per_g: self.kp.unwrap_or(d.kp_deg_per_s_per_g),
             kd_deg_per_g: self.kd.unwrap_or(d.kd_deg_per_g),
             max_rate_deg_per_s: self.max_rate.unwrap_or(d.max_rate_deg_per_s),
+            approach_rate_deg_per_s: self.approach_rate.unwrap_or(d.approach_rate_deg_per_s),
             ..d
         }
     }
@@ -97,125 +136,290 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
 }
 
+/// Runs `trials` under one controller: PD with `gains`, or the demonstrator seeded by each
+/// trial's seed (so every trial can be rerun alone).
 async fn evaluate(
     library: &ProfileLibrary,
-    per_cell: usize,
-    seed: u64,
+    trials: &[Trial],
+    which: Which,
     gains: PdGains,
 ) -> anyhow::Result<Vec<TrialResult>> {
-    let trials = baseline_trials(per_cell, seed);
-    let make = move |_: &quama_engine::run::eval::Trial| -> Box<dyn Controller> {
-        Box::new(PdController::new(gains))
+    let make = move |trial: &Trial| -> Box<dyn Controller> {
+        match which {
+            Which::Pd => Box::new(PdController::new(gains)),
+            Which::Teleop => Box::new(TeleopController::new(trial.seed)),
+        }
     };
-    run_trials(library, &trials, &SimConfig::default(), ExecutorConfig::default(), &make)
+    run_trials(library, trials, &SimConfig::default(), ExecutorConfig::default(), &make)
         .await
         .context("evaluation failed")
 }
 
+const BUDGET_RULE: &str = "15 s of pouring up to 30 g, plus 0.25 s a gram above";
+
 async fn baseline(library: &ProfileLibrary, args: BaselineArgs) -> anyhow::Result<ExitCode> {
     let gains = args.gains.gains();
-    let results = evaluate(library, args.trials, args.seed, gains).await?;
-    let (liquids, granules) = summarize_by_kind(&results);
-    match args.format {
+    let which = if args.controller.is_empty() {
+        vec![Which::Pd, Which::Teleop]
+    } else {
+        args.controller.clone()
+    };
+    let trials = baseline_trials(args.trials, args.seed);
+    let mut runs = Vec::new();
+    for &w in &which {
+        runs.push((w, evaluate(library, &trials, w, gains).await?));
+    }
+    let report = match args.format {
         Format::Json => {
             let out = serde_json::json!({
                 "protocol": "table-1-in-distribution",
-                "controller": "pd",
+                "budget": BUDGET_RULE,
                 "gains": gains,
                 "seed": args.seed,
-                "liquids": liquids,
-                "granules": granules,
-                "trials": results,
+                "controllers": runs.iter().map(|(w, results)| {
+                    let (liquids, granules) = summarize_by_kind(results);
+                    serde_json::json!({
+                        "controller": w.name(),
+                        "liquids": liquids,
+                        "granules": granules,
+                        "cells": cells(results),
+                        "trials": results,
+                    })
+                }).collect::<Vec<_>>(),
             });
-            println!("{}", serde_json::to_string_pretty(&out)?);
+            serde_json::to_string_pretty(&out)?
         }
-        Format::Markdown => {
-            println!(
-                "PD baseline on the simulator: container A, {} trials per material and target \
-                 (10/20/30 g), seed {}",
-                args.trials, args.seed
-            );
-            println!(
-                "gains: kp {} deg/s per g, kd {} deg/s per g/s, max rate {} deg/s\n",
-                gains.kp_deg_per_s_per_g, gains.kd_deg_per_g, gains.max_rate_deg_per_s
-            );
-            println!("| group | trials | MAE g | Succ@1g | over g | under g | max g | paper MAE | paper over / under |");
-            println!("|---|---|---|---|---|---|---|---|---|");
-            print_row("liquids (water, honey)", liquids, "0.643", "0.643 / 0.000");
-            print_row("granules (coix)", granules, "7.984", "7.170 / 0.814");
-            println!();
-            println!("| material | target g | MAE g | over g | under g | mean pour s |");
-            println!("|---|---|---|---|---|---|");
-            for material in ["water", "honey", "coix"] {
-                for target in [10.0, 20.0, 30.0] {
-                    let cell: Vec<&TrialResult> = results
-                        .iter()
-                        .filter(|r| r.trial.material == material && r.trial.target_g == target)
-                        .collect();
-                    let errors: Vec<f64> = cell.iter().map(|r| r.result.signed_error_g).collect();
-                    if let Some(s) = Summary::of_signed_errors(&errors) {
-                        let pour_s =
-                            cell.iter().map(|r| r.result.pour_s).sum::<f64>() / cell.len() as f64;
-                        println!(
-                            "| {material} | {target:.0} | {:.3} | {:.3} | {:.3} | {pour_s:.1} |",
-                            s.mae_g, s.overshoot_g, s.undershoot_g
-                        );
-                    }
-                }
-            }
-            if args.verbose {
-                println!("\n| material | target g | fill | final g | error g | pour s | outcome |");
-                println!("|---|---|---|---|---|---|---|");
-                for r in &results {
-                    println!(
-                        "| {} | {:.0} | {:.0}% | {:.3} | {:+.3} | {:.1} | {:?} |",
-                        r.trial.material,
-                        r.trial.target_g,
-                        100.0 * r.trial.fill_fraction,
-                        r.result.final_g,
-                        r.result.signed_error_g,
-                        r.result.pour_s,
-                        r.result.outcome
-                    );
-                }
-            }
-        }
+        Format::Markdown => markdown(&args, gains, &runs),
+    };
+    println!("{report}");
+    if let Some(dir) = &args.out {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        write(dir, "baseline.md", &markdown(&args, gains, &runs))?;
+        let sweep = sweep(library, &trials, &which, gains, &args.sweep).await?;
+        write(dir, "frontier.md", &sweep_markdown(&args, &sweep))?;
+        write(dir, "frontier.svg", &sweep_svg(&sweep)?)?;
+        eprintln!("wrote {} (baseline.md, frontier.md, frontier.svg)", dir.display());
     }
     Ok(ExitCode::SUCCESS)
 }
 
-fn print_row(group: &str, s: Option<Summary>, paper_mae: &str, paper_split: &str) {
-    if let Some(s) = s {
-        println!(
-            "| {group} | {} | {:.3} | {:.1}% | {:.3} | {:.3} | {:.3} | {paper_mae} | {paper_split} |",
+fn write(dir: &Path, name: &str, text: &str) -> anyhow::Result<()> {
+    let path = dir.join(name);
+    std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))
+}
+
+fn markdown(args: &BaselineArgs, gains: PdGains, runs: &[(Which, Vec<TrialResult>)]) -> String {
+    let mut out = format!(
+        "Baselines on the simulator: container A, {} trials per material and target \
+         (10/20/30 g), seed {}, time budget {BUDGET_RULE}\n",
+        args.trials, args.seed
+    );
+    out += &format!(
+        "PD gains: kp {} deg/s per g, kd {} deg/s per g/s, max rate {} deg/s, approach rate {} deg/s\n\n",
+        gains.kp_deg_per_s_per_g,
+        gains.kd_deg_per_g,
+        gains.max_rate_deg_per_s,
+        gains.approach_rate_deg_per_s
+    );
+    out += "| controller | group | trials | MAE g | Succ@1g | over g | under g | max g | paper MAE | paper over / under |\n";
+    out += "|---|---|---|---|---|---|---|---|---|---|\n";
+    for (w, results) in runs {
+        let (liquids, granules) = summarize_by_kind(results);
+        out += &group_row(w.name(), "liquids (water, honey)", liquids, "0.643", "0.643 / 0.000");
+        out += &group_row(w.name(), "granules (coix)", granules, "7.984", "7.170 / 0.814");
+    }
+    out += "\n| controller | material | target g | MAE g | over g | under g | mean pour s | p90 pour s | spilled g | budget reached |\n";
+    out += "|---|---|---|---|---|---|---|---|---|---|\n";
+    for (w, results) in runs {
+        for c in cells(results) {
+            out += &format!(
+                "| {} | {} | {:.0} | {:.3} | {:.3} | {:.3} | {:.1} | {:.1} | {:.3} | {}/{} |\n",
+                w.name(),
+                c.material,
+                c.target_g,
+                c.summary.mae_g,
+                c.summary.overshoot_g,
+                c.summary.undershoot_g,
+                c.mean_pour_s,
+                c.p90_pour_s,
+                c.mean_spilled_g,
+                c.budget_reached,
+                c.summary.trials
+            );
+        }
+    }
+    if args.verbose {
+        out += "\n| controller | material | target g | fill | budget s | final g | error g | pour s | spilled g | outcome |\n";
+        out += "|---|---|---|---|---|---|---|---|---|---|\n";
+        for (w, results) in runs {
+            for r in results {
+                out += &format!(
+                    "| {} | {} | {:.0} | {:.0}% | {:.1} | {:.3} | {:+.3} | {:.1} | {:.3} | {:?} |\n",
+                    w.name(),
+                    r.trial.material,
+                    r.trial.target_g,
+                    100.0 * r.trial.fill_fraction,
+                    r.trial.time_limit_s,
+                    r.result.final_g,
+                    r.result.signed_error_g,
+                    r.result.pour_s,
+                    r.spilled_g,
+                    r.result.outcome
+                );
+            }
+        }
+    }
+    out
+}
+
+fn group_row(
+    controller: &str,
+    group: &str,
+    s: Option<Summary>,
+    paper_mae: &str,
+    paper_split: &str,
+) -> String {
+    match s {
+        Some(s) => format!(
+            "| {controller} | {group} | {} | {:.3} | {:.1}% | {:.3} | {:.3} | {:.3} | {paper_mae} | {paper_split} |\n",
             s.trials,
             s.mae_g,
             100.0 * s.success_at_1g,
             s.overshoot_g,
             s.undershoot_g,
             s.max_error_g
-        );
+        ),
+        None => String::new(),
     }
 }
 
+/// One point of the accuracy-speed frontier.
+struct SweepPoint {
+    controller: Which,
+    budget_s: f64,
+    liquids: Option<Summary>,
+    granules: Option<Summary>,
+    mean_pour_s: f64,
+}
+
+async fn sweep(
+    library: &ProfileLibrary,
+    trials: &[Trial],
+    which: &[Which],
+    gains: PdGains,
+    budgets_s: &[f64],
+) -> anyhow::Result<Vec<SweepPoint>> {
+    let mut points = Vec::new();
+    for &w in which {
+        for &budget_s in budgets_s {
+            anyhow::ensure!(
+                budget_s > 0.0 && budget_s <= budget::MAX_TIME_LIMIT_S,
+                "a sweep budget must be more than 0 and at most {} s, found {budget_s}",
+                budget::MAX_TIME_LIMIT_S
+            );
+            let results = evaluate(library, &with_budget(trials, budget_s), w, gains).await?;
+            let (liquids, granules) = summarize_by_kind(&results);
+            let mean_pour_s =
+                results.iter().map(|r| r.result.pour_s).sum::<f64>() / results.len().max(1) as f64;
+            points.push(SweepPoint { controller: w, budget_s, liquids, granules, mean_pour_s });
+        }
+    }
+    Ok(points)
+}
+
+fn sweep_markdown(args: &BaselineArgs, points: &[SweepPoint]) -> String {
+    let mut out = format!(
+        "Accuracy against the time budget: container A, water, honey and coix at 10/20/30 g, \
+         {} trials per cell, seed {}; every pour held to the budget in the first column\n\n",
+        args.trials, args.seed
+    );
+    out += "| controller | budget s | liquids MAE g | liquids over g | granules MAE g | granules over g | mean pour s |\n";
+    out += "|---|---|---|---|---|---|---|\n";
+    let f = |s: Option<Summary>, over: bool| {
+        s.map_or("-".to_string(), |s| format!("{:.3}", if over { s.overshoot_g } else { s.mae_g }))
+    };
+    for p in points {
+        out += &format!(
+            "| {} | {:.0} | {} | {} | {} | {} | {:.1} |\n",
+            p.controller.name(),
+            p.budget_s,
+            f(p.liquids, false),
+            f(p.liquids, true),
+            f(p.granules, false),
+            f(p.granules, true),
+            p.mean_pour_s
+        );
+    }
+    out
+}
+
+fn sweep_svg(points: &[SweepPoint]) -> anyhow::Result<String> {
+    let mut series = Vec::new();
+    let mut controllers: Vec<Which> = points.iter().map(|p| p.controller).collect();
+    controllers.dedup();
+    for w in controllers {
+        for (kind, pick) in [
+            ("liquids", (|p: &SweepPoint| p.liquids) as fn(&SweepPoint) -> Option<Summary>),
+            ("granules", |p: &SweepPoint| p.granules),
+        ] {
+            let pts: Vec<(f64, f64)> = points
+                .iter()
+                .filter(|p| p.controller == w)
+                .filter_map(|p| pick(p).map(|s| (p.budget_s, s.mae_g)))
+                .collect();
+            if !pts.is_empty() {
+                series.push(Series { label: format!("{} {kind}", w.name()), points: pts });
+            }
+        }
+    }
+    let plot = LinePlot {
+        title: "Accuracy against the time budget (container A)",
+        x_label: "time budget per pour, s",
+        y_label: "mean absolute error, g",
+        width_px: 720,
+        height_px: 440,
+    };
+    Ok(line_plot_svg(&plot, &series)?)
+}
+
 async fn tune(library: &ProfileLibrary, args: TuneArgs) -> anyhow::Result<ExitCode> {
-    println!("| kp | kd | max rate | liquid MAE g | granule MAE g | mean MAE g |");
-    println!("|---|---|---|---|---|---|");
+    println!(
+        "PD gain search: container A, water, honey, coix at 10/20/30 g, {} trials per cell, \
+         seed {} (the evaluation uses seed 1), time budget {BUDGET_RULE}\n",
+        args.trials, args.seed
+    );
+    println!(
+        "| kp | kd | approach rate | liquid MAE g | granule MAE g | mean MAE g | budget reached |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    let trials = baseline_trials(args.trials, args.seed);
     let mut best: Option<(f64, PdGains)> = None;
     for kp in [0.5, 1.0, 2.0, 4.0] {
-        for kd in [0.0, 0.5, 1.0, 2.0] {
-            for max_rate in [10.0, 20.0, 40.0] {
+        for kd in [0.0, 1.0, 2.0] {
+            for approach in [5.0, 10.0, 20.0] {
                 let gains = PdGains {
                     kp_deg_per_s_per_g: kp,
                     kd_deg_per_g: kd,
-                    max_rate_deg_per_s: max_rate,
+                    approach_rate_deg_per_s: approach,
                     ..PdGains::default()
                 };
-                let results = evaluate(library, args.trials, args.seed, gains).await?;
+                let results = evaluate(library, &trials, Which::Pd, gains).await?;
                 let (l, g) = summarize_by_kind(&results);
                 let (l, g) = (l.map_or(f64::NAN, |s| s.mae_g), g.map_or(f64::NAN, |s| s.mae_g));
                 let mean = (l + g) / 2.0;
-                println!("| {kp} | {kd} | {max_rate} | {l:.3} | {g:.3} | {mean:.3} |");
+                let out_of_time = results
+                    .iter()
+                    .filter(|r| {
+                        matches!(
+                            r.result.outcome,
+                            quama_engine::run::executor::StepOutcome::BudgetReached { .. }
+                        )
+                    })
+                    .count();
+                println!(
+                    "| {kp} | {kd} | {approach} | {l:.3} | {g:.3} | {mean:.3} | {out_of_time}/{} |",
+                    results.len()
+                );
                 if best.is_none_or(|(b, _)| mean < b) {
                     best = Some((mean, gains));
                 }
@@ -224,8 +428,8 @@ async fn tune(library: &ProfileLibrary, args: TuneArgs) -> anyhow::Result<ExitCo
     }
     if let Some((mae, gains)) = best {
         println!(
-            "\nbest: kp {} kd {} max rate {} (mean MAE {mae:.3} g)",
-            gains.kp_deg_per_s_per_g, gains.kd_deg_per_g, gains.max_rate_deg_per_s
+            "\nbest: kp {} kd {} approach rate {} (mean MAE {mae:.3} g)",
+            gains.kp_deg_per_s_per_g, gains.kd_deg_per_g, gains.approach_rate_deg_per_s
         );
     }
     Ok(ExitCode::SUCCESS)

@@ -19,6 +19,7 @@ use quama_engine::records::audit::{
 };
 use quama_engine::records::run_audit::AuditRecorder;
 use quama_engine::run::control::pd::PdController;
+use quama_engine::run::control::teleop::TeleopController;
 use quama_engine::run::control::{Controller, Provenance};
 use quama_engine::run::executor::{ExecutorConfig, ObserverError, Phase, TickRecord};
 use quama_engine::run::run_loop::{
@@ -75,6 +76,18 @@ pub struct Args {
 enum ControllerKind {
     /// The paper's PD baseline: tilt only, stops when the reading reaches the target.
     Pd,
+    /// The scripted demonstrator standing in for a careful human operator (seeded by
+    /// `--seed`): sees the lagging display and the tilt, reacts after 0.2 to 0.4 s.
+    Teleop,
+}
+
+impl ControllerKind {
+    fn name(self) -> &'static str {
+        match self {
+            ControllerKind::Pd => "pd",
+            ControllerKind::Teleop => "teleop",
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -115,7 +128,7 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
                 profiles: args.profiles.clone(),
                 set: args.set.clone(),
                 seed: args.seed,
-                controller: "pd".into(),
+                controller: args.controller.name().into(),
             },
             None,
         ),
@@ -166,7 +179,7 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
         }
     };
 
-    let mut controller = make_controller(&params.controller)?;
+    let mut controller = make_controller(&params.controller, params.seed)?;
     // The audit trail, new or reopened.
     let (writer, resume, sim_state) = match &resume_from {
         None => {
@@ -291,9 +304,10 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
     Ok(if report.all_within_tolerance() { ExitCode::SUCCESS } else { ExitCode::from(1) })
 }
 
-fn make_controller(name: &str) -> anyhow::Result<Box<dyn Controller>> {
+fn make_controller(name: &str, seed: u64) -> anyhow::Result<Box<dyn Controller>> {
     match name {
         "pd" => Ok(Box::new(PdController::default())),
+        "teleop" => Ok(Box::new(TeleopController::new(seed))),
         other => bail!("unknown controller '{other}' in the audit trail"),
     }
 }

@@ -4,5 +4,6 @@
 pub mod audit;
 pub mod demo_record;
 pub mod metrics;
+pub mod plot;
 pub mod report;
 pub mod run_audit;

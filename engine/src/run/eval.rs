@@ -5,6 +5,12 @@
 //! own simulated world seeded from the trial, so a set of trials is repeatable and any one
 //! can be rerun alone. [`baseline_trials`] is the in-distribution protocol of Table I
 //! (container A; water, honey, coix; 10, 20, 30 g; random fill levels).
+//!
+//! The protocol's time budget is the recipe language's default rule
+//! ([`crate::language::budget::default_time_limit_s`]: 15 s up to 30 g, plus 0.25 s a gram
+//! above, a careful person's pace); every controller is held to it, and [`with_budget`]
+//! sets another one for the accuracy-speed sweep. [`cells`] summarises a set of results per
+//! material and target: error, pour time (mean and 90th percentile), spilled mass.
 
 use quama_sim::{SimConfig, SourceContainer};
 use rand::{Rng, SeedableRng};
@@ -15,7 +21,7 @@ use crate::language::profile::ProfileLibrary;
 use crate::records::metrics::Summary;
 use crate::run::control::Controller;
 use crate::run::executor::{
-    Executor, ExecutorConfig, NoObserver, PourResult, PourSpec, StepObserver,
+    Executor, ExecutorConfig, NoObserver, PourResult, PourSpec, StepObserver, StepOutcome,
 };
 use crate::run::sim_station::{container_geometry, material_physics, single_source};
 
@@ -74,6 +80,77 @@ pub fn baseline_trials(per_cell: usize, seed: u64) -> Vec<Trial> {
         }
     }
     trials
+}
+
+/// The same trials with every pour's time budget set to `budget_s` (the sweep's).
+pub fn with_budget(trials: &[Trial], budget_s: f64) -> Vec<Trial> {
+    trials.iter().map(|t| Trial { time_limit_s: budget_s, ..t.clone() }).collect()
+}
+
+/// One material and target of an evaluation, summarised.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Cell {
+    pub material: String,
+    pub target_g: f64,
+    pub summary: Summary,
+    pub mean_pour_s: f64,
+    /// 90th percentile of the pour time (nearest rank), seconds.
+    pub p90_pour_s: f64,
+    /// Mean mass that missed the vessel, grams.
+    pub mean_spilled_g: f64,
+    /// Pours that ended on their time budget.
+    pub budget_reached: usize,
+    /// Pours aborted (safety, faults).
+    pub aborted: usize,
+}
+
+/// The nearest-rank percentile `p` (0 to 100) of `values`; `None` when empty.
+pub fn percentile(values: &[f64], p: f64) -> Option<f64> {
+    if values.is_empty() {
+        return None;
+    }
+    let mut sorted = values.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let rank = ((p / 100.0) * sorted.len() as f64).ceil() as usize;
+    Some(sorted[rank.clamp(1, sorted.len()) - 1])
+}
+
+/// Summaries per material and target, in the order the trials first name them.
+pub fn cells(results: &[TrialResult]) -> Vec<Cell> {
+    let mut keys: Vec<(String, f64)> = Vec::new();
+    for r in results {
+        let key = (r.trial.material.clone(), r.trial.target_g);
+        if !keys.contains(&key) {
+            keys.push(key);
+        }
+    }
+    keys.into_iter()
+        .filter_map(|(material, target_g)| {
+            let cell: Vec<&TrialResult> = results
+                .iter()
+                .filter(|r| r.trial.material == material && r.trial.target_g == target_g)
+                .collect();
+            let errors: Vec<f64> = cell.iter().map(|r| r.result.signed_error_g).collect();
+            let times: Vec<f64> = cell.iter().map(|r| r.result.pour_s).collect();
+            let n = cell.len() as f64;
+            Some(Cell {
+                summary: Summary::of_signed_errors(&errors)?,
+                mean_pour_s: times.iter().sum::<f64>() / n,
+                p90_pour_s: percentile(&times, 90.0)?,
+                mean_spilled_g: cell.iter().map(|r| r.spilled_g).sum::<f64>() / n,
+                budget_reached: cell
+                    .iter()
+                    .filter(|r| matches!(r.result.outcome, StepOutcome::BudgetReached { .. }))
+                    .count(),
+                aborted: cell
+                    .iter()
+                    .filter(|r| matches!(r.result.outcome, StepOutcome::Aborted { .. }))
+                    .count(),
+                material,
+                target_g,
+            })
+        })
+        .collect()
 }
 
 /// Runs one trial on a fresh simulated station.
@@ -147,4 +224,26 @@ pub fn summarize_by_kind(results: &[TrialResult]) -> (Option<Summary>, Option<Su
         results.iter().filter(|r| r.granular == granular).map(|r| r.result.signed_error_g).collect()
     };
     (Summary::of_signed_errors(&errors(false)), Summary::of_signed_errors(&errors(true)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentiles_are_nearest_rank() {
+        let v: Vec<f64> = (1..=10).map(f64::from).collect();
+        assert_eq!(percentile(&v, 90.0), Some(9.0));
+        assert_eq!(percentile(&v, 100.0), Some(10.0));
+        assert_eq!(percentile(&[3.0], 90.0), Some(3.0));
+        assert_eq!(percentile(&[], 90.0), None);
+    }
+
+    #[test]
+    fn the_protocol_holds_every_pour_to_its_budget_and_the_sweep_overrides_it() {
+        let trials = baseline_trials(2, 1);
+        assert_eq!(trials.len(), 18);
+        assert!(trials.iter().all(|t| t.time_limit_s == 15.0));
+        assert!(with_budget(&trials, 5.0).iter().all(|t| t.time_limit_s == 5.0));
+    }
 }
