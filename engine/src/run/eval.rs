@@ -239,6 +239,47 @@ mod tests {
         assert_eq!(percentile(&[], 90.0), None);
     }
 
+    #[tokio::test]
+    async fn every_controller_pours_half_a_gram_to_two_grams_within_its_budget() {
+        use crate::run::control::pd::PdController;
+        use crate::run::control::teleop::TeleopController;
+        let library = ProfileLibrary::builtin().unwrap();
+        for target_g in [0.5, 1.0, 2.0] {
+            let trial = Trial {
+                material: "water".into(),
+                container: "A".into(),
+                target_g,
+                fill_fraction: 0.6,
+                seed: 21,
+                time_limit_s: budget::default_time_limit_s(target_g),
+            };
+            let controllers: [Box<dyn Controller>; 2] =
+                [Box::new(PdController::default()), Box::new(TeleopController::new(21))];
+            for mut controller in controllers {
+                let r = run_trial(
+                    &library,
+                    &trial,
+                    &SimConfig::default(),
+                    ExecutorConfig::default(),
+                    controller.as_mut(),
+                    &mut NoObserver,
+                )
+                .await
+                .unwrap();
+                let name = controller.name().to_string();
+                assert!(
+                    matches!(
+                        r.result.outcome,
+                        StepOutcome::WithinTolerance | StepOutcome::OutOfTolerance
+                    ),
+                    "{name} {target_g} g: {:?}",
+                    r.result
+                );
+                assert!(r.result.final_g > 0.0, "{name} {target_g} g poured nothing");
+            }
+        }
+    }
+
     #[test]
     fn the_protocol_holds_every_pour_to_its_budget_and_the_sweep_overrides_it() {
         let trials = baseline_trials(2, 1);

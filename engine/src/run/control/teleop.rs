@@ -396,3 +396,141 @@ fn normal(rng: &mut ChaCha8Rng) -> f64 {
     let u2: f64 = rng.gen_range(0.0..1.0);
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
+
+#[cfg(test)]
+mod tests {
+    use quama_station::{Pose, ScaleInfo};
+
+    use super::*;
+    use crate::language::budget::default_time_limit_s;
+    use crate::run::eval::{run_trial, Trial};
+    use crate::run::executor::{ExecutorConfig, Phase, StepOutcome, TickRecord};
+    use crate::ProfileLibrary;
+
+    fn context(material: &str) -> PourContext {
+        let library = ProfileLibrary::builtin().unwrap();
+        PourContext {
+            target_g: 20.0,
+            tolerance_g: 1.0,
+            start_pose: Pose::new(400.0, 0.0, 140.0, 0.0, 0.0, 0.0),
+            max_tilt_deg: 110.0,
+            envelope_mm: 50.0,
+            period_s: 0.1,
+            time_budget_s: 15.0,
+            material: library.material(material).unwrap().clone(),
+            container: library.container("A").unwrap().clone(),
+            fill_g: 150.0,
+            scale: ScaleInfo::UNDECLARED,
+        }
+    }
+
+    fn observe(history: &mut PourHistory, time_s: f64, quantity_g: f64, roll_deg: f64) {
+        history.observations.push(Observation {
+            time_s,
+            reading_time_s: time_s,
+            quantity_g,
+            stable: false,
+            pose: Pose::new(400.0, 0.0, 140.0, roll_deg, 0.0, 0.0),
+        });
+    }
+
+    /// One seeded pour of `target_g` from container A, with its pour ticks.
+    async fn pour(material: &str, target_g: f64, seed: u64) -> (Vec<TickRecord>, f64, StepOutcome) {
+        let library = ProfileLibrary::builtin().unwrap();
+        let trial = Trial {
+            material: material.into(),
+            container: "A".into(),
+            target_g,
+            fill_fraction: 0.6,
+            seed,
+            time_limit_s: default_time_limit_s(target_g),
+        };
+        let mut ticks = Vec::new();
+        let mut keep = |t: &TickRecord| {
+            if t.phase == Phase::Pour {
+                ticks.push(*t)
+            }
+        };
+        let mut teleop = TeleopController::new(seed);
+        let config = ExecutorConfig::default();
+        let r = run_trial(&library, &trial, &Default::default(), config, &mut teleop, &mut keep)
+            .await
+            .unwrap();
+        (ticks, r.result.signed_error_g, r.result.outcome)
+    }
+
+    #[test]
+    fn it_does_not_see_a_reading_before_its_reaction_time() {
+        let ctx = context("water");
+        let mut teleop = TeleopController::new(7);
+        teleop.reset(&ctx).unwrap();
+        let mut history = PourHistory::default();
+        for i in 0..30 {
+            observe(&mut history, f64::from(i) * 0.1, 0.0, 0.0);
+            teleop.act(&history, &ctx).unwrap();
+        }
+        // The display jumps past the target: no one reacts within 0.2 s.
+        observe(&mut history, 3.0, 25.0, 40.0);
+        assert!(matches!(teleop.act(&history, &ctx), Ok(Decision::Move(_))));
+        observe(&mut history, 3.1, 25.0, 40.0);
+        assert!(matches!(teleop.act(&history, &ctx), Ok(Decision::Move(_))));
+        // By 0.4 s it has seen it.
+        let mut stopped = false;
+        for t in [3.2, 3.3, 3.4] {
+            observe(&mut history, t, 25.0, 40.0);
+            stopped |= teleop.act(&history, &ctx) == Ok(Decision::Stop);
+        }
+        assert!(stopped, "still pouring 0.4 s after the display passed the target");
+    }
+
+    #[test]
+    fn granules_are_wobbled_in_pitch_and_yaw_and_liquids_are_not() {
+        for (material, wobbles) in [("coix", true), ("water", false)] {
+            let ctx = context(material);
+            let mut teleop = TeleopController::new(3);
+            teleop.reset(&ctx).unwrap();
+            let mut history = PourHistory::default();
+            let mut largest: f64 = 0.0;
+            let mut roll: f64 = 0.0;
+            for i in 0..80 {
+                observe(&mut history, f64::from(i) * 0.1, 0.0, roll);
+                if let Ok(Decision::Move(p)) = teleop.act(&history, &ctx) {
+                    largest = largest.max(p.pitch_deg.abs()).max(p.yaw_deg.abs());
+                    roll = p.roll_deg;
+                }
+            }
+            assert_eq!(teleop.phase(), TeleopPhase::Creep, "{material}");
+            assert_eq!(largest > 1.0, wobbles, "{material}: wobble {largest} deg");
+            assert!(largest <= ctx_wobble_limit(), "{material}: wobble {largest} deg");
+        }
+    }
+
+    fn ctx_wobble_limit() -> f64 {
+        TeleopSettings::default().wobble_idle_deg + 1e-9
+    }
+
+    #[tokio::test]
+    async fn the_same_seed_pours_the_same_and_another_differs() {
+        let (a, error_a, _) = pour("water", 10.0, 4).await;
+        let (b, error_b, _) = pour("water", 10.0, 4).await;
+        let (c, _, _) = pour("water", 10.0, 5).await;
+        assert_eq!(a, b);
+        assert_eq!(error_a, error_b);
+        assert_ne!(a, c);
+    }
+
+    #[tokio::test]
+    async fn it_pours_water_like_a_careful_person_within_the_budget() {
+        for (target_g, seed) in [(10.0, 1), (20.0, 2)] {
+            let (ticks, error_g, outcome) = pour("water", target_g, seed).await;
+            assert!(error_g.abs() < 1.0, "{target_g} g: error {error_g} g");
+            assert!(!matches!(outcome, StepOutcome::Aborted { .. }), "{outcome:?}");
+            // Smooth: the commanded tilt never jumps by more than 4 degrees a tick.
+            let rolls: Vec<f64> =
+                ticks.iter().filter_map(|t| t.action).map(|a| a.roll_deg).collect();
+            for w in rolls.windows(2).take(rolls.len().saturating_sub(2)) {
+                assert!((w[1] - w[0]).abs() <= 4.0, "tilt jumped {} -> {}", w[0], w[1]);
+            }
+        }
+    }
+}
