@@ -471,16 +471,16 @@ mod tests {
         }
         // The display jumps past the target: no one reacts within 0.2 s.
         observe(&mut history, 3.0, 25.0, 40.0);
-        assert!(matches!(teleop.act(&history, &ctx), Ok(Decision::Move(_))));
+        teleop.act(&history, &ctx).unwrap();
         observe(&mut history, 3.1, 25.0, 40.0);
-        assert!(matches!(teleop.act(&history, &ctx), Ok(Decision::Move(_))));
-        // By 0.4 s it has seen it.
-        let mut stopped = false;
+        teleop.act(&history, &ctx).unwrap();
+        assert_ne!(teleop.phase(), TeleopPhase::BackOff, "reacted within 0.1 s");
+        // By 0.4 s it has seen it and tips back.
         for t in [3.2, 3.3, 3.4] {
             observe(&mut history, t, 25.0, 40.0);
-            stopped |= teleop.act(&history, &ctx) == Ok(Decision::Stop);
+            teleop.act(&history, &ctx).unwrap();
         }
-        assert!(stopped, "still pouring 0.4 s after the display passed the target");
+        assert_eq!(teleop.phase(), TeleopPhase::BackOff, "not backing off 0.4 s later");
     }
 
     #[test]
