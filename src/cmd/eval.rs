@@ -394,9 +394,9 @@ async fn tune(library: &ProfileLibrary, args: TuneArgs) -> anyhow::Result<ExitCo
     println!("|---|---|---|---|---|---|---|");
     let trials = baseline_trials(args.trials, args.seed);
     let mut best: Option<(f64, PdGains)> = None;
-    for kp in [0.5, 1.0, 2.0, 4.0] {
-        for kd in [0.0, 1.0, 2.0] {
-            for approach in [5.0, 10.0, 20.0] {
+    for kp in [0.25, 0.5, 1.0, 2.0] {
+        for kd in [0.5, 1.0, 2.0, 4.0] {
+            for approach in [5.0, 10.0] {
                 let gains = PdGains {
                     kp_deg_per_s_per_g: kp,
                     kd_deg_per_g: kd,
