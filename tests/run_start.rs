@@ -29,3 +29,30 @@ fn the_run_start_records_the_controllers_provenance() {
     assert_eq!(controller.parameters["kp_deg_per_s_per_g"], 0.5, "{:?}", controller.parameters);
     assert!(start.model_weights.is_empty(), "the PD baseline loads no weights");
 }
+
+#[test]
+fn run_with_the_demonstrator_records_it_and_its_seed() {
+    let dir = tempfile::tempdir().unwrap();
+    let audit_dir = dir.path().join("audit");
+    let recipe = Path::new(env!("CARGO_MANIFEST_DIR")).join("recipes/calibration-series.yaml");
+    let out = Command::new(env!("CARGO_BIN_EXE_quama-dose"))
+        .args(["run", "--quiet", "--format", "json", "--controller", "teleop", "--seed", "5"])
+        .arg("--audit-dir")
+        .arg(&audit_dir)
+        .arg(&recipe)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let json: serde_json::Value =
+        serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("no JSON ({e}): {stderr}"));
+    assert_eq!(json["controller"], "teleop", "{json}");
+    let log = AuditLog::read(Path::new(json["audit"].as_str().unwrap())).unwrap();
+    let controller = log.run_start().unwrap().controller.clone().unwrap();
+    assert_eq!(controller.name, "teleop");
+    assert_eq!(controller.parameters["seed"], 5, "{:?}", controller.parameters);
+    // Every pour ended on the demonstrator's stop or its budget, none aborted.
+    for step in json["steps"].as_array().unwrap() {
+        let outcome = &step["pour"]["outcome"]["outcome"];
+        assert_ne!(outcome, "aborted", "{step}");
+    }
+}

@@ -931,6 +931,22 @@ mod tests {
     }
 
     #[tokio::test]
+    async fn a_resumed_remainder_of_under_a_gram_is_poured_within_the_budget() {
+        let (_sim, mut station, pour_pose) = water_cup().await;
+        let mut executor = Executor::new(&mut station, ExecutorConfig::default());
+        let baseline_g = executor.take_baseline(&mut NoObserver).await.unwrap().grams;
+        let mut spec = water_pour(10.0, 1.0, pour_pose, baseline_g);
+        spec.already_dispensed_g = 9.1;
+        spec.time_budget_s = Some(15.0);
+        let result = executor.pour(&spec, &mut PdController::default(), &mut NoObserver).await;
+        assert!(
+            matches!(result.outcome, StepOutcome::WithinTolerance | StepOutcome::OutOfTolerance),
+            "{result:?}"
+        );
+        assert!(result.final_g > 9.2 && result.pour_s < 15.0, "{result:?}");
+    }
+
+    #[tokio::test]
     async fn a_pour_out_of_time_is_righted_and_ends_as_budget_reached() {
         let (sim, mut station, pour_pose) = water_cup().await;
         let mut executor = Executor::new(&mut station, ExecutorConfig::default());
