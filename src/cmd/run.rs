@@ -20,6 +20,7 @@ use quama_engine::records::audit::{
 };
 use quama_engine::records::run_audit::AuditRecorder;
 use quama_engine::run::control::pd::PdController;
+use quama_engine::run::control::teleop::TeleopController;
 use quama_engine::run::control::{Controller, Provenance};
 use quama_engine::run::executor::{ExecutorConfig, ObserverError, Phase, TickRecord};
 use quama_engine::run::run_loop::{
@@ -86,6 +87,18 @@ pub struct Args {
 enum ControllerKind {
     /// The paper's PD baseline: tilt only, stops when the reading reaches the target.
     Pd,
+    /// The scripted demonstrator standing in for a careful human operator (seeded by
+    /// `--seed`): sees the lagging display and the tilt, reacts after 0.2 to 0.4 s.
+    Teleop,
+}
+
+impl ControllerKind {
+    fn name(self) -> &'static str {
+        match self {
+            ControllerKind::Pd => "pd",
+            ControllerKind::Teleop => "teleop",
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -130,7 +143,7 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
                 profiles: args.profiles.clone(),
                 set: args.set.clone(),
                 seed: args.seed,
-                controller: "pd".into(),
+                controller: args.controller.name().into(),
             },
             None,
         ),
@@ -181,7 +194,7 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
         }
     };
 
-    let mut controller = make_controller(&params.controller)?;
+    let mut controller = make_controller(&params.controller, params.seed)?;
     // The audit trail, new or reopened.
     let (writer, resume, sim_state) = match &resume_from {
         None => {
@@ -317,9 +330,10 @@ fn exit_status(report: &RunReport, interrupted: bool) -> ExitCode {
     })
 }
 
-fn make_controller(name: &str) -> anyhow::Result<Box<dyn Controller>> {
+fn make_controller(name: &str, seed: u64) -> anyhow::Result<Box<dyn Controller>> {
     match name {
         "pd" => Ok(Box::new(PdController::default())),
+        "teleop" => Ok(Box::new(TeleopController::new(seed))),
         other => bail!("unknown controller '{other}' in the audit trail"),
     }
 }
@@ -571,6 +585,10 @@ fn step_result(step: &StepReport) -> String {
                 quama_engine::run::executor::StepOutcome::OutOfTolerance => {
                     "OUT OF TOLERANCE".to_string()
                 }
+                quama_engine::run::executor::StepOutcome::BudgetReached { within_tolerance } => {
+                    let t = if *within_tolerance { "within" } else { "OUT OF" };
+                    format!("time budget reached, {t} tolerance")
+                }
                 quama_engine::run::executor::StepOutcome::Aborted { reason } => {
                     format!("ABORTED ({reason})")
                 }
@@ -602,6 +620,9 @@ fn summary_table(report: &RunReport) -> String {
                     quama_engine::run::executor::StepOutcome::WithinTolerance => "ok".to_string(),
                     quama_engine::run::executor::StepOutcome::OutOfTolerance => {
                         "out of tolerance".to_string()
+                    }
+                    quama_engine::run::executor::StepOutcome::BudgetReached { .. } => {
+                        "budget reached".to_string()
                     }
                     quama_engine::run::executor::StepOutcome::Aborted { .. } => {
                         "aborted".to_string()

@@ -5,16 +5,23 @@
 //! own simulated world seeded from the trial, so a set of trials is repeatable and any one
 //! can be rerun alone. [`baseline_trials`] is the in-distribution protocol of Table I
 //! (container A; water, honey, coix; 10, 20, 30 g; random fill levels).
+//!
+//! The protocol's time budget is the recipe language's default rule
+//! ([`crate::language::budget::default_time_limit_s`]: 15 s up to 30 g, plus 0.25 s a gram
+//! above, a careful person's pace); every controller is held to it, and [`with_budget`]
+//! sets another one for the accuracy-speed sweep. [`cells`] summarises a set of results per
+//! material and target: error, pour time (mean and 90th percentile), spilled mass.
 
 use quama_sim::{SimConfig, SourceContainer};
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
+use crate::language::budget;
 use crate::language::profile::ProfileLibrary;
 use crate::records::metrics::Summary;
 use crate::run::control::Controller;
 use crate::run::executor::{
-    Executor, ExecutorConfig, NoObserver, PourResult, PourSpec, StepObserver,
+    Executor, ExecutorConfig, NoObserver, PourResult, PourSpec, StepObserver, StepOutcome,
 };
 use crate::run::sim_station::{container_geometry, material_physics, single_source};
 
@@ -27,6 +34,8 @@ pub struct Trial {
     /// Initial fill as a fraction of the container's capacity.
     pub fill_fraction: f64,
     pub seed: u64,
+    /// The pour's time budget, seconds.
+    pub time_limit_s: f64,
 }
 
 /// A trial and how it went.
@@ -35,6 +44,8 @@ pub struct TrialResult {
     pub trial: Trial,
     pub granular: bool,
     pub result: PourResult,
+    /// Mass that missed the vessel (the simulator's books), grams.
+    pub spilled_g: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -63,11 +74,83 @@ pub fn baseline_trials(per_cell: usize, seed: u64) -> Vec<Trial> {
                     target_g,
                     fill_fraction: rng.gen_range(0.3..0.9),
                     seed: rng.gen(),
+                    time_limit_s: budget::default_time_limit_s(target_g),
                 });
             }
         }
     }
     trials
+}
+
+/// The same trials with every pour's time budget set to `budget_s` (the sweep's).
+pub fn with_budget(trials: &[Trial], budget_s: f64) -> Vec<Trial> {
+    trials.iter().map(|t| Trial { time_limit_s: budget_s, ..t.clone() }).collect()
+}
+
+/// One material and target of an evaluation, summarised.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Cell {
+    pub material: String,
+    pub target_g: f64,
+    pub summary: Summary,
+    pub mean_pour_s: f64,
+    /// 90th percentile of the pour time (nearest rank), seconds.
+    pub p90_pour_s: f64,
+    /// Mean mass that missed the vessel, grams.
+    pub mean_spilled_g: f64,
+    /// Pours that ended on their time budget.
+    pub budget_reached: usize,
+    /// Pours aborted (safety, faults).
+    pub aborted: usize,
+}
+
+/// The nearest-rank percentile `p` (0 to 100) of `values`; `None` when empty.
+pub fn percentile(values: &[f64], p: f64) -> Option<f64> {
+    if values.is_empty() {
+        return None;
+    }
+    let mut sorted = values.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let rank = ((p / 100.0) * sorted.len() as f64).ceil() as usize;
+    Some(sorted[rank.clamp(1, sorted.len()) - 1])
+}
+
+/// Summaries per material and target, in the order the trials first name them.
+pub fn cells(results: &[TrialResult]) -> Vec<Cell> {
+    let mut keys: Vec<(String, f64)> = Vec::new();
+    for r in results {
+        let key = (r.trial.material.clone(), r.trial.target_g);
+        if !keys.contains(&key) {
+            keys.push(key);
+        }
+    }
+    keys.into_iter()
+        .filter_map(|(material, target_g)| {
+            let cell: Vec<&TrialResult> = results
+                .iter()
+                .filter(|r| r.trial.material == material && r.trial.target_g == target_g)
+                .collect();
+            let errors: Vec<f64> = cell.iter().map(|r| r.result.signed_error_g).collect();
+            let times: Vec<f64> = cell.iter().map(|r| r.result.pour_s).collect();
+            let n = cell.len() as f64;
+            Some(Cell {
+                summary: Summary::of_signed_errors(&errors)?,
+                mean_pour_s: times.iter().sum::<f64>() / n,
+                p90_pour_s: percentile(&times, 90.0)?,
+                mean_spilled_g: cell.iter().map(|r| r.spilled_g).sum::<f64>() / n,
+                budget_reached: cell
+                    .iter()
+                    .filter(|r| matches!(r.result.outcome, StepOutcome::BudgetReached { .. }))
+                    .count(),
+                aborted: cell
+                    .iter()
+                    .filter(|r| matches!(r.result.outcome, StepOutcome::Aborted { .. }))
+                    .count(),
+                material,
+                target_g,
+            })
+        })
+        .collect()
 }
 
 /// Runs one trial on a fresh simulated station.
@@ -93,7 +176,7 @@ pub async fn run_trial(
     };
     let config = SimConfig { seed: trial.seed, ..base.clone() };
     let pour_pose = config.home_pose;
-    let (_sim, mut station) = single_source(config, source).map_err(EvalError::Station)?;
+    let (sim, mut station) = single_source(config, source).map_err(EvalError::Station)?;
     station.sources.pick("A").await.map_err(EvalError::Station)?;
     let mut executor = Executor::new(&mut station, executor);
     let baseline_g = match executor.take_baseline(observer).await {
@@ -107,25 +190,27 @@ pub async fn run_trial(
         material: material.clone(),
         container: container.clone(),
         fill_g,
-        time_budget_s: None,
+        time_budget_s: Some(trial.time_limit_s),
         already_dispensed_g: 0.0,
         baseline_g,
     };
     let result = executor.pour(&spec, controller, observer).await;
-    Ok(TrialResult { trial: trial.clone(), granular: material.is_granular(), result })
+    let spilled_g = sim.sim.truth().spilled_g;
+    Ok(TrialResult { trial: trial.clone(), granular: material.is_granular(), result, spilled_g })
 }
 
-/// Runs trials one after another with a fresh controller from `make` for each.
+/// Runs trials one after another with a fresh controller from `make` for each (given the
+/// trial, so that a seeded controller can take the trial's seed).
 pub async fn run_trials(
     library: &ProfileLibrary,
     trials: &[Trial],
     base: &SimConfig,
     executor: ExecutorConfig,
-    make: &dyn Fn() -> Box<dyn Controller>,
+    make: &dyn Fn(&Trial) -> Box<dyn Controller>,
 ) -> Result<Vec<TrialResult>, EvalError> {
     let mut results = Vec::with_capacity(trials.len());
     for trial in trials {
-        let mut controller = make();
+        let mut controller = make(trial);
         results.push(
             run_trial(library, trial, base, executor, controller.as_mut(), &mut NoObserver).await?,
         );
@@ -139,4 +224,67 @@ pub fn summarize_by_kind(results: &[TrialResult]) -> (Option<Summary>, Option<Su
         results.iter().filter(|r| r.granular == granular).map(|r| r.result.signed_error_g).collect()
     };
     (Summary::of_signed_errors(&errors(false)), Summary::of_signed_errors(&errors(true)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentiles_are_nearest_rank() {
+        let v: Vec<f64> = (1..=10).map(f64::from).collect();
+        assert_eq!(percentile(&v, 90.0), Some(9.0));
+        assert_eq!(percentile(&v, 100.0), Some(10.0));
+        assert_eq!(percentile(&[3.0], 90.0), Some(3.0));
+        assert_eq!(percentile(&[], 90.0), None);
+    }
+
+    #[tokio::test]
+    async fn every_controller_pours_half_a_gram_to_two_grams_within_its_budget() {
+        use crate::run::control::pd::PdController;
+        use crate::run::control::teleop::TeleopController;
+        let library = ProfileLibrary::builtin().unwrap();
+        for target_g in [0.5, 1.0, 2.0] {
+            let trial = Trial {
+                material: "water".into(),
+                container: "A".into(),
+                target_g,
+                fill_fraction: 0.6,
+                seed: 21,
+                time_limit_s: budget::default_time_limit_s(target_g),
+            };
+            let controllers: [Box<dyn Controller>; 2] =
+                [Box::new(PdController::default()), Box::new(TeleopController::new(21))];
+            for mut controller in controllers {
+                let r = run_trial(
+                    &library,
+                    &trial,
+                    &SimConfig::default(),
+                    ExecutorConfig::default(),
+                    controller.as_mut(),
+                    &mut NoObserver,
+                )
+                .await
+                .unwrap();
+                let name = controller.name().to_string();
+                assert!(
+                    matches!(
+                        r.result.outcome,
+                        StepOutcome::WithinTolerance | StepOutcome::OutOfTolerance
+                    ),
+                    "{name} {target_g} g: {:?}",
+                    r.result
+                );
+                assert!(r.result.final_g > 0.0, "{name} {target_g} g poured nothing");
+            }
+        }
+    }
+
+    #[test]
+    fn the_protocol_holds_every_pour_to_its_budget_and_the_sweep_overrides_it() {
+        let trials = baseline_trials(2, 1);
+        assert_eq!(trials.len(), 18);
+        assert!(trials.iter().all(|t| t.time_limit_s == 15.0));
+        assert!(with_budget(&trials, 5.0).iter().all(|t| t.time_limit_s == 5.0));
+    }
 }

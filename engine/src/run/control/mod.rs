@@ -16,8 +16,11 @@
 //! pour pose. [`Controller::provenance`] goes into the audit trail's run start.
 //!
 //! - [`pd::PdController`]: the paper's PD baseline (its reference [18]).
+//! - [`teleop::TeleopController`]: a scripted demonstrator standing in for the paper's human
+//!   operators (the source of training demonstrations).
 
 pub mod pd;
+pub mod teleop;
 
 use quama_station::{Pose, ScaleInfo};
 use serde::{Deserialize, Serialize};
@@ -57,7 +60,9 @@ pub struct PourContext {
     pub envelope_mm: f64,
     /// The control period, seconds (0.1 at 10 Hz).
     pub period_s: f64,
-    /// Longest the pouring phase may take, seconds; the executor aborts the step after it.
+    /// Longest the pouring phase may take, seconds: at the first tick this long after the
+    /// pour's first observation the executor rights the container itself and the step ends
+    /// with its error as `budget_reached`.
     pub time_budget_s: f64,
     /// What is poured.
     pub material: MaterialProfile,
