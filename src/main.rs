@@ -62,6 +62,18 @@ fn main() -> ExitCode {
     }
 }
 
+/// The stopwatch of the controllers' planning time (a monotonic wall clock: the binary may
+/// read one, the engine may not).
+pub(crate) fn planning_clock() -> std::sync::Arc<dyn quama_engine::run::station::PlanningClock> {
+    struct Monotonic(std::time::Instant);
+    impl quama_engine::run::station::PlanningClock for Monotonic {
+        fn now_s(&self) -> f64 {
+            self.0.elapsed().as_secs_f64()
+        }
+    }
+    std::sync::Arc::new(Monotonic(std::time::Instant::now()))
+}
+
 /// Logs go to stderr, filtered by `RUST_LOG` (default: warnings).
 fn init_logging() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()

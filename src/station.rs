@@ -50,6 +50,7 @@ pub async fn connect(file: &StationFile) -> anyhow::Result<Station> {
         scale,
         clock: Box::new(clock),
         sources: Box::new(HeldSource { held: arm.held.clone() }),
+        planning_clock: Some(crate::planning_clock()),
     })
 }
 

@@ -19,9 +19,12 @@ use quama_engine::records::audit::{
     RunStart, StationInfo,
 };
 use quama_engine::records::run_audit::AuditRecorder;
+use quama_engine::run::control::bc::BcController;
+use quama_engine::run::control::learned::{default_weights_dir, PolicyVariant};
 use quama_engine::run::control::pd::PdController;
+use quama_engine::run::control::quama::QuamaController;
 use quama_engine::run::control::teleop::TeleopController;
-use quama_engine::run::control::{Controller, Provenance};
+use quama_engine::run::control::{ControlError, Controller, Provenance};
 use quama_engine::run::executor::{ExecutorConfig, ObserverError, Phase, TickRecord};
 use quama_engine::run::run_loop::{
     run_plan, InterruptedPour, ResumePoint, RunObserver, RunReport, StepReport, StepStarted,
@@ -50,8 +53,11 @@ pub struct Args {
     #[arg(long)]
     station: Option<PathBuf>,
     /// The controller that pours.
-    #[arg(long, value_enum, default_value_t = ControllerKind::Pd)]
+    #[arg(long, value_enum, default_value_t = ControllerKind::Quama)]
     controller: ControllerKind,
+    /// The learned controllers' weights folder (default: the repository's models/weights).
+    #[arg(long, value_name = "DIR")]
+    weights: Option<PathBuf>,
     /// Override a recipe parameter: `--set servings=4` (repeatable).
     #[arg(long = "set", value_name = "NAME=VALUE")]
     set: Vec<String>,
@@ -85,8 +91,13 @@ pub struct Args {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 enum ControllerKind {
+    /// QuaMa (the default): the skill policy refined every tick by the delta QPM through
+    /// MPAR, from --weights.
+    Quama,
     /// The paper's PD baseline: tilt only, stops when the reading reaches the target.
     Pd,
+    /// The skill policy alone (the paper's BC baseline), from --weights.
+    Bc,
     /// The scripted demonstrator standing in for a careful human operator (seeded by
     /// `--seed`): sees the lagging display and the tilt, reacts after 0.2 to 0.4 s.
     Teleop,
@@ -95,7 +106,9 @@ enum ControllerKind {
 impl ControllerKind {
     fn name(self) -> &'static str {
         match self {
+            ControllerKind::Quama => "quama",
             ControllerKind::Pd => "pd",
+            ControllerKind::Bc => "bc",
             ControllerKind::Teleop => "teleop",
         }
     }
@@ -116,6 +129,9 @@ struct RunParameters {
     set: Vec<String>,
     seed: u64,
     controller: String,
+    /// The learned controllers' weights folder, when not the default.
+    #[serde(default)]
+    weights: Option<PathBuf>,
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
@@ -144,6 +160,7 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
                 set: args.set.clone(),
                 seed: args.seed,
                 controller: args.controller.name().into(),
+                weights: args.weights.clone(),
             },
             None,
         ),
@@ -189,12 +206,16 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
             }
         }
         match sim_station::build_for_plan(&station_file, &library, &plan, params.seed) {
-            Ok((sim, station)) => (Some(sim), station),
+            Ok((sim, mut station)) => {
+                station.planning_clock = Some(crate::planning_clock());
+                (Some(sim), station)
+            }
             Err(e) => bail!("{e}"),
         }
     };
 
-    let mut controller = make_controller(&params.controller, params.seed)?;
+    let mut controller =
+        make_controller(&params.controller, params.weights.as_deref(), params.seed)?;
     // The audit trail, new or reopened.
     let (writer, resume, sim_state) = match &resume_from {
         None => {
@@ -330,8 +351,18 @@ fn exit_status(report: &RunReport, interrupted: bool) -> ExitCode {
     })
 }
 
-fn make_controller(name: &str, seed: u64) -> anyhow::Result<Box<dyn Controller>> {
+fn make_controller(
+    name: &str,
+    weights: Option<&Path>,
+    seed: u64,
+) -> anyhow::Result<Box<dyn Controller>> {
+    let dir = || weights.map_or_else(default_weights_dir, Path::to_path_buf);
+    let learned = |e: ControlError| anyhow::anyhow!("{e}");
     match name {
+        "quama" => Ok(Box::new(QuamaController::load(&dir(), seed).map_err(learned)?)),
+        "bc" => Ok(Box::new(
+            BcController::load(&dir(), PolicyVariant::Weighted, seed).map_err(learned)?,
+        )),
         "pd" => Ok(Box::new(PdController::default())),
         "teleop" => Ok(Box::new(TeleopController::new(seed))),
         other => bail!("unknown controller '{other}' in the audit trail"),
@@ -645,6 +676,15 @@ fn summary_table(report: &RunReport) -> String {
             under,
             s.duration_s,
             outcome
+        ));
+    }
+    // Planning time against the control period (what a 10 Hz loop on these cores allows).
+    let pours: Vec<_> = report.steps.iter().filter_map(|s| s.pour.as_ref()).collect();
+    let late: usize = pours.iter().map(|p| p.late_ticks).sum();
+    if let Some(max_s) = pours.iter().filter_map(|p| p.max_planning_s).reduce(f64::max) {
+        out.push_str(&format!(
+            "planning: longest tick {:.1} ms; {late} tick(s) missed the control period\n",
+            max_s * 1e3
         ));
     }
     out

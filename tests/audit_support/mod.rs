@@ -63,6 +63,7 @@ pub fn tick(index: usize, i: usize, n: usize, target_g: f64, overshoot_g: f64) -
         pose,
         action: pose,
         tilt_deg,
+        planning_s: None,
     }
 }
 

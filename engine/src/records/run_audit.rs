@@ -69,6 +69,7 @@ impl RunObserver for AuditRecorder {
             pose,
             action: tick.action.map_or(pose, |a| a.to_array()),
             tilt_deg: tick.pose.roll_deg,
+            planning_s: tick.planning_s,
         };
         self.writer.tick(&record)?;
         self.ticks_since_progress += 1;

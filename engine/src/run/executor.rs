@@ -121,6 +121,11 @@ pub struct TickRecord {
     pub pose: Pose,
     /// The pose commanded after this reading, if any.
     pub action: Option<Pose>,
+    /// How long the controller took to decide this pour tick (wall clock, from the
+    /// station's [`PlanningClock`](crate::run::station::PlanningClock)), seconds; `None`
+    /// outside the pouring phase or without a planning clock.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub planning_s: Option<f64>,
 }
 
 /// Receives the ticks of a step as they happen. An error stops the pour at this tick:
@@ -198,6 +203,13 @@ pub struct PourResult {
     pub controller: String,
     pub settled: bool,
     pub outcome: StepOutcome,
+    /// Pour ticks whose decision took longer than the control period (each is logged as it
+    /// happens): on hardware such a tick's command goes out late.
+    #[serde(default)]
+    pub late_ticks: usize,
+    /// The longest decision of the pour, seconds (`None` without a planning clock).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_planning_s: Option<f64>,
 }
 
 impl PourResult {
@@ -240,8 +252,13 @@ impl<'a> Executor<'a> {
         observer: &mut dyn StepObserver,
     ) -> PourResult {
         let start_s = self.station.clock.now_s();
-        let mut progress =
-            Progress { baseline_g: Some(spec.baseline_g), last_reading: None, pour_start_s: None };
+        let mut progress = Progress {
+            baseline_g: Some(spec.baseline_g),
+            last_reading: None,
+            pour_start_s: None,
+            late_ticks: 0,
+            max_planning_s: None,
+        };
         let run = self.pour_phases(spec, controller, observer, &mut progress).await;
         let (final_g, settled, pour_s, outcome) = match run {
             Ok(done) => {
@@ -272,6 +289,8 @@ impl<'a> Executor<'a> {
             controller: controller.name().to_string(),
             settled,
             outcome,
+            late_ticks: progress.late_ticks,
+            max_planning_s: progress.max_planning_s,
         }
     }
 
@@ -341,11 +360,29 @@ impl<'a> Executor<'a> {
             });
             // Out of time: the executor stops the pour itself, whatever the controller wants.
             let out_of_time = now_s - start_s >= time_budget_s - 1e-9;
+            let planning_start_s = self.station.planning_clock.as_ref().map(|c| c.now_s());
             let decision = if out_of_time {
                 Decision::Stop
             } else {
                 controller.act(&history, &context).map_err(controller_fault)?
             };
+            let planning_s = match (&self.station.planning_clock, planning_start_s) {
+                (Some(clock), Some(t0)) => Some((clock.now_s() - t0).max(0.0)),
+                _ => None,
+            };
+            if let Some(p) = planning_s {
+                progress.max_planning_s = Some(progress.max_planning_s.map_or(p, |m| m.max(p)));
+                if p > self.config.period_s {
+                    progress.late_ticks += 1;
+                    tracing::warn!(
+                        controller = controller.name(),
+                        planning_ms = p * 1e3,
+                        period_ms = self.config.period_s * 1e3,
+                        time_s = now_s,
+                        "a pour tick missed its control period"
+                    );
+                }
+            }
             // On stop, this tick's command is the executor's own: back to upright.
             let action = match decision {
                 Decision::Move(target) => bound_command(target, &context)?,
@@ -360,6 +397,7 @@ impl<'a> Executor<'a> {
                     stable: reading.is_stable(),
                     pose,
                     action: Some(action),
+                    planning_s,
                 })
                 .map_err(record_fault)?;
             self.station.arm.command_pose(action).await.map_err(arm_fault)?;
@@ -413,7 +451,13 @@ impl<'a> Executor<'a> {
         &mut self,
         observer: &mut dyn StepObserver,
     ) -> Result<ScaleReading, AbortReason> {
-        let mut progress = Progress { baseline_g: None, last_reading: None, pour_start_s: None };
+        let mut progress = Progress {
+            baseline_g: None,
+            last_reading: None,
+            pour_start_s: None,
+            late_ticks: 0,
+            max_planning_s: None,
+        };
         let deadline_s = self.station.clock.now_s() + self.config.baseline_timeout_s;
         loop {
             self.check_interrupt()?;
@@ -428,6 +472,7 @@ impl<'a> Executor<'a> {
                     stable: reading.is_stable(),
                     pose,
                     action: None,
+                    planning_s: None,
                 })
                 .map_err(record_fault)?;
             if !reading.has_weight() {
@@ -578,6 +623,7 @@ impl<'a> Executor<'a> {
                 stable: reading.is_stable(),
                 pose,
                 action,
+                planning_s: None,
             })
             .map_err(record_fault)
     }
@@ -614,6 +660,8 @@ struct Progress {
     last_reading: Option<f64>,
     /// When the pouring phase began (station time), once it has.
     pour_start_s: Option<f64>,
+    late_ticks: usize,
+    max_planning_s: Option<f64>,
 }
 
 impl Progress {

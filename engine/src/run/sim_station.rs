@@ -230,6 +230,7 @@ fn assemble(sim: SimStation, slots: BTreeMap<String, SourceContainer>) -> (SimHa
         scale: Box::new(sim.scale()),
         clock: Box::new(sim.clock()),
         sources: Box::new(SimSources { sim, shelf }),
+        planning_clock: None,
     };
     (handle, station)
 }

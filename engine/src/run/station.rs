@@ -20,4 +20,15 @@ pub struct Station {
     pub scale: Box<dyn Scale>,
     pub clock: Box<dyn StationClock>,
     pub sources: Box<dyn SourceHandler>,
+    /// Measures how long the controller takes to decide each pour tick (the planning time
+    /// the trace records and the late-tick count). The station clock cannot: a simulated
+    /// one stands still while the controller thinks. `None` records no planning time; the
+    /// binary installs a monotonic wall-clock stopwatch, because the engine reads no wall
+    /// clock itself.
+    pub planning_clock: Option<std::sync::Arc<dyn PlanningClock>>,
+}
+
+/// A monotonic clock of computation time, seconds from an arbitrary origin.
+pub trait PlanningClock: Send + Sync {
+    fn now_s(&self) -> f64;
 }

@@ -25,6 +25,10 @@ pub struct Tick {
     pub action: [f64; 6],
     /// Pouring tilt (the pose's roll), degrees.
     pub tilt_deg: f64,
+    /// How long the controller took to decide this tick, seconds (pour ticks with a
+    /// planning clock only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub planning_s: Option<f64>,
 }
 
 impl Tick {
@@ -36,6 +40,7 @@ impl Tick {
             .into_iter()
             .chain(self.pose.iter().map(|&v| ("pose", v)))
             .chain(self.action.iter().map(|&v| ("action", v)))
+            .chain(self.planning_s.map(|v| ("planning_s", v)))
             .find(|(_, v)| !v.is_finite())
     }
 }
@@ -111,6 +116,7 @@ mod tests {
             pose: [0.0; 6],
             action: [1.0; 6],
             tilt_deg: 12.0,
+            planning_s: Some(0.004),
         };
         let a = serde_json::to_string(&TraceLine { step: 0, tick }).unwrap();
         let b = serde_json::to_string(&TraceLine { step: 1, tick }).unwrap();
@@ -139,6 +145,7 @@ mod tests {
             pose: [0.0; 6],
             action: [0.0; 6],
             tilt_deg: 0.0,
+            planning_s: None,
         };
         assert_eq!(tick.non_finite(), None);
         tick.action[3] = f64::NAN;

@@ -15,11 +15,18 @@
 //! the true tilt to the container's safe tilt and the position to an envelope around the
 //! pour pose. [`Controller::provenance`] goes into the audit trail's run start.
 //!
+//! - [`quama::QuamaController`]: the paper's method (skill policy, delta QPM, MPAR), `run`'s
+//!   default.
 //! - [`pd::PdController`]: the paper's PD baseline (its reference [18]).
+//! - [`bc::BcController`]: the skill policy alone, the paper's BC baseline; the weights
+//!   it and the QuaMa controller load are found through [`learned`].
 //! - [`teleop::TeleopController`]: a scripted demonstrator standing in for the paper's human
 //!   operators (the source of training demonstrations).
 
+pub mod bc;
+pub mod learned;
 pub mod pd;
+pub mod quama;
 pub mod teleop;
 
 use quama_station::{Pose, ScaleInfo};

@@ -1,0 +1,320 @@
+//! `quama`: the paper's method, and `run`'s default controller. Every tick the skill policy
+//! proposes a chunk of K poses, MPAR refines its roll with the delta QPM (the tree search,
+//! 3^8 = 6561 candidates by default, Eq. 9 to 13) and the first refined pose is executed.
+//!
+//! When to stop. MPAR's candidates only nudge the proposal by at most one delta per step,
+//! so none of them is "right the container now", yet the stop is the decision that sets
+//! the final error (flow goes on while the container rights and the balance lags). The QPM
+//! is asked about that plan too: the executor's righting (the upright pose commanded for K
+//! ticks, what the demonstrations record after a stop). The pour stops at the first tick
+//! where the QPM predicts that righting now still reaches the target,
+//! `q_hat_{t+K}(right now) >= q* - stop_margin_g`: from then on every tick of tilt only
+//! adds to what is in flight. Two guards stay whatever the model says: the reading has
+//! reached the target (more flow can only overshoot), and the time budget is one period
+//! from its end (righting then ends the pour cleanly instead of an abort).
+//!
+//! Ties among MPAR's candidates go to the unrefined proposal (`mpar::select`). The
+//! configuration is `quama.json` beside the weights when it exists, else the paper's
+//! setting ([`QuamaConfig::default`]).
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use candle_core::Device;
+use quama_models::mpar::{MparConfig, MparQuery, Refinement, TreeMpar};
+use quama_models::qpm::{QpmBatch, QpmHistory, QpmVariant, QpmWeights, ACTION_DIM};
+use quama_station::Pose;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use super::learned::{pose_f32, LearnedPolicies, LoadedQpm, PolicyVariant};
+use super::{ControlError, Controller, Decision, PourContext, PourHistory, Provenance};
+
+/// The configuration file read from the weights folder, when present.
+pub const CONFIG_FILE: &str = "quama.json";
+
+/// What the QuaMa controller searches and when it stops.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct QuamaConfig {
+    /// MPAR's delta set, horizon, refined dimension and threads.
+    #[serde(default)]
+    pub mpar: MparConfig,
+    /// Stop once righting now is predicted to land within this of the target, grams (0:
+    /// only when it is predicted to reach it).
+    #[serde(default)]
+    pub stop_margin_g: f64,
+}
+
+impl Default for QuamaConfig {
+    /// The paper's MPAR (roll deltas -0.5, 0, +0.5 deg over K = 8, two threads) and the
+    /// stop at the predicted target.
+    fn default() -> Self {
+        QuamaConfig { mpar: MparConfig::default(), stop_margin_g: 0.0 }
+    }
+}
+
+impl QuamaConfig {
+    /// `quama.json` in `dir`, or the defaults when there is none. A file that does not
+    /// parse is an error naming the file, line and column.
+    pub fn load_beside(dir: &Path) -> Result<(Self, Option<PathBuf>), ControlError> {
+        let path = dir.join(CONFIG_FILE);
+        let text = match std::fs::read_to_string(&path) {
+            Ok(text) => text,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                return Ok((Self::default(), None))
+            }
+            Err(e) => {
+                return Err(ControlError::Model(format!("cannot read {}: {e}", path.display())))
+            }
+        };
+        let cfg: QuamaConfig = serde_json::from_str(&text).map_err(|e| {
+            ControlError::Model(format!(
+                "{}:{}:{}: {e} (fields: mpar {{deltas, horizon, dimension, threads}}, \
+                 stop_margin_g; delete the file for the defaults)",
+                path.display(),
+                e.line(),
+                e.column()
+            ))
+        })?;
+        if !(cfg.stop_margin_g.is_finite() && cfg.stop_margin_g >= 0.0) {
+            return Err(ControlError::Model(format!(
+                "{}: stop_margin_g must be a number of grams >= 0",
+                path.display()
+            )));
+        }
+        Ok((cfg, Some(path)))
+    }
+}
+
+/// The models QuaMa runs, loaded once and shared by every controller built from them (an
+/// evaluation runs many pours on several threads).
+pub struct QuamaModels {
+    pub policies: Arc<LearnedPolicies>,
+    pub qpm: LoadedQpm,
+    pub qpm_weights: QpmWeights,
+    pub config: QuamaConfig,
+    pub config_file: Option<PathBuf>,
+    pub weights_dir: PathBuf,
+}
+
+impl QuamaModels {
+    /// The weighted skill policies and the delta QPM from `dir`, with `quama.json` beside
+    /// them if there is one.
+    pub fn load(dir: &Path) -> Result<Self, ControlError> {
+        Self::load_variant(dir, PolicyVariant::Weighted, QpmVariant::Delta)
+    }
+
+    /// Any combination of policy and QPM variant (the ablations).
+    pub fn load_variant(
+        dir: &Path,
+        policy: PolicyVariant,
+        qpm: QpmVariant,
+    ) -> Result<Self, ControlError> {
+        let policies = Arc::new(LearnedPolicies::load(dir, policy)?);
+        let (config, config_file) = QuamaConfig::load_beside(dir)?;
+        let qpm = LoadedQpm::load(dir, qpm)?;
+        Self::new(policies, qpm, config, config_file, dir)
+    }
+
+    /// From parts already loaded; checks the MPAR configuration against the QPM.
+    pub fn new(
+        policies: Arc<LearnedPolicies>,
+        qpm: LoadedQpm,
+        config: QuamaConfig,
+        config_file: Option<PathBuf>,
+        dir: &Path,
+    ) -> Result<Self, ControlError> {
+        let qpm_weights =
+            qpm.qpm.export_weights().map_err(|e| ControlError::Model(e.to_string()))?;
+        config
+            .mpar
+            .validate(qpm_weights.config.horizon)
+            .map_err(|e| ControlError::Model(format!("{e}")))?;
+        Ok(QuamaModels {
+            policies,
+            qpm,
+            qpm_weights,
+            config,
+            config_file,
+            weights_dir: dir.to_path_buf(),
+        })
+    }
+}
+
+/// What the last tick decided and why (for tests, traces and the evaluation's plots).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TickPlan {
+    /// The policy's first proposed roll, deg.
+    pub proposed_roll_deg: f32,
+    pub refinement: Refinement,
+    /// The QPM's prediction for righting now, grams.
+    pub righting_final_g: f32,
+}
+
+/// The QuaMa controller: skill policy, delta QPM and MPAR.
+pub struct QuamaController {
+    models: Arc<QuamaModels>,
+    tree: TreeMpar,
+    seed: u64,
+    rng: ChaCha8Rng,
+    start_s: Option<f64>,
+    last_plan: Option<TickPlan>,
+}
+
+impl QuamaController {
+    /// Loads the shipped models from `dir`.
+    pub fn load(dir: &Path, seed: u64) -> Result<Self, ControlError> {
+        Self::with_models(Arc::new(QuamaModels::load(dir)?), seed)
+    }
+
+    /// A controller over models already loaded.
+    pub fn with_models(models: Arc<QuamaModels>, seed: u64) -> Result<Self, ControlError> {
+        Self::with_threads(models, seed, None)
+    }
+
+    /// As [`Self::with_models`] with the tree search's thread count overridden (an
+    /// evaluation that already runs one pour per core gives each one thread).
+    pub fn with_threads(
+        models: Arc<QuamaModels>,
+        seed: u64,
+        threads: Option<usize>,
+    ) -> Result<Self, ControlError> {
+        let mut cfg = models.config.mpar.clone();
+        if let Some(t) = threads {
+            cfg.threads = t;
+        }
+        let tree = TreeMpar::new(&models.qpm_weights, cfg)
+            .map_err(|e| ControlError::Model(e.to_string()))?;
+        Ok(QuamaController {
+            models,
+            tree,
+            seed,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            start_s: None,
+            last_plan: None,
+        })
+    }
+
+    /// The last tick's plan, if the last tick planned.
+    pub fn last_plan(&self) -> Option<&TickPlan> {
+        self.last_plan.as_ref()
+    }
+
+    /// The QPM history at the latest tick: each frame's quantity with the action that led
+    /// to it (for the first frame, the pose the arm held).
+    fn qpm_history(&self, history: &PourHistory) -> Result<QpmHistory, ControlError> {
+        let quantities: Vec<f32> =
+            history.observations.iter().map(|o| o.quantity_g as f32).collect();
+        let first = history
+            .observations
+            .first()
+            .ok_or_else(|| ControlError::Unsupported("an empty pour history".into()))?;
+        let previous: Vec<[f32; ACTION_DIM]> = std::iter::once(pose_f32(&first.pose))
+            .chain(history.actions.iter().take(quantities.len() - 1).map(pose_f32))
+            .collect();
+        QpmHistory::from_recent(&quantities, &previous, self.models.qpm_weights.config.history)
+            .map_err(|e| ControlError::Model(e.to_string()))
+    }
+
+    /// The QPM's predicted quantity K ticks after commanding the upright pose from now on.
+    fn righting_prediction_g(
+        &self,
+        history: &QpmHistory,
+        context: &PourContext,
+    ) -> Result<f32, ControlError> {
+        let k = self.models.qpm_weights.config.horizon;
+        let upright = pose_f32(&context.start_pose);
+        let actions: Vec<f32> = (0..k).flat_map(|_| upright).collect();
+        let model = |e: &dyn std::fmt::Display| ControlError::Model(e.to_string());
+        let batch =
+            QpmBatch::for_candidates(history, actions, k, &Device::Cpu).map_err(|e| model(&e))?;
+        let q = self
+            .models
+            .qpm
+            .qpm
+            .predict_quantity_g(&batch)
+            .and_then(|t| t.to_vec2::<f32>())
+            .map_err(|e| model(&e))?;
+        let last = q.first().and_then(|row| row.last()).copied();
+        last.filter(|v| v.is_finite())
+            .ok_or_else(|| ControlError::NotFinite("QPM prediction for righting".into()))
+    }
+}
+
+impl Controller for QuamaController {
+    fn name(&self) -> &str {
+        "quama"
+    }
+
+    fn provenance(&self) -> Provenance {
+        let m = &self.models;
+        let mut weights = m.policies.weights();
+        weights.push(m.qpm.hash.clone());
+        Provenance {
+            name: self.name().into(),
+            version: env!("CARGO_PKG_VERSION").into(),
+            parameters: serde_json::json!({
+                "policy_variant": m.policies.variant,
+                "qpm_variant": m.qpm_weights.config.variant,
+                "weights_dir": m.weights_dir.display().to_string(),
+                "config_file": m.config_file.as_ref().map(|p| p.display().to_string()),
+                "mpar": self.tree.config(),
+                "stop_margin_g": m.config.stop_margin_g,
+                "seed": self.seed,
+            }),
+            weights,
+        }
+    }
+
+    fn reset(&mut self, _context: &PourContext) -> Result<(), ControlError> {
+        self.rng = ChaCha8Rng::seed_from_u64(self.seed);
+        self.start_s = None;
+        self.last_plan = None;
+        Ok(())
+    }
+
+    fn act(
+        &mut self,
+        history: &PourHistory,
+        context: &PourContext,
+    ) -> Result<Decision, ControlError> {
+        let Some(latest) = history.latest().copied() else {
+            return Ok(Decision::Move(context.start_pose));
+        };
+        let start_s = *self.start_s.get_or_insert(latest.time_s);
+        if latest.time_s - start_s >= context.time_budget_s - context.period_s {
+            return Ok(Decision::Stop);
+        }
+        if latest.quantity_g >= context.target_g {
+            return Ok(Decision::Stop);
+        }
+        let qpm_history = self.qpm_history(history)?;
+        let righting_final_g = self.righting_prediction_g(&qpm_history, context)?;
+        let stop =
+            f64::from(righting_final_g) >= context.target_g - self.models.config.stop_margin_g;
+
+        let loaded = self.models.policies.for_pour(context);
+        let obs = loaded.observation(history, context)?;
+        let chunk = loaded
+            .policy
+            .propose(&obs, &mut self.rng)
+            .map_err(|e| ControlError::Model(e.to_string()))?;
+        let proposed_roll_deg =
+            chunk.first().map(|a| a[3]).ok_or_else(|| ControlError::Model("empty chunk".into()))?;
+        let query = MparQuery {
+            history: &qpm_history,
+            proposal: &chunk,
+            target_g: context.target_g as f32,
+        };
+        let refinement =
+            self.tree.refine(&query).map_err(|e| ControlError::Model(e.to_string()))?;
+        if refinement.action.iter().any(|v| !v.is_finite()) {
+            return Err(ControlError::NotFinite("refined action".into()));
+        }
+        let action = Pose::from_array(refinement.action.map(f64::from));
+        self.last_plan = Some(TickPlan { proposed_roll_deg, refinement, righting_final_g });
+        Ok(if stop { Decision::Stop } else { Decision::Move(action) })
+    }
+}
