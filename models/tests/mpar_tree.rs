@@ -5,7 +5,7 @@ mod qpm_support;
 use candle_core::{Device, Tensor};
 use qpm_support::{new_model, randomize, synthetic_episodes, train, windows, SynthEpisode};
 use quama_models::mpar::{ActionDimension, MparConfig, MparQuery, NaiveMpar, Refinement, TreeMpar};
-use quama_models::qpm::{Activation, Qpm, QpmConfig, QpmHistory, QpmVariant};
+use quama_models::qpm::{Activation, Qpm, QpmConfig, QpmHistory, QpmSample, QpmVariant};
 
 /// Predictions of the two implementations may differ by float rounding only.
 const TOL_G: f32 = 1e-4;
@@ -265,4 +265,76 @@ fn mpar_rejects_bad_configs_and_queries() {
     let yaml_like = r#"{"deltas":[-1,0,1],"horizon":6,"dimension":"pitch"}"#;
     let parsed: MparConfig = serde_json::from_str(yaml_like).unwrap();
     assert_eq!((parsed.threads, parsed.dimension), (2, ActionDimension::Pitch));
+}
+
+/// A pour recorded on the simulator by `engine/examples/record_mpar_histories.rs`.
+#[derive(serde::Deserialize)]
+struct RecordedPour {
+    controller: String,
+    material: String,
+    target_g: f32,
+    quantities_g: Vec<f32>,
+    poses: Vec<[f32; 6]>,
+    actions: Vec<[f32; 6]>,
+}
+
+fn recorded_pours() -> Vec<RecordedPour> {
+    #[derive(serde::Deserialize)]
+    struct Doc {
+        pours: Vec<RecordedPour>,
+    }
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/recorded_pours.json");
+    let text = std::fs::read_to_string(path).expect("the recorded pours fixture");
+    serde_json::from_str::<Doc>(&text).expect("fixture parses").pours
+}
+
+/// The history at pour tick `t` as the QuaMa controller builds it live (frame s paired with
+/// the command after s - 1, the first frame with the first command, or before any command
+/// the pose held), and the recorded next K commands as the proposal.
+fn recorded_query_parts(
+    p: &RecordedPour,
+    t: usize,
+    cfg: &QpmConfig,
+) -> (QpmHistory, Vec<[f32; 6]>) {
+    let first = if t == 0 { p.poses[0] } else { p.actions[0] };
+    let previous: Vec<[f32; 6]> =
+        std::iter::once(first).chain(p.actions[..t].iter().copied()).collect();
+    let history = QpmHistory::from_recent(&p.quantities_g[..=t], &previous, cfg.history).unwrap();
+    let last = p.actions.len() - 1;
+    let proposal = (t..t + cfg.horizon).map(|s| p.actions[s.min(last)]).collect();
+    (history, proposal)
+}
+
+#[test]
+fn mpar_tree_matches_naive_on_histories_recorded_from_simulated_pours() {
+    // Real pours (PD and the demonstrator; water, honey, coix), a QPM trained briefly on
+    // them, and the frames that matter: the first tick, flow onset, mid-pour and the
+    // approach to the target.
+    let pours = recorded_pours();
+    assert!(pours.len() >= 6, "fixture holds {} pours", pours.len());
+    let cfg = QpmConfig::default();
+    let samples: Vec<_> = pours
+        .iter()
+        .flat_map(|p| QpmSample::windows(&p.quantities_g, &p.actions, p.target_g, &cfg).unwrap())
+        .collect();
+    let (qpm, varmap) = new_model(&cfg, &samples);
+    let (before, after) = train(&qpm, &varmap, &samples, 25, 32, 3e-3, 8);
+    assert!(after < before, "training moved the loss {before} -> {after}");
+    let mpar = MparConfig::default();
+    let mut compared = 0;
+    // One pour of each material and controller.
+    for (i, p) in pours.iter().enumerate().filter(|(i, _)| i % 4 < 2) {
+        let n = p.quantities_g.len();
+        let onset = p.quantities_g.iter().position(|&q| q > 0.2).unwrap_or(n / 3);
+        let near = p.quantities_g.iter().position(|&q| q > 0.8 * p.target_g).unwrap_or(n - 1);
+        let frames = if i == 0 { vec![0, onset, (onset + near) / 2, near] } else { vec![near] };
+        for t in frames {
+            let (history, proposal) = recorded_query_parts(p, t.min(n - 1), &cfg);
+            let query = MparQuery { history: &history, proposal: &proposal, target_g: p.target_g };
+            let label = format!("recorded {} {} {} g t{t}", p.controller, p.material, p.target_g);
+            compare(&qpm, &mpar, &query, &label);
+            compared += 1;
+        }
+    }
+    assert!(compared >= 8, "compared {compared} histories");
 }

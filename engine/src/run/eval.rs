@@ -162,6 +162,20 @@ pub async fn run_trial(
     controller: &mut dyn Controller,
     observer: &mut dyn StepObserver,
 ) -> Result<TrialResult, EvalError> {
+    run_trial_timed(library, trial, base, executor, controller, observer, None).await
+}
+
+/// [`run_trial`] with a planning clock on the station, so the pour records each tick's
+/// planning time and counts the ticks that missed the control period.
+pub async fn run_trial_timed(
+    library: &ProfileLibrary,
+    trial: &Trial,
+    base: &SimConfig,
+    executor: ExecutorConfig,
+    controller: &mut dyn Controller,
+    observer: &mut dyn StepObserver,
+    planning_clock: Option<std::sync::Arc<dyn crate::run::station::PlanningClock>>,
+) -> Result<TrialResult, EvalError> {
     let material = library
         .material(&trial.material)
         .ok_or_else(|| EvalError::UnknownMaterial(trial.material.clone()))?;
@@ -177,6 +191,7 @@ pub async fn run_trial(
     let config = SimConfig { seed: trial.seed, ..base.clone() };
     let pour_pose = config.home_pose;
     let (sim, mut station) = single_source(config, source).map_err(EvalError::Station)?;
+    station.planning_clock = planning_clock;
     station.sources.pick("A").await.map_err(EvalError::Station)?;
     let mut executor = Executor::new(&mut station, executor);
     let baseline_g = match executor.take_baseline(observer).await {

@@ -143,6 +143,24 @@ impl QuamaModels {
     }
 }
 
+/// The QPM history at the latest tick of a pour, aligned as the QPM was trained
+/// (`QpmSample::windows`): frame `s` is paired with the command after frame `s - 1`, and
+/// the first frame with the first command; before any command exists, with the pose the
+/// arm holds.
+pub fn qpm_history(history: &PourHistory, frames: usize) -> Result<QpmHistory, ControlError> {
+    let quantities: Vec<f32> = history.observations.iter().map(|o| o.quantity_g as f32).collect();
+    let first = history
+        .actions
+        .first()
+        .or(history.observations.first().map(|o| &o.pose))
+        .ok_or_else(|| ControlError::Unsupported("an empty pour history".into()))?;
+    let previous: Vec<[f32; ACTION_DIM]> = std::iter::once(pose_f32(first))
+        .chain(history.actions.iter().take(quantities.len() - 1).map(pose_f32))
+        .collect();
+    QpmHistory::from_recent(&quantities, &previous, frames)
+        .map_err(|e| ControlError::Model(e.to_string()))
+}
+
 /// What the last tick decided and why (for tests, traces and the evaluation's plots).
 #[derive(Debug, Clone, PartialEq)]
 pub struct TickPlan {
@@ -202,20 +220,9 @@ impl QuamaController {
         self.last_plan.as_ref()
     }
 
-    /// The QPM history at the latest tick: each frame's quantity with the action that led
-    /// to it (for the first frame, the pose the arm held).
+    /// The QPM history at the latest tick (see [`qpm_history`]).
     fn qpm_history(&self, history: &PourHistory) -> Result<QpmHistory, ControlError> {
-        let quantities: Vec<f32> =
-            history.observations.iter().map(|o| o.quantity_g as f32).collect();
-        let first = history
-            .observations
-            .first()
-            .ok_or_else(|| ControlError::Unsupported("an empty pour history".into()))?;
-        let previous: Vec<[f32; ACTION_DIM]> = std::iter::once(pose_f32(&first.pose))
-            .chain(history.actions.iter().take(quantities.len() - 1).map(pose_f32))
-            .collect();
-        QpmHistory::from_recent(&quantities, &previous, self.models.qpm_weights.config.history)
-            .map_err(|e| ControlError::Model(e.to_string()))
+        qpm_history(history, self.models.qpm_weights.config.history)
     }
 
     /// The QPM's predicted quantity K ticks after commanding the upright pose from now on.
