@@ -26,6 +26,8 @@ use quama_engine::run::executor::ExecutorConfig;
 use quama_engine::ProfileLibrary;
 use quama_sim::SimConfig;
 
+use super::experiments::Experiment;
+
 #[derive(Debug, clap::Args)]
 pub struct Args {
     #[command(subcommand)]
@@ -39,6 +41,20 @@ enum What {
     /// Grid search of the PD gains on tuning trials (seeded apart from `baseline`'s), under
     /// the protocol's budget.
     TunePd(TuneArgs),
+    /// Table I: container A; water, honey, coix; 10/20/30 g; PD, BC and QuaMa.
+    Table1(super::experiments::Table2Args),
+    /// Table II: QuaMa zero-shot over containers A to F and 14 materials, targets 20/15/40 g.
+    Table2(super::experiments::Table2Args),
+    /// Fig. 5: error against target, 10 to 50 g, per controller.
+    Fig5(super::experiments::Table2Args),
+    /// Fig. 7: QPM prediction error, delta against absolute, by target.
+    Fig7(super::experiments::Table2Args),
+    /// Fig. 8: action against quantity at 20 g, weighted against vanilla BC.
+    Fig8(super::experiments::Table2Args),
+    /// Error against time budget for PD, teleop, BC and QuaMa.
+    Frontier(super::experiments::Table2Args),
+    /// Every experiment above, one after another.
+    All(super::experiments::Table2Args),
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -134,6 +150,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     match args.what {
         What::Baseline(a) => runtime.block_on(baseline(&library, a)),
         What::TunePd(a) => runtime.block_on(tune(&library, a)),
+        What::Table1(a) => super::experiments::run(Some(Experiment::Table1), a),
+        What::Table2(a) => super::experiments::run(Some(Experiment::Table2), a),
+        What::Fig5(a) => super::experiments::run(Some(Experiment::Fig5), a),
+        What::Fig7(a) => super::experiments::run(Some(Experiment::Fig7), a),
+        What::Fig8(a) => super::experiments::run(Some(Experiment::Fig8), a),
+        What::Frontier(a) => super::experiments::run(Some(Experiment::Frontier), a),
+        What::All(a) => super::experiments::run(None, a),
     }
 }
 

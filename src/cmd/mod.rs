@@ -4,6 +4,7 @@
 pub mod audit;
 pub mod completions;
 pub mod eval;
+pub mod experiments;
 pub mod report;
 pub mod run;
 pub mod schema;

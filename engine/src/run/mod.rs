@@ -4,6 +4,7 @@
 pub mod control;
 pub mod eval;
 pub mod executor;
+pub mod experiments;
 pub mod run_loop;
 pub mod safety;
 pub mod sim_station;
