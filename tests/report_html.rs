@@ -149,7 +149,9 @@ fn the_report_is_self_contained_and_chromium_renders_every_plot() {
     assert!(html.contains("<table class=\"summary\">"));
     assert_eq!(html.matches("<tr class=").count(), 3, "one summary row per step");
     assert!(html.contains("id=\"verdict\">intact: 8 records"));
-    assert!(html.contains("<h2>Step 1: pour 5.00 g water from A</h2>"));
+    // Steps are numbered from 1, as `run` and `audit show` number them.
+    assert!(html.contains("<h2>Step 1: pour 15.00 g water from A</h2>"));
+    assert!(html.contains("<h2>Step 2: pour 5.00 g water from A</h2>"));
 
     let probe = render_probe(&html, dir.path());
     assert_eq!(probe.len(), 6, "two plots per step: {probe:?}");

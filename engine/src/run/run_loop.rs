@@ -412,7 +412,11 @@ mod tests {
             run_id: "disk-full".into(),
             recipe: FileHash::of_bytes("calibration-series.yaml", b""),
             parameters: serde_json::Value::Null,
-            station: StationInfo { description: "simulated".into(), file: None, resolution_g: None },
+            station: StationInfo {
+                description: "simulated".into(),
+                file: None,
+                resolution_g: None,
+            },
             profiles: Vec::new(),
             model_weights: Vec::new(),
             controller: None,

@@ -22,7 +22,7 @@ pub(crate) const CONTAINERS: &[(&str, &str)] = embed!("containers":
 
 /// (path, text) of each shipped station file.
 pub(crate) const STATIONS: &[(&str, &str)] =
-    embed!("stations": "sim-default.yaml", "lab-bench.yaml");
+    embed!("stations": "sim-default.yaml", "lab-bench.yaml", "wire.yaml");
 
 /// The station `run` uses without `--station`.
 pub(crate) const DEFAULT_STATION: (&str, &str) = STATIONS[0];
