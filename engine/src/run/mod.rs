@@ -4,7 +4,9 @@
 pub mod control;
 pub mod eval;
 pub mod executor;
+pub mod paced;
 pub mod run_loop;
 pub mod safety;
+pub mod session;
 pub mod sim_station;
 pub mod station;

@@ -46,12 +46,39 @@ pub struct InterruptedPour {
     pub baseline_g: f64,
 }
 
+/// The kind of a plan step; recorded by its name (`"pour"`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StepKind {
+    Pour,
+    Wait,
+    Tare,
+}
+
+impl StepKind {
+    pub fn of(step: &PlanStep) -> StepKind {
+        match step {
+            PlanStep::Pour(_) => StepKind::Pour,
+            PlanStep::Wait { .. } => StepKind::Wait,
+            PlanStep::Tare => StepKind::Tare,
+        }
+    }
+
+    /// The name the audit trail's step records carry.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            StepKind::Pour => "pour",
+            StepKind::Wait => "wait",
+            StepKind::Tare => "tare",
+        }
+    }
+}
+
 /// What the observer learns when a step starts.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct StepStarted {
     pub index: usize,
-    /// "pour", "wait" or "tare".
-    pub kind: &'static str,
+    pub kind: StepKind,
     /// "pour 15 g milk from C".
     pub label: String,
     pub target_g: f64,
@@ -70,7 +97,7 @@ pub struct StepStarted {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct StepReport {
     pub index: usize,
-    pub kind: &'static str,
+    pub kind: StepKind,
     pub label: String,
     /// Line of the step in the recipe.
     pub line: Option<usize>,
@@ -165,7 +192,7 @@ pub async fn run_plan(
         if resume.finished.contains(&index) {
             report.steps.push(StepReport {
                 index,
-                kind: step_kind(step),
+                kind: StepKind::of(step),
                 label,
                 line: step_line(step),
                 pour: None,
@@ -220,7 +247,7 @@ async fn run_step(
     let start_s = station.clock.now_s();
     let mut started = StepStarted {
         index,
-        kind: step_kind(step),
+        kind: StepKind::of(step),
         label: label.clone(),
         target_g: 0.0,
         tolerance_g: None,
@@ -268,7 +295,7 @@ async fn run_step(
     };
     Ok(StepReport {
         index,
-        kind: step_kind(step),
+        kind: StepKind::of(step),
         label,
         line: step_line(step),
         pour,
@@ -307,14 +334,6 @@ fn step_index(step: &PlanStep, position: usize) -> usize {
     match step {
         PlanStep::Pour(p) => p.index,
         _ => position,
-    }
-}
-
-fn step_kind(step: &PlanStep) -> &'static str {
-    match step {
-        PlanStep::Pour(_) => "pour",
-        PlanStep::Wait { .. } => "wait",
-        PlanStep::Tare => "tare",
     }
 }
 

@@ -59,7 +59,9 @@ pub use record::{
     RunStart, StationInfo, StepEnd, StepOutcome, StepStart, TornTail, TraceCheckpoint,
     GENESIS_SHA256,
 };
-pub use recover::{recover, DispensedEvidence, FinishedStep, InterruptedStep, RunState};
+pub use recover::{
+    recover, AttemptBasis, DispensedEvidence, FinishedStep, InterruptedStep, RunState,
+};
 pub use steps::{step_rows, StepRow, StepStatus};
 pub use time::AuditTime;
 pub use trace::{suggest_run_id, Tick, TraceEntry, TraceLine};

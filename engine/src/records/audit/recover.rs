@@ -50,6 +50,20 @@ pub struct InterruptedStep {
     /// Mass of the step dispensed in all its attempts so far.
     pub dispensed_g: f64,
     pub evidence: DispensedEvidence,
+    /// How the latest attempt counted its mass, from its step_start; `None` when the trail
+    /// holds none for it.
+    pub attempt: Option<AttemptBasis>,
+}
+
+/// Where an attempt of a pour counted its mass from: a resume continues from the same
+/// baseline, since the balance kept everything that landed, including mass that landed
+/// after the last recorded tick.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct AttemptBasis {
+    /// Mass dispensed before the attempt, grams.
+    pub prior_dispensed_g: f64,
+    /// The balance reading the attempt counted from, grams.
+    pub scale_zero_g: f64,
 }
 
 impl InterruptedStep {
@@ -200,5 +214,9 @@ fn interrupted_from(
         source: start.and_then(|s| s.source.clone()),
         dispensed_g,
         evidence,
+        attempt: start.map(|s| AttemptBasis {
+            prior_dispensed_g: s.prior_dispensed_g,
+            scale_zero_g: s.scale_zero_g,
+        }),
     }
 }

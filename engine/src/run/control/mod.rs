@@ -18,6 +18,9 @@
 //! - [`pd::PdController`]: the paper's PD baseline (its reference [18]).
 
 pub mod pd;
+pub mod registry;
+
+pub use registry::{ControllerSetup, ControllerSpec};
 
 use quama_station::{Pose, ScaleInfo};
 use serde::{Deserialize, Serialize};
