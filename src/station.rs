@@ -12,7 +12,7 @@ use std::time::Duration;
 use anyhow::{bail, Context};
 use async_trait::async_trait;
 use quama_engine::language::station_file::{
-    ArmConfig, BalanceConfig, CanBackend, CanConfig, MtsicsConfig, StationFile,
+    ArmConfig, BalanceConfig, CanConfig, CanLink, MtsicsConfig, StationFile,
 };
 use quama_engine::run::station::{SourceHandler, Station};
 use quama_hardware::can::{
@@ -84,26 +84,22 @@ async fn connect_mtsics(m: &MtsicsConfig, clock: &WallClock) -> anyhow::Result<B
     Ok(Box::new(MtSicsBalance::new(client, clock.clone(), ReadMode::Poll).with_info(info)))
 }
 
-/// The driver's CAN backend of a station file's CAN section.
+/// The driver's CAN backend of a station file's CAN section (whose check already
+/// required the fields each backend needs).
 fn can_backend(c: &CanConfig) -> anyhow::Result<DriverCanBackend> {
-    let need = |v: &Option<String>, what: &str| {
-        v.clone().with_context(|| format!("the CAN load cell's backend needs `{what}`"))
-    };
-    Ok(match c.backend {
-        CanBackend::Socketcan => {
-            DriverCanBackend::Socketcan { interface: need(&c.interface, "interface")? }
-        }
-        CanBackend::Slcan => DriverCanBackend::Slcan {
-            port: need(&c.port, "port")?,
-            bitrate_bps: c.bitrate.context("the slcan backend needs `bitrate`")?,
+    let link =
+        c.link().map_err(|m| anyhow::anyhow!("the CAN load cell's backend needs `{}`", m.field))?;
+    Ok(match link {
+        CanLink::Socketcan { interface } => DriverCanBackend::Socketcan { interface },
+        CanLink::Slcan { port, bitrate } => DriverCanBackend::Slcan {
+            port,
+            bitrate_bps: bitrate,
             tty_baud: 115_200,
             listen_only: false,
         },
-        CanBackend::Socketcand => DriverCanBackend::Socketcand {
-            address: need(&c.address, "address")?,
-            channel: need(&c.channel, "channel")?,
-            connect_timeout_s: 5.0,
-        },
+        CanLink::Socketcand { address, channel } => {
+            DriverCanBackend::Socketcand { address, channel, connect_timeout_s: 5.0 }
+        }
     })
 }
 
@@ -166,6 +162,7 @@ pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(20);
 #[cfg(test)]
 mod tests {
     use super::*;
+    use quama_engine::language::station_file::CanBackend;
 
     fn can(backend: CanBackend) -> CanConfig {
         CanConfig {

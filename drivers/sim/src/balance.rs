@@ -102,6 +102,76 @@ impl BalanceModel {
     }
 }
 
+/// The simulated balances a station file names (`balance: {sim: {profile: lab-0.01g}}`).
+/// This table is the one home of their resolution and capacity: the plan's checks read
+/// them from here, and the simulator weighs with the same models.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+pub enum BalancePreset {
+    /// Analytical balance, 0.001 g, 220 g.
+    #[serde(rename = "lab-0.001g")]
+    Lab0001g,
+    /// Precision lab balance, 0.01 g, 2200 g (the paper's kind).
+    #[serde(rename = "lab-0.01g")]
+    Lab001g,
+    /// Kitchen scale, 0.1 g, 5 kg.
+    #[serde(rename = "kitchen-0.1g")]
+    Kitchen01g,
+    /// Kitchen scale, 1 g, 5 kg.
+    #[serde(rename = "kitchen-1g")]
+    Kitchen1g,
+}
+
+impl BalancePreset {
+    pub const ALL: [BalancePreset; 4] = [
+        BalancePreset::Lab0001g,
+        BalancePreset::Lab001g,
+        BalancePreset::Kitchen01g,
+        BalancePreset::Kitchen1g,
+    ];
+
+    /// The name a station file uses.
+    pub fn name(self) -> &'static str {
+        match self {
+            BalancePreset::Lab0001g => "lab-0.001g",
+            BalancePreset::Lab001g => "lab-0.01g",
+            BalancePreset::Kitchen01g => "kitchen-0.1g",
+            BalancePreset::Kitchen1g => "kitchen-1g",
+        }
+    }
+
+    /// The simulated balance of this preset.
+    pub fn model(self) -> BalanceModel {
+        let lab = BalanceModel::lab_0_01g();
+        let kitchen = BalanceModel::kitchen_0_1g();
+        match self {
+            BalancePreset::Lab0001g => BalanceModel {
+                resolution_g: 0.001,
+                noise_sd_g: 0.0006,
+                stable_band_g: 0.002,
+                capacity_g: 220.0,
+                ..lab
+            },
+            BalancePreset::Lab001g => lab,
+            BalancePreset::Kitchen01g => kitchen,
+            BalancePreset::Kitchen1g => BalanceModel {
+                resolution_g: 1.0,
+                noise_sd_g: 0.3,
+                stable_band_g: 1.0,
+                capacity_g: 5000.0,
+                ..kitchen
+            },
+        }
+    }
+
+    pub fn resolution_g(self) -> f64 {
+        self.model().resolution_g
+    }
+
+    pub fn capacity_g(self) -> f64 {
+        self.model().capacity_g
+    }
+}
+
 /// A running balance: its filter state, noise, zero and tare, and recent frames.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct BalanceSim {

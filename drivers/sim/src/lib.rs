@@ -49,7 +49,7 @@ pub mod world;
 use serde::{Deserialize, Serialize};
 
 pub use arm::{ArmModel, ArmSim};
-pub use balance::{BalanceModel, BalanceSim};
+pub use balance::{BalanceModel, BalancePreset, BalanceSim};
 pub use geometry::{ContainerGeometry, LipTable, Spout, WallPoint};
 pub use material::{GranularPhysics, LiquidPhysics, MaterialPhysics, SourceContainer};
 pub use station::{SimArm, SimClock, SimScale, SimStation};

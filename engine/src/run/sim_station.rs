@@ -67,26 +67,7 @@ pub fn material_physics(profile: &MaterialProfile) -> MaterialPhysics {
 
 /// The simulated balance of a station file's profile name.
 pub fn balance_model(profile: SimBalanceProfile) -> BalanceModel {
-    let lab = BalanceModel::lab_0_01g();
-    let kitchen = BalanceModel::kitchen_0_1g();
-    match profile {
-        SimBalanceProfile::Lab0001g => BalanceModel {
-            resolution_g: 0.001,
-            noise_sd_g: 0.0006,
-            stable_band_g: 0.002,
-            capacity_g: 220.0,
-            ..lab
-        },
-        SimBalanceProfile::Lab001g => lab,
-        SimBalanceProfile::Kitchen01g => kitchen,
-        SimBalanceProfile::Kitchen1g => BalanceModel {
-            resolution_g: 1.0,
-            noise_sd_g: 0.3,
-            stable_band_g: 1.0,
-            capacity_g: 5000.0,
-            ..kitchen
-        },
-    }
+    profile.model()
 }
 
 /// The simulator configuration of a simulated station file.

@@ -111,42 +111,9 @@ pub struct SimBalanceConfig {
     pub profile: SimBalanceProfile,
 }
 
-/// The simulated balances: resolution and capacity of typical instruments.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
-pub enum SimBalanceProfile {
-    /// Analytical balance, 0.001 g, 220 g.
-    #[serde(rename = "lab-0.001g")]
-    Lab0001g,
-    /// Precision lab balance, 0.01 g, 620 g (the paper's kind).
-    #[serde(rename = "lab-0.01g")]
-    Lab001g,
-    /// Kitchen scale, 0.1 g, 3 kg.
-    #[serde(rename = "kitchen-0.1g")]
-    Kitchen01g,
-    /// Kitchen scale, 1 g, 5 kg.
-    #[serde(rename = "kitchen-1g")]
-    Kitchen1g,
-}
-
-impl SimBalanceProfile {
-    pub fn resolution_g(self) -> f64 {
-        match self {
-            SimBalanceProfile::Lab0001g => 0.001,
-            SimBalanceProfile::Lab001g => 0.01,
-            SimBalanceProfile::Kitchen01g => 0.1,
-            SimBalanceProfile::Kitchen1g => 1.0,
-        }
-    }
-
-    pub fn capacity_g(self) -> f64 {
-        match self {
-            SimBalanceProfile::Lab0001g => 220.0,
-            SimBalanceProfile::Lab001g => 620.0,
-            SimBalanceProfile::Kitchen01g => 3000.0,
-            SimBalanceProfile::Kitchen1g => 5000.0,
-        }
-    }
-}
+/// The simulated balances; their resolution and capacity live with the simulator's
+/// models ([`quama_sim::balance::BalancePreset`]), the one table of them.
+pub type SimBalanceProfile = quama_sim::balance::BalancePreset;
 
 /// A Mettler Toledo balance speaking MT-SICS over serial or TCP (exactly one).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -223,7 +190,46 @@ pub struct CanConfig {
     pub resolution_g: Option<f64>,
 }
 
+/// A CAN section's link, with the fields its backend needs: the one place they are
+/// required (the station check reports a missing one; the binary opens the bus from this).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum CanLink {
+    Socketcan { interface: String },
+    Slcan { port: String, bitrate: u32 },
+    Socketcand { address: String, channel: String },
+}
+
+/// A CAN backend without a field it needs.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("the {backend} backend needs '{field}'")]
+pub struct MissingLinkField {
+    pub backend: &'static str,
+    pub field: &'static str,
+}
+
 impl CanConfig {
+    /// The link this section describes, or the first field its backend lacks.
+    pub fn link(&self) -> Result<CanLink, MissingLinkField> {
+        let need = |backend: &'static str, field: &'static str, v: &Option<String>| {
+            v.clone().ok_or(MissingLinkField { backend, field })
+        };
+        Ok(match self.backend {
+            CanBackend::Socketcan => {
+                CanLink::Socketcan { interface: need("socketcan", "interface", &self.interface)? }
+            }
+            CanBackend::Slcan => CanLink::Slcan {
+                port: need("slcan", "port", &self.port)?,
+                bitrate: self
+                    .bitrate
+                    .ok_or(MissingLinkField { backend: "slcan", field: "bitrate" })?,
+            },
+            CanBackend::Socketcand => CanLink::Socketcand {
+                address: need("socketcand", "address", &self.address)?,
+                channel: need("socketcand", "channel", &self.channel)?,
+            },
+        })
+    }
+
     /// Grams per raw count, from whichever of the two was given.
     pub fn grams_per_count(&self) -> Option<f64> {
         self.scale_g_per_count.or(self.counts_per_gram.map(|c| 1.0 / c))
@@ -536,28 +542,8 @@ impl StationFile {
                 }
             }
             BalanceConfig::Can(c) => {
-                let need = |field: &str, v: &Option<String>| {
-                    if v.is_none() {
-                        Some(field.to_string())
-                    } else {
-                        None
-                    }
-                };
-                let missing = match c.backend {
-                    CanBackend::Socketcan => need("interface", &c.interface),
-                    CanBackend::Slcan => {
-                        need("port", &c.port).or(c.bitrate.is_none().then(|| "bitrate".to_string()))
-                    }
-                    CanBackend::Socketcand => {
-                        need("address", &c.address).or(need("channel", &c.channel))
-                    }
-                };
-                if let Some(field) = missing {
-                    bad(
-                        &["balance", "can", "backend"],
-                        "missing-field",
-                        format!("the {:?} backend needs '{field}'", c.backend).to_lowercase(),
-                    );
+                if let Err(missing) = c.link() {
+                    bad(&["balance", "can", "backend"], "missing-field", missing.to_string());
                 }
                 if c.counts_per_gram.is_some() == c.scale_g_per_count.is_some() {
                     bad(
@@ -778,6 +764,18 @@ mod tests {
         let err = bare.check_file(&ProfileLibrary::builtin().unwrap()).unwrap_err();
         assert_eq!(err.0[0].issue.code, "unknown-material");
         assert_eq!(err.0[0].issue.span.map(|s| s.line), Some(6));
+    }
+
+    #[test]
+    fn simulated_balance_numbers_are_the_simulators() {
+        for preset in SimBalanceProfile::ALL {
+            let text = GOOD.replace("lab-0.01g", preset.name());
+            let s = station(&text.replace("capacity_g: 500", "capacity_g: 100")).unwrap();
+            let model = crate::run::sim_station::balance_model(preset);
+            assert_eq!((s.resolution_g(), s.capacity_g()), (model.resolution_g, model.capacity_g));
+        }
+        // The paper's 0.01 g balance carries what the simulated one weighs: 2200 g.
+        assert_eq!(SimBalanceProfile::Lab001g.capacity_g(), 2200.0);
     }
 
     #[test]
