@@ -1,6 +1,8 @@
 //! `quama-dose`: the command line. Argument parsing, output formatting and exit codes only;
 //! everything else lives in the library crates.
 
+#![forbid(unsafe_code)]
+
 mod cmd;
 mod station;
 

@@ -14,7 +14,7 @@ use async_trait::async_trait;
 use quama_engine::language::station_file::{
     ArmConfig, BalanceConfig, CanConfig, CanLink, MtsicsConfig, StationFile,
 };
-use quama_engine::run::station::{SourceHandler, Station};
+use quama_engine::run::station::{SourceError, SourceHandler, Station};
 use quama_hardware::can::{
     open_bus, CanBackend as DriverCanBackend, CanLoadCell, CanLoadCellConfig, NodeId, Scaling,
 };
@@ -135,22 +135,22 @@ struct HeldSource {
 
 #[async_trait]
 impl SourceHandler for HeldSource {
-    async fn pick(&mut self, slot: &str) -> Result<(), String> {
+    async fn pick(&mut self, slot: &str) -> Result<(), SourceError> {
         match &self.held {
             Some(held) if held.eq_ignore_ascii_case(slot) => Ok(()),
-            Some(held) => Err(format!(
+            Some(held) => Err(SourceError::NeedsOperator(format!(
                 "this xArm has no gripper control: it holds the container of slot {held}, but \
                  the step pours from slot {slot}. Load slot {slot}'s container into the \
                  gripper, set `held: {slot}` in the station file's arm section, and run again"
-            )),
-            None => Err(format!(
+            ))),
+            None => Err(SourceError::NeedsOperator(format!(
                 "this xArm has no gripper control: load slot {slot}'s container into the \
                  gripper, set `held: {slot}` in the station file's arm section, and run again"
-            )),
+            ))),
         }
     }
 
-    async fn put_back(&mut self) -> Result<(), String> {
+    async fn put_back(&mut self) -> Result<(), SourceError> {
         // The container stays in the gripper: only the operator can take it out.
         Ok(())
     }
@@ -215,10 +215,10 @@ mod tests {
         let mut source = HeldSource { held: Some("A".into()) };
         assert_eq!(source.pick("a").await, Ok(()));
         assert_eq!(source.put_back().await, Ok(()));
-        let refused = source.pick("B").await.unwrap_err();
+        let refused = source.pick("B").await.unwrap_err().to_string();
         assert!(refused.contains("holds the container of slot A"), "{refused}");
         assert!(refused.contains("held: B"), "{refused}");
         let mut none = HeldSource { held: None };
-        assert!(none.pick("A").await.unwrap_err().contains("load slot A's container"));
+        assert!(none.pick("A").await.unwrap_err().to_string().contains("load slot A's container"));
     }
 }

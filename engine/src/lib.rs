@@ -18,6 +18,8 @@
 //! The engine knows nothing of TCP, serial or CAN: a station is only the `quama-station`
 //! traits, and the built-in one is `quama-sim`.
 
+#![forbid(unsafe_code)]
+
 pub mod language;
 pub mod records;
 pub mod run;

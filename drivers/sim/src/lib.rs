@@ -36,6 +36,8 @@
 //! assert!(t.landed_g > 5.0);
 //! ```
 
+#![forbid(unsafe_code)]
+
 pub mod arm;
 pub mod balance;
 pub mod geometry;

@@ -93,8 +93,9 @@ pub async fn run_trial(
     };
     let config = SimConfig { seed: trial.seed, ..base.clone() };
     let pour_pose = config.home_pose;
-    let (_sim, mut station) = single_source(config, source).map_err(EvalError::Station)?;
-    station.sources.pick("A").await.map_err(EvalError::Station)?;
+    let (_sim, mut station) =
+        single_source(config, source).map_err(|e| EvalError::Station(e.to_string()))?;
+    station.sources.pick("A").await.map_err(|e| EvalError::Station(e.to_string()))?;
     let mut executor = Executor::new(&mut station, executor);
     let baseline_g = match executor.take_baseline(observer).await {
         Ok(reading) => reading.grams,

@@ -130,7 +130,7 @@ pub enum ObserverError {
     #[error("cannot write the audit trail: {0}")]
     Audit(#[from] crate::records::audit::AuditError),
     #[error("cannot save the simulated station's state: {0}")]
-    StationState(String),
+    StationState(crate::run::sim_station::SimStateError),
 }
 
 /// An observer that keeps nothing.

@@ -159,9 +159,9 @@ pub enum StepError {
     #[error(transparent)]
     Record(#[from] ObserverError),
     #[error("pick: {0}")]
-    Pick(String),
+    Pick(crate::run::station::SourceError),
     #[error("put back: {0}")]
-    PutBack(String),
+    PutBack(crate::run::station::SourceError),
     #[error("wait: {0}")]
     Wait(quama_station::ClockError),
     #[error("tare: {0}")]

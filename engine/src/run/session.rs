@@ -114,7 +114,7 @@ pub enum SessionError {
     #[error(transparent)]
     SimStation(#[from] sim_station::SimStationError),
     #[error("restoring the station: {0}")]
-    Restore(String),
+    Restore(sim_station::SimStateError),
     #[error("cannot create the audit trail: {0}")]
     CreateAudit(AuditError),
     #[error("cannot resume from {path}: {source}")]

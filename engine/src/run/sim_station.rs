@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::language::profile::{ContainerProfile, MaterialKind, MaterialProfile, ProfileLibrary};
 use crate::language::station_file::{ArmConfig, BalanceConfig, SimBalanceProfile, StationFile};
-use crate::run::station::{SourceHandler, Station};
+use crate::run::station::{SourceError, SourceHandler, Station};
 
 /// Why a simulated station could not be built.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -171,8 +171,8 @@ pub fn build(
 pub fn single_source(
     config: SimConfig,
     source: SourceContainer,
-) -> Result<(SimHandle, Station), String> {
-    let sim = SimStation::new(config).map_err(|e| e.to_string())?;
+) -> Result<(SimHandle, Station), quama_sim::SimError> {
+    let sim = SimStation::new(config)?;
     Ok(assemble(sim, BTreeMap::from([("A".to_string(), source)])))
 }
 
@@ -217,25 +217,42 @@ impl SimHandle {
     }
 
     /// Writes the state to `path` atomically (a temporary file renamed over it).
-    pub fn save(&self, path: &Path) -> Result<(), String> {
-        let world = self.sim.save_json().map_err(|e| e.to_string())?;
-        let world: serde_json::Value = serde_json::from_str(&world).map_err(|e| e.to_string())?;
+    pub fn save(&self, path: &Path) -> Result<(), SimStateError> {
+        let world = self.sim.save_json()?;
+        let world: serde_json::Value = serde_json::from_str(&world)?;
         let snapshot = Snapshot { world, shelf: self.shelf().clone() };
-        let bytes = serde_json::to_vec(&snapshot).map_err(|e| e.to_string())?;
+        let bytes = serde_json::to_vec(&snapshot)?;
         let tmp = path.with_extension("tmp");
-        std::fs::write(&tmp, bytes).map_err(|e| format!("{}: {e}", tmp.display()))?;
-        std::fs::rename(&tmp, path).map_err(|e| format!("{}: {e}", path.display()))
+        std::fs::write(&tmp, bytes)
+            .map_err(|source| SimStateError::Io { path: tmp.clone(), source })?;
+        std::fs::rename(&tmp, path)
+            .map_err(|source| SimStateError::Io { path: path.to_path_buf(), source })
     }
 
     /// Replaces the state with the one saved at `path`.
-    pub fn restore(&self, path: &Path) -> Result<(), String> {
-        let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        let snapshot: Snapshot =
-            serde_json::from_slice(&bytes).map_err(|e| format!("{}: {e}", path.display()))?;
-        self.sim.restore_json(&snapshot.world.to_string()).map_err(|e| e.to_string())?;
+    pub fn restore(&self, path: &Path) -> Result<(), SimStateError> {
+        let bytes = std::fs::read(path)
+            .map_err(|source| SimStateError::Io { path: path.to_path_buf(), source })?;
+        let snapshot: Snapshot = serde_json::from_slice(&bytes)
+            .map_err(|source| SimStateError::Decode { path: path.to_path_buf(), source })?;
+        self.sim.restore_json(&snapshot.world.to_string())?;
         *self.shelf() = snapshot.shelf;
         Ok(())
     }
+}
+
+/// Why the simulated station's state could not be saved or restored.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SimStateError {
+    #[error("{}: {source}", path.display())]
+    Io { path: std::path::PathBuf, source: std::io::Error },
+    #[error("{}: {source}", path.display())]
+    Decode { path: std::path::PathBuf, source: serde_json::Error },
+    #[error("{0}")]
+    Encode(#[from] serde_json::Error),
+    #[error("{0}")]
+    Sim(#[from] quama_sim::SimError),
 }
 
 /// Puts slot containers into the simulated gripper and takes them back with what is left.
@@ -246,20 +263,22 @@ struct SimSources {
 
 #[async_trait]
 impl SourceHandler for SimSources {
-    async fn pick(&mut self, slot: &str) -> Result<(), String> {
+    async fn pick(&mut self, slot: &str) -> Result<(), SourceError> {
         let mut shelf = self.shelf.lock().unwrap_or_else(|e| e.into_inner());
         if shelf.held.as_deref() == Some(slot) {
             // Restored mid-pour: the container is still in the gripper.
             return Ok(());
         }
-        let source =
-            shelf.slots.remove(slot).ok_or_else(|| format!("slot {slot} holds no container"))?;
-        self.sim.hold(source).map_err(|e| e.to_string())?;
+        let source = shelf
+            .slots
+            .remove(slot)
+            .ok_or_else(|| SourceError::EmptySlot { slot: slot.to_string() })?;
+        self.sim.hold(source).map_err(|e| SourceError::Gripper(e.to_string()))?;
         shelf.held = Some(slot.to_string());
         Ok(())
     }
 
-    async fn put_back(&mut self) -> Result<(), String> {
+    async fn put_back(&mut self) -> Result<(), SourceError> {
         let mut shelf = self.shelf.lock().unwrap_or_else(|e| e.into_inner());
         if let (Some(slot), Some(left)) = (shelf.held.take(), self.sim.release()) {
             shelf.slots.insert(slot, left);

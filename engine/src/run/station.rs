@@ -9,9 +9,23 @@ use quama_station::{Arm, Scale, StationClock};
 #[async_trait]
 pub trait SourceHandler: Send {
     /// Takes the container of `slot` into the gripper, upright.
-    async fn pick(&mut self, slot: &str) -> Result<(), String>;
+    async fn pick(&mut self, slot: &str) -> Result<(), SourceError>;
     /// Returns the held container (if any) to its slot.
-    async fn put_back(&mut self) -> Result<(), String>;
+    async fn put_back(&mut self) -> Result<(), SourceError>;
+}
+
+/// Why a source container could not be picked or put back.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum SourceError {
+    #[error("slot {slot} holds no container")]
+    EmptySlot { slot: String },
+    /// The station cannot bring this slot's container itself: the operator must (the
+    /// message says what to do).
+    #[error("{0}")]
+    NeedsOperator(String),
+    #[error("the gripper cannot take the container: {0}")]
+    Gripper(String),
 }
 
 /// Everything a run needs of a station.

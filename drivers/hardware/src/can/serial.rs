@@ -5,6 +5,9 @@
 //! register it with tokio's reactor (`AsyncFd`), so reads wait without a thread and are
 //! cancel-safe. A pty link made by `socat PTY,link=...,rawer` opens the same way.
 
+// The workspace denies unsafe code; this module needs it for an slcan tty as a raw non-blocking fd for tokio: libc and from_raw_fd.
+#![allow(unsafe_code)]
+
 use std::fs::File;
 use std::io::{Read, Write};
 use std::os::fd::{AsRawFd, FromRawFd, IntoRawFd};

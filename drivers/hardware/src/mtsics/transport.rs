@@ -8,6 +8,9 @@
 //! the bridge is small and keeps the workspace's one serial crate. Serial reads time out
 //! every [`POLL_INTERVAL`], so the reading thread notices a dropped stream and ends.
 
+// The workspace denies unsafe code; this module needs it for the pseudo-terminal of sim-balance: openpty and ttyname_r through libc.
+#![allow(unsafe_code)]
+
 use std::fs::File;
 use std::io::{Read, Write};
 use std::path::PathBuf;

@@ -1,0 +1,90 @@
+//! The invariants ARCHITECTURE.md states, checked: what each crate may depend on (from
+//! `cargo tree`), and that the engine and the simulator never read the wall clock.
+
+use std::path::Path;
+use std::process::Command;
+
+/// The packages `package` depends on in normal builds (not dev or build dependencies).
+fn normal_dependencies(package: &str) -> Vec<String> {
+    let out = Command::new(env!("CARGO"))
+        .args(["tree", "--offline", "--edges", "normal", "--prefix", "none", "--format", "{p}"])
+        .args(["--package", package])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("cargo runs");
+    assert!(out.status.success(), "cargo tree failed: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter_map(|line| line.split_whitespace().next().map(str::to_owned))
+        .collect()
+}
+
+fn assert_free_of(package: &str, forbidden: &[&str]) {
+    let deps = normal_dependencies(package);
+    assert!(deps.iter().any(|d| d == package), "cargo tree did not list {package}: {deps:?}");
+    for name in forbidden {
+        assert!(!deps.iter().any(|d| d == name), "{package} depends on {name}");
+    }
+}
+
+#[test]
+fn the_engine_knows_no_tcp_serial_or_can() {
+    assert_free_of("quama-engine", &["quama-hardware", "socketcan", "serialport"]);
+    // The check sees through to hardware where it is linked: the binary has it.
+    let binary = normal_dependencies("quama-dose");
+    assert!(["quama-hardware", "socketcan", "serialport"]
+        .iter()
+        .all(|d| binary.iter().any(|b| b == d)));
+}
+
+#[test]
+fn the_station_traits_and_the_simulator_link_no_hardware() {
+    for package in ["quama-station", "quama-sim"] {
+        assert_free_of(package, &["quama-hardware", "quama-engine", "socketcan", "serialport"]);
+    }
+}
+
+#[test]
+fn the_models_know_nothing_about_robots() {
+    assert_free_of(
+        "quama-models",
+        &["quama-engine", "quama-station", "quama-sim", "quama-hardware", "socketcan"],
+    );
+}
+
+#[test]
+fn only_the_binary_uses_anyhow() {
+    for package in ["quama-engine", "quama-station", "quama-sim", "quama-hardware"] {
+        let deps = normal_dependencies(package);
+        assert!(!deps.iter().any(|d| d == "anyhow"), "{package} depends on anyhow");
+    }
+}
+
+/// Every `.rs` file under `dir`.
+fn sources(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
+    for entry in std::fs::read_dir(dir).unwrap().flatten() {
+        let path = entry.path();
+        if path.is_dir() {
+            sources(&path, out);
+        } else if path.extension().is_some_and(|e| e == "rs") {
+            out.push(path);
+        }
+    }
+}
+
+#[test]
+fn the_engine_and_the_simulator_never_read_the_wall_clock() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut files = Vec::new();
+    for dir in ["engine/src", "drivers/sim/src"] {
+        sources(&root.join(dir), &mut files);
+    }
+    assert!(files.len() > 20, "found only {files:?}");
+    let clocks = ["SystemTime::now", "Instant::now", "Utc::now", "Local::now", "thread::sleep"];
+    for file in &files {
+        let text = std::fs::read_to_string(file).unwrap();
+        for clock in clocks {
+            assert!(!text.contains(clock), "{} reads the wall clock ({clock})", file.display());
+        }
+    }
+}
