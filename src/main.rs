@@ -4,6 +4,7 @@
 #![forbid(unsafe_code)]
 
 mod cmd;
+mod output;
 mod station;
 
 use std::process::ExitCode;

@@ -196,9 +196,12 @@ impl Prepared {
         let (sim, station) = match hardware {
             Some(station) => (None, station),
             None => {
-                let (sim, station) =
-                    sim_station::build(&self.station_file, &self.library, self.params.seed)
-                        .map_err(SessionError::SimStation)?;
+                let (sim, station) = sim_station::build_for_plan(
+                    &self.station_file,
+                    &self.library,
+                    &self.plan,
+                    self.params.seed,
+                )?;
                 let station = match pacing {
                     Some(Pacing { factor, real }) if factor.is_finite() && factor > 0.0 => {
                         let Station { arm, scale, clock, sources } = station;
@@ -304,6 +307,7 @@ impl Prepared {
                     format!("{} (simulated, seed {})", station.station, self.params.seed)
                 },
                 file: station_hash,
+                resolution_g: Some(station.resolution_g()),
             },
             profiles,
             model_weights: provenance
