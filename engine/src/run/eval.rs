@@ -45,7 +45,11 @@ pub enum EvalError {
     #[error("unknown container '{0}'")]
     UnknownContainer(String),
     #[error("cannot build the simulated station: {0}")]
-    Station(String),
+    Station(#[from] quama_sim::SimError),
+    #[error("cannot build the simulated station: {0}")]
+    Pick(#[from] crate::run::station::SourceError),
+    #[error("cannot build the simulated station: {0}")]
+    Baseline(crate::run::safety::AbortReason),
 }
 
 /// The paper's in-distribution protocol on container A: `per_cell` trials of each of
@@ -93,13 +97,12 @@ pub async fn run_trial(
     };
     let config = SimConfig { seed: trial.seed, ..base.clone() };
     let pour_pose = config.home_pose;
-    let (_sim, mut station) =
-        single_source(config, source).map_err(|e| EvalError::Station(e.to_string()))?;
-    station.sources.pick("A").await.map_err(|e| EvalError::Station(e.to_string()))?;
+    let (_sim, mut station) = single_source(config, source)?;
+    station.sources.pick("A").await?;
     let mut executor = Executor::new(&mut station, executor);
     let baseline_g = match executor.take_baseline(observer).await {
         Ok(reading) => reading.grams,
-        Err(reason) => return Err(EvalError::Station(reason.to_string())),
+        Err(reason) => return Err(EvalError::Baseline(reason)),
     };
     let spec = PourSpec {
         target_g: trial.target_g,

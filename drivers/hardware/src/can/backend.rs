@@ -7,7 +7,7 @@ use std::time::Duration;
 use serde::{Deserialize, Serialize};
 
 use super::bus::CanBus;
-use super::error::CanError;
+use super::error::{CanError, ConfigError};
 use super::recorder::RecordingBus;
 use super::replay::{Pacing, ReplayBus};
 use super::slcan::SlcanBitrate;
@@ -85,8 +85,9 @@ pub async fn open_bus(
             Box::new(SlcanBus::open_serial(port, *tty_baud, setup).await?)
         }
         CanBackend::Socketcand { address, channel, connect_timeout_s } => {
-            let timeout = Duration::try_from_secs_f64(*connect_timeout_s)
-                .map_err(|e| CanError::BadConfig { reason: format!("connect_timeout_s: {e}") })?;
+            let timeout = Duration::try_from_secs_f64(*connect_timeout_s).map_err(|_| {
+                ConfigError::Duration { field: "connect_timeout_s", value_s: *connect_timeout_s }
+            })?;
             Box::new(SocketcandBus::connect(address, channel, timeout).await?)
         }
         CanBackend::Replay { path, channel, pacing } => {

@@ -13,7 +13,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::error::CanError;
+use super::error::{CanError, ConfigError};
 use super::frame::CanFrame;
 
 /// How counts become grams.
@@ -28,14 +28,12 @@ pub enum Scaling {
 
 impl Scaling {
     /// Checks the scale factor: a zero, non-finite or absurd factor is a configuration error.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         match *self {
             Scaling::CountsPerGram(c) if !c.is_finite() || c == 0.0 => {
-                Err(format!("counts per gram must be finite and non-zero, not {c}"))
+                Err(ConfigError::CountsPerGram { counts_per_g: c })
             }
-            Scaling::DecimalDigits(d) if d > 9 => {
-                Err(format!("decimal digits must be 0 to 9, not {d}"))
-            }
+            Scaling::DecimalDigits(d) if d > 9 => Err(ConfigError::DecimalDigits { digits: d }),
             _ => Ok(()),
         }
     }

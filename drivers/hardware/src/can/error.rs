@@ -48,11 +48,31 @@ pub enum CanError {
     /// The load cell itself reports a fault in its status byte.
     #[error("load cell reports a fault (status byte {status:#04X})")]
     DeviceFault { status: u8 },
-    #[error("bad CAN load-cell configuration: {reason}")]
-    BadConfig { reason: String },
+    #[error("bad CAN configuration: {0}")]
+    BadConfig(#[from] ConfigError),
     /// A load-cell frame that does not carry a weight.
     #[error("bad load-cell frame {frame}: {reason}")]
     BadWeightFrame { frame: String, reason: String },
+}
+
+/// A CAN backend or load-cell configuration number that cannot work, naming the field.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ConfigError {
+    #[error("counts per gram must be finite and non-zero, not {counts_per_g}")]
+    CountsPerGram { counts_per_g: f64 },
+    #[error("decimal digits must be 0 to 9, not {digits}")]
+    DecimalDigits { digits: u8 },
+    #[error("stability window must be positive seconds, not {window_s}")]
+    StabilityWindow { window_s: f64 },
+    #[error("stability band must be non-negative grams, not {band_g}")]
+    StabilityBand { band_g: f64 },
+    #[error("stability needs at least one reading")]
+    StabilityReadings,
+    #[error("{field} must be positive seconds below an hour, not {value_s}")]
+    Timeout { field: &'static str, value_s: f64 },
+    #[error("{field} must be finite non-negative seconds, not {value_s}")]
+    Duration { field: &'static str, value_s: f64 },
 }
 
 impl CanError {

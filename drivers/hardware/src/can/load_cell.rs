@@ -25,7 +25,7 @@ use serde::{Deserialize, Serialize};
 use super::bus::CanBus;
 use super::canopen::{self, NmtCommand, NodeId, ObjectAddress, SdoError, SdoResponse};
 use super::cia404::{self, CellState, Scaling, StatusBits, TpdoLayout};
-use super::error::CanError;
+use super::error::{CanError, ConfigError};
 use super::frame::CanFrame;
 use super::stability::{StabilityCriterion, StabilityWindow};
 use quama_station::scale::{Scale, ScaleError, ScaleInfo, ScaleReading, WeightStatus};
@@ -114,7 +114,7 @@ impl CanLoadCellConfig {
     }
 
     /// Checks every number; a bad one is named in the error.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         self.scaling.validate()?;
         self.stability.validate()?;
         for (name, value) in [
@@ -123,7 +123,7 @@ impl CanLoadCellConfig {
             ("sdo_timeout_s", self.sdo_timeout_s),
         ] {
             if !(value.is_finite() && value > 0.0 && value < 3600.0) {
-                return Err(format!("{name} must be positive seconds below an hour, not {value}"));
+                return Err(ConfigError::Timeout { field: name, value_s: value });
             }
         }
         Ok(())
@@ -149,7 +149,7 @@ impl<B: CanBus> CanLoadCell<B> {
         config: CanLoadCellConfig,
         clock: impl Fn() -> f64 + Send + 'static,
     ) -> Result<Self, CanError> {
-        config.validate().map_err(|reason| CanError::BadConfig { reason })?;
+        config.validate()?;
         // One count is the finest step the cell can report.
         let resolution_g = Some(config.scaling.grams(1).abs());
         let mut cell = CanLoadCell {

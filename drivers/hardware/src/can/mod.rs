@@ -54,7 +54,7 @@ pub use backend::{open_bus, CanBackend};
 pub use bus::CanBus;
 pub use canopen::NodeId;
 pub use cia404::{Scaling, StatusBits, TpdoLayout};
-pub use error::CanError;
+pub use error::{CanError, ConfigError};
 pub use frame::{CanFrame, CanId, FrameError};
 pub use load_cell::{
     to_scale_error, CanLoadCell, CanLoadCellConfig, TareMethod, AUTOTARE, AUTOTARE_SIGNATURE,

@@ -10,6 +10,8 @@ use std::collections::VecDeque;
 
 use serde::{Deserialize, Serialize};
 
+use super::error::ConfigError;
+
 /// Parameters of the stability judgement.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
@@ -26,18 +28,15 @@ impl Default for StabilityCriterion {
 }
 
 impl StabilityCriterion {
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         if !(self.window_s.is_finite() && self.window_s > 0.0) {
-            return Err(format!(
-                "stability window must be positive seconds, not {}",
-                self.window_s
-            ));
+            return Err(ConfigError::StabilityWindow { window_s: self.window_s });
         }
         if !(self.band_g.is_finite() && self.band_g >= 0.0) {
-            return Err(format!("stability band must be non-negative grams, not {}", self.band_g));
+            return Err(ConfigError::StabilityBand { band_g: self.band_g });
         }
         if self.min_readings == 0 {
-            return Err("stability needs at least one reading".into());
+            return Err(ConfigError::StabilityReadings);
         }
         Ok(())
     }

@@ -22,17 +22,31 @@ use quama_station::scale::WeightStatus;
 /// Longest feed or control line accepted.
 const MAX_LINE: usize = 256;
 
+/// A feed or control line that does not parse; the server answers or logs it and goes on.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum LineError {
+    #[error("expected `<time_s> <pan_load_g>`, got {line:?}")]
+    FeedShape { line: String },
+    #[error("{field} {text:?} is not a finite number")]
+    NotFinite { field: &'static str, text: String },
+    #[error("load needs a finite number of grams, got {text:?}")]
+    LoadGrams { text: String },
+    #[error("expected `load <grams>` or `status`, got {line:?}")]
+    ControlShape { line: String },
+}
+
 /// Parses `<time_s> <pan_load_g>`.
-pub fn parse_feed_line(line: &str) -> Result<(f64, f64), String> {
+pub fn parse_feed_line(line: &str) -> Result<(f64, f64), LineError> {
     let mut fields = line.split_whitespace();
     let (Some(time), Some(load), None) = (fields.next(), fields.next(), fields.next()) else {
-        return Err(format!("expected `<time_s> <pan_load_g>`, got {line:?}"));
+        return Err(LineError::FeedShape { line: line.to_string() });
     };
-    let number = |text: &str, what: &str| -> Result<f64, String> {
+    let number = |text: &str, field: &'static str| -> Result<f64, LineError> {
         text.parse::<f64>()
             .ok()
             .filter(|v| v.is_finite())
-            .ok_or_else(|| format!("{what} {text:?} is not a finite number"))
+            .ok_or_else(|| LineError::NotFinite { field, text: text.to_string() })
     };
     Ok((number(time, "time_s")?, number(load, "pan_load_g")?))
 }
@@ -44,7 +58,7 @@ pub enum ControlCommand {
     Status,
 }
 
-pub fn parse_control_line(line: &str) -> Result<ControlCommand, String> {
+pub fn parse_control_line(line: &str) -> Result<ControlCommand, LineError> {
     let fields: Vec<&str> = line.split_whitespace().collect();
     match fields[..] {
         ["load", grams] => grams
@@ -52,9 +66,9 @@ pub fn parse_control_line(line: &str) -> Result<ControlCommand, String> {
             .ok()
             .filter(|g| g.is_finite())
             .map(|grams| ControlCommand::Load { grams })
-            .ok_or_else(|| format!("load needs a finite number of grams, got {grams:?}")),
+            .ok_or_else(|| LineError::LoadGrams { text: grams.to_string() }),
         ["status"] => Ok(ControlCommand::Status),
-        _ => Err(format!("expected `load <grams>` or `status`, got {line:?}")),
+        _ => Err(LineError::ControlShape { line: line.to_string() }),
     }
 }
 
@@ -73,7 +87,7 @@ pub async fn follow_feed(address: String, balance: SharedBalance, retry: Duratio
                             Ok((time_s, load_g)) => {
                                 balance.apply_feed(time_s, load_g);
                             }
-                            Err(error) => tracing::warn!(%address, error, "bad feed line skipped"),
+                            Err(error) => tracing::warn!(%address, %error, "bad feed line skipped"),
                         },
                         Ok(false) => break,
                         Err(error) => {

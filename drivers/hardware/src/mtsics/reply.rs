@@ -116,7 +116,7 @@ pub fn parse_reply(line: &str) -> Result<Reply, MtSicsError> {
         return Err(malformed("no status after the identifier"));
     }
     let status = Status::from_token(status_token).ok_or_else(|| malformed("unknown status"))?;
-    let body = parse_body(rest).map_err(|reason| malformed(&reason))?;
+    let body = parse_body(rest).map_err(|reason| malformed(&reason.to_string()))?;
     if matches!(status, Status::Stable | Status::Dynamic) && matches!(body, Body::Text(_)) {
         return Err(malformed("a stable or dynamic reply carries a weight or nothing"));
     }
@@ -152,7 +152,24 @@ fn is_identifier(token: &str) -> bool {
             && token.chars().all(|c| c.is_ascii_uppercase() || c.is_ascii_digit()))
 }
 
-fn parse_body(rest: &str) -> Result<Body, String> {
+/// Why a reply's body is not one a balance would send; becomes [`MtSicsError::Malformed`].
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+enum BodyError {
+    #[error("a weight needs exactly a value and a unit")]
+    WeightShape,
+    #[error("{0:?} is not a number")]
+    NotANumber(String),
+    #[error("{0:?} is not a finite weight")]
+    NotFinite(String),
+    #[error("{0:?} is not a unit")]
+    NotAUnit(String),
+    #[error("text outside quotes")]
+    TextOutsideQuotes,
+    #[error("unterminated quoted text")]
+    UnterminatedQuote,
+}
+
+fn parse_body(rest: &str) -> Result<Body, BodyError> {
     if rest.is_empty() {
         return Ok(Body::Empty);
     }
@@ -167,7 +184,7 @@ fn parse_body(rest: &str) -> Result<Body, String> {
 
 /// `Some` when `rest` reads as a weight; an error when it starts like a number but is not
 /// one a balance would send (a weight garbled in transit should not pass as text).
-fn parse_weight(rest: &str) -> Result<Option<Body>, String> {
+fn parse_weight(rest: &str) -> Result<Option<Body>, BodyError> {
     let mut tokens: Vec<&str> = rest.split_whitespace().collect();
     // Some balances send the sign apart from the digits: `S S -   1.23 g`.
     let joined;
@@ -182,27 +199,27 @@ fn parse_weight(rest: &str) -> Result<Option<Body>, String> {
         return Ok(None);
     }
     let [number, unit] = tokens[..] else {
-        return Err("a weight needs exactly a value and a unit".into());
+        return Err(BodyError::WeightShape);
     };
-    let value: f64 = number.parse().map_err(|_| format!("{number:?} is not a number"))?;
+    let value: f64 = number.parse().map_err(|_| BodyError::NotANumber(number.to_string()))?;
     if !value.is_finite() {
-        return Err(format!("{number:?} is not a finite weight"));
+        return Err(BodyError::NotFinite(number.to_string()));
     }
     if unit.is_empty() || !unit.chars().all(|c| c.is_ascii_alphabetic() || c == '/') {
-        return Err(format!("{unit:?} is not a unit"));
+        return Err(BodyError::NotAUnit(unit.to_string()));
     }
     Ok(Some(Body::Weight { value, unit: unit.to_string() }))
 }
 
-fn parse_quoted(rest: &str) -> Result<Vec<String>, String> {
+fn parse_quoted(rest: &str) -> Result<Vec<String>, BodyError> {
     let mut fields = Vec::new();
     let mut remaining = rest.trim();
     while !remaining.is_empty() {
         let Some(after_open) = remaining.strip_prefix('"') else {
-            return Err("text outside quotes".into());
+            return Err(BodyError::TextOutsideQuotes);
         };
         let Some(close) = after_open.find('"') else {
-            return Err("unterminated quoted text".into());
+            return Err(BodyError::UnterminatedQuote);
         };
         fields.push(after_open[..close].to_string());
         remaining = after_open[close + 1..].trim_start();

@@ -30,7 +30,7 @@ use tokio::task::JoinHandle;
 use tokio::time::{Instant, MissedTickBehavior};
 
 use super::controller::{Outgoing, SimController};
-use super::frame::decode_request;
+use super::frame::{decode_request, FrameError};
 use super::report::ReportKind;
 use quama_station::pose::Pose;
 
@@ -298,8 +298,21 @@ where
     }
 }
 
+/// Why the simulator stopped serving one connection (logged, never fatal to the server).
+#[derive(Debug, thiserror::Error)]
+enum ConnectionEnd {
+    #[error("read: {0}")]
+    Read(#[source] std::io::Error),
+    #[error("malformed request: {0}")]
+    Malformed(#[from] FrameError),
+    #[error("write: {0}")]
+    Write(#[source] std::io::Error),
+    #[error("peer did not read for {} ms", .limit.as_millis())]
+    PeerStalled { limit: Duration },
+}
+
 /// Answers requests on one connection and forwards that connection's feedback pushes.
-async fn serve_commands<S>(io: S, conn: u64, shared: &Shared) -> Result<(), String>
+async fn serve_commands<S>(io: S, conn: u64, shared: &Shared) -> Result<(), ConnectionEnd>
 where
     S: AsyncRead + AsyncWrite + Unpin,
 {
@@ -311,14 +324,12 @@ where
     loop {
         tokio::select! {
             read = rd.read(&mut chunk) => {
-                let n = read.map_err(|e| format!("read: {e}"))?;
+                let n = read.map_err(ConnectionEnd::Read)?;
                 if n == 0 {
                     return Ok(());
                 }
                 buf.extend_from_slice(&chunk[..n]);
-                while let Some((req, used)) =
-                    decode_request(&buf).map_err(|e| format!("malformed request: {e}"))?
-                {
+                while let Some((req, used)) = decode_request(&buf)? {
                     buf.drain(..used);
                     let (reply, out) = {
                         let mut c = shared.lock();
@@ -347,11 +358,11 @@ async fn write<W: AsyncWrite + Unpin>(
     wr: &mut W,
     bytes: &[u8],
     limit: Duration,
-) -> Result<(), String> {
+) -> Result<(), ConnectionEnd> {
     match tokio::time::timeout(limit, wr.write_all(bytes)).await {
         Ok(Ok(())) => Ok(()),
-        Ok(Err(e)) => Err(format!("write: {e}")),
-        Err(_) => Err(format!("peer did not read for {} ms", limit.as_millis())),
+        Ok(Err(e)) => Err(ConnectionEnd::Write(e)),
+        Err(_) => Err(ConnectionEnd::PeerStalled { limit }),
     }
 }
 
@@ -360,7 +371,7 @@ async fn serve_reports<S: AsyncWrite + Unpin>(
     mut io: S,
     kind: ReportKind,
     shared: &Shared,
-) -> Result<(), String> {
+) -> Result<(), ConnectionEnd> {
     let mut every = tokio::time::interval(shared.config.period(kind));
     every.set_missed_tick_behavior(MissedTickBehavior::Delay);
     loop {

@@ -271,8 +271,9 @@ fn text(node: &Node, path: &str) -> Result<Named, Issue> {
 
 fn number(node: &Node, path: &str) -> Result<f64, Issue> {
     match &node.kind {
-        NodeKind::Scalar(s) if !s.is_null() => scalar_number(s)
-            .map_err(|m| Issue::new("invalid-number", m).at(node.span).at_path(path.to_string())),
+        NodeKind::Scalar(s) if !s.is_null() => scalar_number(s).map_err(|m| {
+            Issue::new("invalid-number", m.to_string()).at(node.span).at_path(path.to_string())
+        }),
         _ => {
             Err(Issue::new("invalid-type", format!("expected a number, found {}", node.describe()))
                 .at(node.span)

@@ -159,7 +159,7 @@ impl<'a, 'p> De<'a, 'p> {
 
     fn number(&self) -> Result<f64> {
         let s = self.scalar("a number")?;
-        scalar_number(s).map_err(|m| self.fail("invalid-number", m))
+        scalar_number(s).map_err(|m| self.fail("invalid-number", m.to_string()))
     }
 
     fn integer(&self) -> Result<f64> {

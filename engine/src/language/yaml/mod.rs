@@ -406,17 +406,36 @@ fn looks_numeric(t: &str) -> bool {
         && cleaned.parse::<f64>().is_ok()
 }
 
+/// Why a scalar is not a number; the message says how to write it.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum NumberError {
+    #[error("expected a number, found the quoted text '{text}'; remove the quotes")]
+    Quoted { text: String },
+    #[error("'{text}' is not a finite number")]
+    NotFinite { text: String },
+    #[error("expected a number, found {}", describe_text(.text))]
+    NotANumber { text: String },
+    #[error("'{text}' has a leading zero, which YAML 1.1 reads as octal; write it without")]
+    LeadingZero { text: String },
+    #[error(
+        "'{text}' is a number in YAML 1.2 but text in YAML 1.1; write it with a decimal \
+         point ('{int}.0e{exp}') or in full"
+    )]
+    Yaml11Exponent { text: String, int: String, exp: String },
+}
+
 /// Why a scalar is not a number under the strict rules: decimal digits with an optional
 /// fraction, and an exponent only after a fraction (`1.5e3`), because `1e3` is a number to
 /// YAML 1.2 but text to YAML 1.1. Octal, hex, `1_000`, `.inf` and `.nan` are refused.
-pub fn scalar_number(s: &Scalar) -> Result<f64, String> {
+pub fn scalar_number(s: &Scalar) -> Result<f64, NumberError> {
     let t = s.text.trim();
     if s.style == Style::Quoted {
-        return Err(format!("expected a number, found the quoted text '{t}'; remove the quotes"));
+        return Err(NumberError::Quoted { text: t.to_string() });
     }
     let lower = t.to_ascii_lowercase();
     if matches!(lower.trim_start_matches(['+', '-']), ".inf" | ".nan") {
-        return Err(format!("'{t}' is not a finite number"));
+        return Err(NumberError::NotFinite { text: t.to_string() });
     }
     let body = t.strip_prefix(['+', '-']).unwrap_or(t);
     let (mantissa, exponent) = match body.find(['e', 'E']) {
@@ -431,28 +450,27 @@ pub fn scalar_number(s: &Scalar) -> Result<f64, String> {
     let int_ok = digits(int) || (int.is_empty() && frac.is_some_and(digits));
     let frac_ok = frac.is_none_or(|f| f.is_empty() || digits(f));
     if !int_ok || !frac_ok {
-        return Err(format!("expected a number, found {}", describe_text(t)));
+        return Err(NumberError::NotANumber { text: t.to_string() });
     }
     if int.len() > 1 && int.starts_with('0') {
-        return Err(format!(
-            "'{t}' has a leading zero, which YAML 1.1 reads as octal; write it without"
-        ));
+        return Err(NumberError::LeadingZero { text: t.to_string() });
     }
     if let Some(exp) = exponent {
         let exp_digits = exp.strip_prefix(['+', '-']).unwrap_or(exp);
         if !digits(exp_digits) {
-            return Err(format!("expected a number, found {}", describe_text(t)));
+            return Err(NumberError::NotANumber { text: t.to_string() });
         }
         if frac.is_none() {
-            return Err(format!(
-                "'{t}' is a number in YAML 1.2 but text in YAML 1.1; write it with a decimal \
-                 point ('{int}.0e{exp}') or in full"
-            ));
+            return Err(NumberError::Yaml11Exponent {
+                text: t.to_string(),
+                int: int.to_string(),
+                exp: exp.to_string(),
+            });
         }
     }
-    let value: f64 = t.parse().map_err(|_| format!("expected a number, found '{t}'"))?;
+    let value: f64 = t.parse().map_err(|_| NumberError::NotANumber { text: t.to_string() })?;
     if !value.is_finite() {
-        return Err(format!("'{t}' is not a finite number"));
+        return Err(NumberError::NotFinite { text: t.to_string() });
     }
     Ok(value)
 }
@@ -537,12 +555,12 @@ mod tests {
         assert_eq!(scalar_number(&plain("-0.25")), Ok(-0.25));
         assert_eq!(scalar_number(&plain(".5")), Ok(0.5));
         assert_eq!(scalar_number(&plain("1.5e3")), Ok(1500.0));
-        assert!(scalar_number(&plain("1e3")).unwrap_err().contains("YAML 1.1"));
-        assert!(scalar_number(&plain("012")).unwrap_err().contains("octal"));
-        assert!(scalar_number(&plain(".inf")).unwrap_err().contains("finite"));
+        assert!(scalar_number(&plain("1e3")).unwrap_err().to_string().contains("YAML 1.1"));
+        assert!(scalar_number(&plain("012")).unwrap_err().to_string().contains("octal"));
+        assert!(scalar_number(&plain(".inf")).unwrap_err().to_string().contains("finite"));
         assert!(scalar_number(&plain("0x1F")).is_err());
         assert!(scalar_number(&plain("1_000")).is_err());
-        assert!(scalar_number(&plain("fast")).unwrap_err().contains("'fast'"));
+        assert!(scalar_number(&plain("fast")).unwrap_err().to_string().contains("'fast'"));
         let quoted = Scalar { text: "3".into(), style: Style::Quoted };
         assert!(scalar_number(&quoted).is_err());
     }
