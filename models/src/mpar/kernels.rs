@@ -11,7 +11,9 @@ const LANES: usize = 8;
 /// `C[m x n] = A[m x k] * B[k x n] + beta * C`, all row-major with the given row strides
 /// (B is dense, row stride n). The lengths are checked, which is what makes the call into
 /// `matrixmultiply` sound.
-#[allow(clippy::too_many_arguments)]
+// The workspace denies unsafe code; this call into `matrixmultiply` is the one exception
+// here, sound by the bounds checked below.
+#[allow(clippy::too_many_arguments, unsafe_code)]
 pub(crate) fn gemm(
     m: usize,
     k: usize,

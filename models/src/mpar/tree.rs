@@ -463,7 +463,9 @@ fn run_rows(
     }
 }
 
+// The workspace denies unsafe code; calling the AVX2 build after detecting AVX2 is sound.
 #[inline(always)]
+#[allow(unsafe_code)]
 fn dispatch<const NH: usize>(
     job: RowsJob,
     sc: &mut Scratch,
