@@ -67,7 +67,7 @@ impl fmt::Display for LogRecord {
         match &self.frame {
             LogFrame::Can(frame) => write!(f, "{frame}")?,
             LogFrame::Error { class, data } => {
-                write!(f, "{:08X}#{}", class | CAN_ERR_FLAG, hex::upper(data))?
+                write!(f, "{:08X}#{}", class | CAN_ERR_FLAG, ::hex::encode_upper(data))?
             }
         }
         match self.direction {
@@ -172,7 +172,7 @@ fn parse_frame(word: &[u8], line: &[u8]) -> Result<LogFrame, LineError> {
     let raw = hex::number(id_hex).ok_or_else(|| malformed("id is not 1 to 8 hex digits", line))?;
     if id_hex.len() > 3 && raw & CAN_ERR_FLAG != 0 {
         let data =
-            hex::bytes(data).ok_or_else(|| malformed("error data is not hex pairs", line))?;
+            ::hex::decode(data).map_err(|_| malformed("error data is not hex pairs", line))?;
         return Ok(LogFrame::Error { class: raw & !CAN_ERR_FLAG & MAX_EXTENDED_ID, data });
     }
     let id = if id_hex.len() > 3 {
@@ -185,7 +185,8 @@ fn parse_frame(word: &[u8], line: &[u8]) -> Result<LogFrame, LineError> {
         [b'R' | b'r', dlc @ b'0'..=b'8'] => CanFrame::remote(id, dlc - b'0')?,
         [b'R' | b'r', ..] => return Err(malformed("remote length is not one digit 0 to 8", line)),
         _ => {
-            let bytes = hex::bytes(data).ok_or_else(|| malformed("data is not hex pairs", line))?;
+            let bytes =
+                ::hex::decode(data).map_err(|_| malformed("data is not hex pairs", line))?;
             CanFrame::new(id, &bytes)?
         }
     };

@@ -1,4 +1,6 @@
 //! Small ASCII hex helpers shared by the text codecs (slcan, socketcand, candump).
+//! Data bytes are the `hex` crate's (`::hex::decode`, `::hex::encode_upper`); what is here
+//! it lacks: an id of 1 to 8 digits (`u32::from_str_radix` would also take a `+` sign).
 //!
 //! They work on bytes, not `str`, so that garbage input (non-UTF-8, non-hex) is an error
 //! value and never a panic from slicing inside a multi-byte character.
@@ -21,24 +23,6 @@ pub(crate) fn number(digits: &[u8]) -> Option<u32> {
     digits.iter().try_fold(0u32, |acc, &b| Some((acc << 4) | u32::from(digit(b)?)))
 }
 
-/// Bytes written as pairs of hex digits with nothing between them.
-pub(crate) fn bytes(digits: &[u8]) -> Option<Vec<u8>> {
-    if !digits.len().is_multiple_of(2) {
-        return None;
-    }
-    digits.chunks_exact(2).map(|pair| Some(digit(pair[0])? << 4 | digit(pair[1])?)).collect()
-}
-
-/// Upper-case hex of `data`, no separators.
-pub(crate) fn upper(data: &[u8]) -> String {
-    use std::fmt::Write;
-    let mut out = String::with_capacity(data.len() * 2);
-    for byte in data {
-        let _ = write!(out, "{byte:02X}");
-    }
-    out
-}
-
 /// A short printable rendering of raw input for error messages (at most 40 characters).
 pub(crate) fn excerpt(raw: &[u8]) -> String {
     let text: String = String::from_utf8_lossy(raw).chars().take(40).collect();
@@ -55,9 +39,10 @@ mod tests {
         assert_eq!(number(b""), None);
         assert_eq!(number(b"123456789"), None);
         assert_eq!(number(b"12g"), None);
-        assert_eq!(bytes(b"0a1B"), Some(vec![0x0A, 0x1B]));
-        assert_eq!(bytes(b"0a1"), None);
-        assert_eq!(bytes("é0".as_bytes()), None);
-        assert_eq!(upper(&[0x0A, 0xFF]), "0AFF");
+        // The data-byte behaviour the codecs rely on, from the `hex` crate.
+        assert_eq!(::hex::decode(b"0a1B").ok(), Some(vec![0x0A, 0x1B]));
+        assert_eq!(::hex::decode(b"0a1").ok(), None);
+        assert_eq!(::hex::decode("é0".as_bytes()).ok(), None);
+        assert_eq!(::hex::encode_upper([0x0A, 0xFF]), "0AFF");
     }
 }

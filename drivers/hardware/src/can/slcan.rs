@@ -164,7 +164,7 @@ fn parse_frame(
     let frame = if remote {
         CanFrame::remote(id, dlc)?
     } else {
-        let data = hex::bytes(data_hex).ok_or_else(|| bad(body, "data is not hex"))?;
+        let data = ::hex::decode(data_hex).map_err(|_| bad(body, "data is not hex"))?;
         CanFrame::new(id, &data)?
     };
     Ok(SlcanMessage::Frame { frame, timestamp_ms })
@@ -178,7 +178,8 @@ pub fn encode_frame(frame: &CanFrame) -> Vec<u8> {
         (false, true) => 'r',
         (true, true) => 'R',
     };
-    let line = format!("{kind}{}{}{}\r", frame.id(), frame.dlc(), hex::upper(frame.data()));
+    let line =
+        format!("{kind}{}{}{}\r", frame.id(), frame.dlc(), ::hex::encode_upper(frame.data()));
     line.into_bytes()
 }
 

@@ -149,7 +149,7 @@ fn parse_frame(message: &[u8], args: &[&[u8]]) -> Result<SocketcandMessage, Sock
         .ok_or_else(|| bad(message, "timestamp is not seconds.microseconds"))?;
     let data = match &args[2..] {
         [] => Vec::new(),
-        [joined] => hex::bytes(joined).ok_or_else(|| bad(message, "data is not hex pairs"))?,
+        [joined] => ::hex::decode(joined).map_err(|_| bad(message, "data is not hex pairs"))?,
         separate => byte_words(message, separate)?,
     };
     Ok(SocketcandMessage::Frame { frame: CanFrame::new(id, &data)?, timestamp_s })
@@ -205,7 +205,7 @@ pub fn encode_frame(frame: &CanFrame, timestamp_us: u64) -> Result<Vec<u8>, Sock
         return Err(SocketcandError::RemoteUnsupported);
     }
     let (secs, micros) = (timestamp_us / 1_000_000, timestamp_us % 1_000_000);
-    let data = hex::upper(frame.data());
+    let data = ::hex::encode_upper(frame.data());
     Ok(format!("< frame {} {secs}.{micros:06} {data} >", frame.id()).into_bytes())
 }
 
