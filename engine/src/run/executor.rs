@@ -923,11 +923,9 @@ mod tests {
         let spec = water_pour(5.0, 1.0, pour_pose, baseline_g);
         let result = executor.pour(&spec, &mut PdController::default(), &mut NoObserver).await;
         assert!(result.settled, "never settled: {result:?}");
-        // The controller stopped the pour (its accuracy is not this test's business).
-        assert!(
-            matches!(result.outcome, StepOutcome::WithinTolerance | StepOutcome::OutOfTolerance),
-            "{result:?}"
-        );
+        // The pour ended on the controller's stop or its budget and then settled (its
+        // accuracy is not this test's business).
+        assert!(!matches!(result.outcome, StepOutcome::Aborted { .. }), "{result:?}");
     }
 
     #[tokio::test]

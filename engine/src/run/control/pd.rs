@@ -38,17 +38,19 @@ pub struct PdGains {
 }
 
 impl Default for PdGains {
-    /// Tuned by `quama-dose eval tune-pd`: a grid of kp {0.5, 1, 2, 4} x kd {0, 0.5, 1, 2} x
-    /// max rate {10, 20, 40} on container A with water, honey and coix at 10/20/30 g, 3
-    /// trials per cell on seed 1000 (apart from the evaluation's seed 1); these gains gave
-    /// the lowest mean of the liquid and granular MAE. No limit on pour time was imposed, so
-    /// the tuned PD pours water slowly (about 30 s).
+    /// Tuned by `quama-dose eval tune-pd` under the protocol's time budget (15 s up to 30 g):
+    /// a grid of kp {0.25, 0.5, 1, 2} x kd {0.5, 1, 2, 4} x approach rate {5, 10} on
+    /// container A with water, honey and coix at 10/20/30 g, 3 trials per cell on seed 1000
+    /// (apart from the evaluation's seed 1); these gains gave the lowest mean of the liquid
+    /// and granular MAE (3.89 g). Their time constant kd/kp of 4 s makes the last grams of a
+    /// liquid slow, so under the budget many liquid pours end on it a little short; a
+    /// faster PD (kp 1) overshoots by grams.
     fn default() -> Self {
         PdGains {
             kp_deg_per_s_per_g: 0.5,
             kd_deg_per_g: 2.0,
             max_rate_deg_per_s: 20.0,
-            approach_rate_deg_per_s: 10.0,
+            approach_rate_deg_per_s: 5.0,
             flow_threshold_g: 0.05,
             flow_window_s: 0.5,
         }
@@ -222,8 +224,9 @@ mod tests {
             let Ok(Decision::Move(p)) = pd.act(&history, &ctx) else { panic!() };
             tilt = p.roll_deg;
         }
-        // 1 s at 10 deg/s; the proportional term alone would give 0.45 deg.
-        assert!((tilt - 10.0).abs() < 1e-9, "tilt {tilt}");
+        // 1 s at the approach rate; the proportional term alone would give 0.45 deg.
+        let approach = PdGains::default().approach_rate_deg_per_s;
+        assert!((tilt - approach).abs() < 1e-9, "tilt {tilt}");
         // The reading rises: the PD law takes over and may tilt back.
         for i in 10..14 {
             observe(&mut history, i as f64 * 0.1, 0.1 * (i - 9) as f64);
