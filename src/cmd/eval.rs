@@ -421,7 +421,10 @@ async fn tune(library: &ProfileLibrary, args: TuneArgs) -> anyhow::Result<ExitCo
                     "| {kp} | {kd} | {approach} | {l:.3} | {g:.3} | {mean:.3} | {out_of_time}/{} |",
                     results.len()
                 );
-                if best.is_none_or(|(b, _)| mean < b) {
+                // A setting that runs out of time on more than one pour in ten does not pour
+                // within the budget; it only stops short.
+                let finishes = 10 * out_of_time <= results.len();
+                if finishes && best.is_none_or(|(b, _)| mean < b) {
                     best = Some((mean, gains));
                 }
             }
@@ -429,7 +432,7 @@ async fn tune(library: &ProfileLibrary, args: TuneArgs) -> anyhow::Result<ExitCo
     }
     if let Some((mae, gains)) = best {
         println!(
-            "\nbest: kp {} kd {} approach rate {} (mean MAE {mae:.3} g)",
+            "\nbest of those ending at most 1 pour in 10 on the budget: kp {} kd {} approach rate {} (mean MAE {mae:.3} g)",
             gains.kp_deg_per_s_per_g, gains.kd_deg_per_g, gains.approach_rate_deg_per_s
         );
     }

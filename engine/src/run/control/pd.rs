@@ -41,16 +41,15 @@ impl Default for PdGains {
     /// Tuned by `quama-dose eval tune-pd` under the protocol's time budget (15 s up to 30 g):
     /// a grid of kp {0.25, 0.5, 1, 2} x kd {0.5, 1, 2, 4} x approach rate {5, 10} on
     /// container A with water, honey and coix at 10/20/30 g, 3 trials per cell on seed 1000
-    /// (apart from the evaluation's seed 1); these gains gave the lowest mean of the liquid
-    /// and granular MAE (3.89 g). Their time constant kd/kp of 4 s makes the last grams of a
-    /// liquid slow, so under the budget many liquid pours end on it a little short; a
-    /// faster PD (kp 1) overshoots by grams.
+    /// (apart from the evaluation's seed 1). Of the settings that end at most one pour in ten
+    /// on the budget, these gave the lowest mean of the liquid and granular MAE (5.44 g).
+    /// (Slower ones, kd 2, do better on granules but run out of time on most liquid pours.)
     fn default() -> Self {
         PdGains {
             kp_deg_per_s_per_g: 0.5,
-            kd_deg_per_g: 2.0,
+            kd_deg_per_g: 1.0,
             max_rate_deg_per_s: 20.0,
-            approach_rate_deg_per_s: 5.0,
+            approach_rate_deg_per_s: 10.0,
             flow_threshold_g: 0.05,
             flow_window_s: 0.5,
         }
