@@ -20,7 +20,10 @@
 //!   operators (the source of training demonstrations).
 
 pub mod pd;
+pub mod registry;
 pub mod teleop;
+
+pub use registry::{ControllerSetup, ControllerSpec};
 
 use quama_station::{Pose, ScaleInfo};
 use serde::{Deserialize, Serialize};
