@@ -310,6 +310,10 @@ fn step_result(step: &StepReport) -> String {
             let verdict = match &p.outcome {
                 StepOutcome::WithinTolerance => "within tolerance".into(),
                 StepOutcome::OutOfTolerance => "OUT OF TOLERANCE".to_string(),
+                StepOutcome::BudgetReached { within_tolerance } => {
+                    let t = if *within_tolerance { "within" } else { "OUT OF" };
+                    format!("time budget reached, {t} tolerance")
+                }
                 StepOutcome::Aborted { reason } => {
                     format!("ABORTED ({reason})")
                 }
@@ -340,6 +344,7 @@ fn summary_table(report: &RunReport) -> String {
                 match &p.outcome {
                     StepOutcome::WithinTolerance => "ok".to_string(),
                     StepOutcome::OutOfTolerance => "out of tolerance".to_string(),
+                    StepOutcome::BudgetReached { .. } => "budget reached".to_string(),
                     StepOutcome::Aborted { .. } => "aborted".to_string(),
                 },
             ),

@@ -105,6 +105,7 @@ impl RunObserver for AuditRecorder {
         );
         end.outcome = match pour.outcome {
             PourOutcome::WithinTolerance => StepOutcome::WithinTolerance,
+            PourOutcome::BudgetReached { .. } => StepOutcome::BudgetReached,
             _ => StepOutcome::OutOfTolerance,
         };
         Ok(self.writer.step_end(end, time)?)

@@ -15,8 +15,8 @@ pub const QUANTITY_PATTERN: &str = concat!(
     r"^\s*(([0-9]*\.?[0-9]+([eE][-+]?[0-9]+)?|[a-z_][a-z0-9_]*)\s*\*\s*)*",
     r"([0-9]*\.?[0-9]+([eE][-+]?[0-9]+)?\s*|[a-z_][a-z0-9_]*\s+)[A-Za-z]+\s*$"
 );
-/// `pour <amount> <material> from <source> [into <vessel>] [within <tolerance>]`, `wait
-/// <time>` or `tare`, keywords in any case (the reader checks the clauses).
+/// `pour <amount> <material> from <source> [into <vessel>] [within <tolerance>] [in
+/// <time>]`, `wait <time>` or `tare`, keywords in any case (the reader checks the clauses).
 pub const COMPACT_STEP_PATTERN: &str = r"^\s*([Pp][Oo][Uu][Rr]\s+\S.*\s+[Ff][Rr][Oo][Mm]\s+\S.*|[Ww][Aa][Ii][Tt]\s+\S.*|[Tt][Aa][Rr][Ee])\s*$";
 
 /// A quantity with its unit.
@@ -54,6 +54,11 @@ pub struct PourDoc {
     /// How far from the target the result may be (mass or volume); default from the balance.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub tolerance: Option<QuantityText>,
+    /// The pour's time budget (s, ms, min): when it runs out the container is righted and
+    /// the step ends with its error as `budget_reached`. Default: the station's
+    /// `pour_time_limit_s`, else 15 s up to 30 g plus 0.25 s a gram above.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub time_limit: Option<QuantityText>,
 }
 
 /// The structured spelling of a wait.

@@ -7,6 +7,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::pd::PdController;
+use super::teleop::TeleopController;
 use super::{ControlError, Controller};
 
 /// What a controller may be built from: the run's settings that are not about the pour.
@@ -72,6 +73,8 @@ macro_rules! registry {
 registry! {
     /// The paper's PD baseline: tilt only, stops when the reading reaches the target.
     Pd = "pd" => |_| Ok(Box::new(PdController::default()));
+    /// A scripted demonstrator pouring like a careful person (seeded by --seed).
+    Teleop = "teleop" => |setup| Ok(Box::new(TeleopController::new(setup.seed)));
 }
 
 impl std::str::FromStr for ControllerSpec {
@@ -108,6 +111,6 @@ mod tests {
             assert!(!spec.help().is_empty());
         }
         let unknown = "mpc".parse::<ControllerSpec>().unwrap_err();
-        assert_eq!(unknown.to_string(), "unknown controller 'mpc' (known: pd)");
+        assert_eq!(unknown.to_string(), "unknown controller 'mpc' (known: pd, teleop)");
     }
 }
