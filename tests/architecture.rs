@@ -88,3 +88,61 @@ fn the_engine_and_the_simulator_never_read_the_wall_clock() {
         }
     }
 }
+
+/// Every `.rs` file of the library crates (the binary's `src/` is not one).
+fn library_sources() -> Vec<std::path::PathBuf> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut files = Vec::new();
+    for dir in ["engine/src", "drivers/station/src", "drivers/sim/src", "drivers/hardware/src"] {
+        sources(&root.join(dir), &mut files);
+    }
+    sources(&root.join("models/src"), &mut files);
+    assert!(files.len() > 50, "found only {files:?}");
+    files
+}
+
+#[test]
+fn unsafe_is_allowed_only_where_architecture_md_says() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut allowed: Vec<String> = library_sources()
+        .into_iter()
+        .chain({
+            let mut bin = Vec::new();
+            sources(&root.join("src"), &mut bin);
+            bin
+        })
+        .filter(|f| {
+            let text = std::fs::read_to_string(f).unwrap();
+            text.lines().any(|l| l.contains("allow(") && l.contains("unsafe_code"))
+        })
+        .map(|f| f.strip_prefix(root).unwrap().display().to_string())
+        .collect();
+    allowed.sort();
+    assert_eq!(
+        allowed,
+        [
+            "drivers/hardware/src/can/serial.rs",
+            "drivers/hardware/src/mtsics/transport.rs",
+            "models/src/mpar/kernels.rs",
+            "models/src/mpar/tree.rs",
+        ]
+    );
+    // The deny only holds in crates that take the workspace's lints.
+    for manifest in ["engine", "drivers/station", "drivers/sim", "drivers/hardware", "models", "."]
+    {
+        let text = std::fs::read_to_string(root.join(manifest).join("Cargo.toml")).unwrap();
+        assert!(text.contains("[lints]\nworkspace = true"), "{manifest}/Cargo.toml has no [lints]");
+    }
+}
+
+#[test]
+fn library_signatures_return_typed_errors() {
+    for file in library_sources() {
+        let text = std::fs::read_to_string(&file).unwrap();
+        for (n, line) in text.lines().enumerate() {
+            let stringly = line.contains("Result<") && line.contains(", String>");
+            let map_of_strings = line.contains("Map<String, String>");
+            assert!(!stringly || map_of_strings, "{}:{}: {line}", file.display(), n + 1);
+        }
+    }
+}
