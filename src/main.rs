@@ -22,6 +22,10 @@ enum Command {
     Run(Box<cmd::run::Args>),
     /// Print a shell completion script.
     Completions(cmd::completions::Args),
+    /// Record demonstrations on the simulator into a LeRobot v3.0 dataset.
+    Demos(cmd::demos::Args),
+    /// Train the shipped models (skill policies, QPMs) from a demonstration dataset.
+    Train(Box<cmd::train::Args>),
     /// Evaluate controllers on the simulator with the paper's protocol.
     Eval(cmd::eval::Args),
     /// Verify, show or export an audit trail.
@@ -39,11 +43,18 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    // candle's CPU kernels use rayon; on the shared 2-core machines two threads measured
+    // 3-4x faster than one per logical core. Set before any pool exists.
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        std::env::set_var("RAYON_NUM_THREADS", "2");
+    }
     let cli = Cli::parse();
     init_logging();
     let outcome = match cli.command {
         Command::Run(args) => cmd::run::run(*args),
         Command::Completions(args) => cmd::completions::run(args, &mut Cli::command()),
+        Command::Demos(args) => cmd::demos::run(args),
+        Command::Train(args) => cmd::train::run(*args),
         Command::Eval(args) => cmd::eval::run(args),
         Command::Audit(args) => cmd::audit::run(args),
         Command::Report(args) => cmd::report::run(args),

@@ -6,10 +6,14 @@
 //! evaluation's, which is how the PD default was chosen.
 
 use std::process::ExitCode;
+use std::sync::Arc;
 
 use anyhow::Context;
 use quama_engine::records::metrics::Summary;
+use quama_engine::run::control::bc::BcController;
+use quama_engine::run::control::learned::{default_weights_dir, LearnedPolicies, PolicyVariant};
 use quama_engine::run::control::pd::{PdController, PdGains};
+use quama_engine::run::control::teleop::TeleopController;
 use quama_engine::run::control::Controller;
 use quama_engine::run::eval::{baseline_trials, run_trials, summarize_by_kind, TrialResult};
 use quama_engine::run::executor::ExecutorConfig;
@@ -40,6 +44,12 @@ struct BaselineArgs {
     seed: u64,
     #[command(flatten)]
     gains: GainArgs,
+    /// The controller evaluated.
+    #[arg(long, value_enum, default_value_t = EvalController::Pd)]
+    controller: EvalController,
+    /// The learned controllers' weights folder (default: the repository's models/weights).
+    #[arg(long, value_name = "DIR")]
+    weights: Option<std::path::PathBuf>,
     /// Print every trial too.
     #[arg(long)]
     verbose: bool,
@@ -82,6 +92,30 @@ impl GainArgs {
     }
 }
 
+/// Controllers `eval baseline` can run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum EvalController {
+    /// The PD baseline with --kp/--kd/--max-rate.
+    Pd,
+    /// The goal-weighted skill policy alone (BC).
+    Bc,
+    /// The vanilla (unweighted) skill policy alone (ablation).
+    BcVanilla,
+    /// The scripted demonstrator (seeded per trial).
+    Teleop,
+}
+
+impl EvalController {
+    fn name(self) -> &'static str {
+        match self {
+            EvalController::Pd => "pd",
+            EvalController::Bc => "bc",
+            EvalController::BcVanilla => "bc-vanilla",
+            EvalController::Teleop => "teleop",
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
 enum Format {
     Markdown,
@@ -103,24 +137,56 @@ async fn evaluate(
     seed: u64,
     gains: PdGains,
 ) -> anyhow::Result<Vec<TrialResult>> {
-    let trials = baseline_trials(per_cell, seed);
     let make = move |_: &quama_engine::run::eval::Trial| -> Box<dyn Controller> {
         Box::new(PdController::new(gains))
     };
-    run_trials(library, &trials, &SimConfig::default(), ExecutorConfig::default(), &make)
+    evaluate_with(library, per_cell, seed, &make).await
+}
+
+async fn evaluate_with(
+    library: &ProfileLibrary,
+    per_cell: usize,
+    seed: u64,
+    make: &dyn Fn(&quama_engine::run::eval::Trial) -> Box<dyn Controller>,
+) -> anyhow::Result<Vec<TrialResult>> {
+    let trials = baseline_trials(per_cell, seed);
+    run_trials(library, &trials, &SimConfig::default(), ExecutorConfig::default(), make)
         .await
         .context("evaluation failed")
 }
 
 async fn baseline(library: &ProfileLibrary, args: BaselineArgs) -> anyhow::Result<ExitCode> {
     let gains = args.gains.gains();
-    let results = evaluate(library, args.trials, args.seed, gains).await?;
+    let results = match args.controller {
+        EvalController::Pd => evaluate(library, args.trials, args.seed, gains).await?,
+        EvalController::Teleop => {
+            let make = |t: &quama_engine::run::eval::Trial| -> Box<dyn Controller> {
+                Box::new(TeleopController::new(t.seed))
+            };
+            evaluate_with(library, args.trials, args.seed, &make).await?
+        }
+        EvalController::Bc | EvalController::BcVanilla => {
+            let variant = if args.controller == EvalController::Bc {
+                PolicyVariant::Weighted
+            } else {
+                PolicyVariant::Vanilla
+            };
+            let dir = args.weights.clone().unwrap_or_else(default_weights_dir);
+            // Loaded once; each trial gets a fresh controller seeded from the trial.
+            let policies =
+                Arc::new(LearnedPolicies::load(&dir, variant).map_err(|e| anyhow::anyhow!("{e}"))?);
+            let make = |t: &quama_engine::run::eval::Trial| -> Box<dyn Controller> {
+                Box::new(BcController::with_policies(policies.clone(), &dir, t.seed))
+            };
+            evaluate_with(library, args.trials, args.seed, &make).await?
+        }
+    };
     let (liquids, granules) = summarize_by_kind(&results);
     match args.format {
         Format::Json => {
             let out = serde_json::json!({
                 "protocol": "table-1-in-distribution",
-                "controller": "pd",
+                "controller": args.controller.name(),
                 "gains": gains,
                 "seed": args.seed,
                 "liquids": liquids,
@@ -131,14 +197,19 @@ async fn baseline(library: &ProfileLibrary, args: BaselineArgs) -> anyhow::Resul
         }
         Format::Markdown => {
             println!(
-                "PD baseline on the simulator: container A, {} trials per material and target \
+                "{} on the simulator: container A, {} trials per material and target \
                  (10/20/30 g), seed {}",
-                args.trials, args.seed
+                args.controller.name(),
+                args.trials,
+                args.seed
             );
-            println!(
-                "gains: kp {} deg/s per g, kd {} deg/s per g/s, max rate {} deg/s\n",
-                gains.kp_deg_per_s_per_g, gains.kd_deg_per_g, gains.max_rate_deg_per_s
-            );
+            if args.controller == EvalController::Pd {
+                println!(
+                    "gains: kp {} deg/s per g, kd {} deg/s per g/s, max rate {} deg/s",
+                    gains.kp_deg_per_s_per_g, gains.kd_deg_per_g, gains.max_rate_deg_per_s
+                );
+            }
+            println!();
             println!("| group | trials | MAE g | Succ@1g | over g | under g | max g | paper MAE | paper over / under |");
             println!("|---|---|---|---|---|---|---|---|---|");
             print_row("liquids (water, honey)", liquids, "0.643", "0.643 / 0.000");

@@ -3,10 +3,12 @@
 
 pub mod audit;
 pub mod completions;
+pub mod demos;
 pub mod eval;
 pub mod report;
 pub mod run;
 pub mod schema;
 pub mod sim_balance;
 pub mod sim_xarm;
+pub mod train;
 pub mod validate;

@@ -27,6 +27,9 @@ use quama_engine::run::run_loop::{
 use quama_engine::run::sim_station::{self, SimHandle};
 use quama_engine::{load_plan, Plan, ProfileLibrary, StationFile};
 
+use quama_engine::run::control::bc::BcController;
+use quama_engine::run::control::learned::{default_weights_dir, PolicyVariant};
+
 use super::audit::context;
 
 #[derive(Debug, clap::Args)]
@@ -40,6 +43,9 @@ pub struct Args {
     /// The controller that pours.
     #[arg(long, value_enum, default_value_t = ControllerKind::Pd)]
     controller: ControllerKind,
+    /// The learned controllers' weights folder (default: the repository's models/weights).
+    #[arg(long, value_name = "DIR")]
+    weights: Option<PathBuf>,
     /// Override a recipe parameter: `--set servings=4` (repeatable).
     #[arg(long = "set", value_name = "NAME=VALUE")]
     set: Vec<String>,
@@ -75,6 +81,17 @@ pub struct Args {
 enum ControllerKind {
     /// The paper's PD baseline: tilt only, stops when the reading reaches the target.
     Pd,
+    /// The skill policy alone (the paper's BC baseline), from --weights.
+    Bc,
+}
+
+impl ControllerKind {
+    fn name(self) -> &'static str {
+        match self {
+            ControllerKind::Pd => "pd",
+            ControllerKind::Bc => "bc",
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -92,6 +109,9 @@ struct RunParameters {
     set: Vec<String>,
     seed: u64,
     controller: String,
+    /// The learned controllers' weights folder, when not the default.
+    #[serde(default)]
+    weights: Option<PathBuf>,
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
@@ -115,7 +135,8 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
                 profiles: args.profiles.clone(),
                 set: args.set.clone(),
                 seed: args.seed,
-                controller: "pd".into(),
+                controller: args.controller.name().into(),
+                weights: args.weights.clone(),
             },
             None,
         ),
@@ -166,7 +187,8 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
         }
     };
 
-    let mut controller = make_controller(&params.controller)?;
+    let mut controller =
+        make_controller(&params.controller, params.weights.as_deref(), params.seed)?;
     // The audit trail, new or reopened.
     let (writer, resume, sim_state) = match &resume_from {
         None => {
@@ -291,9 +313,20 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
     Ok(if report.all_within_tolerance() { ExitCode::SUCCESS } else { ExitCode::from(1) })
 }
 
-fn make_controller(name: &str) -> anyhow::Result<Box<dyn Controller>> {
+fn make_controller(
+    name: &str,
+    weights: Option<&std::path::Path>,
+    seed: u64,
+) -> anyhow::Result<Box<dyn Controller>> {
     match name {
         "pd" => Ok(Box::new(PdController::default())),
+        "bc" => {
+            let dir = weights.map_or_else(default_weights_dir, std::path::Path::to_path_buf);
+            Ok(Box::new(
+                BcController::load(&dir, PolicyVariant::Weighted, seed)
+                    .map_err(|e| anyhow::anyhow!("{e}"))?,
+            ))
+        }
         other => bail!("unknown controller '{other}' in the audit trail"),
     }
 }

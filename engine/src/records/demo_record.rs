@@ -1,15 +1,106 @@
 //! Recording demonstrations from the run loop: a [`StepObserver`] that turns the executor's
 //! per-tick records into [`quama_models::demo`] frames, so any controller (the PD baseline,
-//! a scripted teleoperator, a learned policy) produces training data through the same loop
-//! that pours for real.
+//! the scripted demonstrator `teleop`, a learned policy) produces training data through the
+//! same loop that pours for real; [`collect_episode`] runs one [`Trial`] of the evaluation
+//! harness on a fresh simulated station and returns its episode, which `quama-dose demos
+//! collect` writes in LeRobot's format ([`quama_models::dataset::LeRobotWriter`]).
 //!
 //! Frames are kept for the approach, pour, right and settle phases (baseline ticks carry no
 //! action): one frame per control tick, the action being the commanded pose (or the pose
-//! itself when nothing was commanded, as a policy that holds still would output).
+//! itself when nothing was commanded, as a policy that holds still would output). The
+//! righting after the demonstrator stops is kept: it is how a policy learns to stop.
 
 use quama_models::demo::{Episode, Frame};
+use quama_sim::SimConfig;
+use rand::{Rng, SeedableRng};
 
-use crate::run::executor::{ObserverError, Phase, PourResult, StepObserver, TickRecord};
+use crate::language::budget;
+use crate::language::profile::ProfileLibrary;
+use crate::run::control::Controller;
+use crate::run::eval::{run_trial, EvalError, Trial, TrialResult};
+use crate::run::executor::{
+    ExecutorConfig, ObserverError, Phase, PourResult, StepObserver, TickRecord,
+};
+
+/// What a demonstration set covers: every material x container x target, `per_cell` pours
+/// each, the fill drawn uniformly in `fill_range` (fractions of capacity).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DemoGrid {
+    pub materials: Vec<String>,
+    pub containers: Vec<String>,
+    pub targets_g: Vec<f64>,
+    pub per_cell: usize,
+    pub fill_range: (f64, f64),
+    pub seed: u64,
+}
+
+impl DemoGrid {
+    /// The paper's training set (Sec. V-A): container A; water, honey, coix; 10, 20 and
+    /// 30 g; 30 pours each (270), fills from 30 to 90 % as in the evaluation protocol.
+    pub fn paper(seed: u64) -> Self {
+        DemoGrid {
+            materials: vec!["water".into(), "honey".into(), "coix".into()],
+            containers: vec!["A".into()],
+            targets_g: vec![10.0, 20.0, 30.0],
+            per_cell: 30,
+            fill_range: (0.3, 0.9),
+            seed,
+        }
+    }
+
+    /// The trials, in grid order, each seeded from the grid's seed and timed by the
+    /// protocol's budget for its target.
+    pub fn trials(&self) -> Vec<Trial> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.seed);
+        let mut trials = Vec::new();
+        for material in &self.materials {
+            for container in &self.containers {
+                for &target_g in &self.targets_g {
+                    for _ in 0..self.per_cell {
+                        let (lo, hi) = self.fill_range;
+                        let fill_fraction = if hi > lo { rng.gen_range(lo..hi) } else { lo };
+                        trials.push(Trial {
+                            material: material.clone(),
+                            container: container.clone(),
+                            target_g,
+                            fill_fraction,
+                            seed: rng.gen(),
+                            time_limit_s: budget::default_time_limit_s(target_g),
+                        });
+                    }
+                }
+            }
+        }
+        trials
+    }
+}
+
+/// The task string of a demonstration, as LeRobot's tasks table keeps it.
+pub fn task_of(trial: &Trial) -> String {
+    format!("pour {} g {} from {}", trial.target_g, trial.material, trial.container)
+}
+
+/// Runs `trial` on a fresh simulated station under `controller` and records it.
+pub async fn collect_episode(
+    library: &ProfileLibrary,
+    trial: &Trial,
+    executor: ExecutorConfig,
+    controller: &mut dyn Controller,
+) -> Result<(Episode, TrialResult), EvalError> {
+    let mut recorder = DemoRecorder::new(trial.target_g);
+    let result =
+        run_trial(library, trial, &SimConfig::default(), executor, controller, &mut recorder)
+            .await?;
+    let episode = recorder.finish(
+        task_of(trial),
+        &trial.material,
+        &trial.container,
+        &result.result,
+        1.0 / executor.period_s,
+        trial.seed,
+    );
+    Ok((episode, result))
+}
 
 /// Collects the frames of one pour.
 #[derive(Debug, Clone, Default)]
@@ -76,13 +167,8 @@ impl StepObserver for DemoRecorder {
 
 #[cfg(test)]
 mod tests {
-    use quama_sim::SimConfig;
-
     use super::*;
-    use crate::language::profile::ProfileLibrary;
     use crate::run::control::pd::PdController;
-    use crate::run::eval::{run_trial, Trial};
-    use crate::run::executor::ExecutorConfig;
 
     #[tokio::test]
     async fn a_pd_pour_becomes_an_episode_with_one_frame_per_tick() {

@@ -16,9 +16,13 @@
 //! pour pose. [`Controller::provenance`] goes into the audit trail's run start.
 //!
 //! - [`pd::PdController`]: the paper's PD baseline (its reference [18]).
+//! - [`bc::BcController`]: the skill policy alone, the paper's BC baseline; the weights
+//!   it and the QuaMa controller load are found through [`learned`].
 //! - [`teleop::TeleopController`]: a scripted demonstrator standing in for the paper's human
 //!   operators (the source of training demonstrations).
 
+pub mod bc;
+pub mod learned;
 pub mod pd;
 pub mod teleop;
 

@@ -1,0 +1,126 @@
+//! `bc`: the skill policy alone, the paper's behaviour-cloning baseline (Table I, "BC").
+//!
+//! Every tick the policy proposes a chunk of K poses from the current observation and the
+//! first is executed (receding horizon, no temporal ensemble: the ACT head is deterministic
+//! and re-planning at 10 Hz already smooths it, and an ensemble would lag the stop the
+//! goal weighting is there to sharpen). The pour ends, and the executor rights the
+//! container, when
+//!
+//! - the policy itself turns back to upright near the target: the reading is within
+//!   [`NEAR_GOAL`] of the target and the chunk's last pose has given back at least half of
+//!   the tilt from the start pose (what the demonstrator does once it judges the target
+//!   reached), or
+//! - the reading has reached the target (any more flow only overshoots), or
+//! - the time budget is one control period from its end (righting then ends the pour
+//!   cleanly instead of an abort).
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use quama_models::policy::NEAR_GOAL;
+use quama_station::Pose;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use super::learned::{LearnedPolicies, PolicyVariant};
+use super::{ControlError, Controller, Decision, PourContext, PourHistory, Provenance};
+
+/// Fraction of the tilt (from the start pose) the chunk's last pose must give back for the
+/// policy to count as righting.
+pub const RIGHTING_FRACTION: f64 = 0.5;
+
+/// The BC baseline controller.
+pub struct BcController {
+    policies: Arc<LearnedPolicies>,
+    weights_dir: PathBuf,
+    seed: u64,
+    rng: ChaCha8Rng,
+    start_s: Option<f64>,
+}
+
+impl BcController {
+    /// Loads the policies of `variant` from `dir`.
+    pub fn load(dir: &Path, variant: PolicyVariant, seed: u64) -> Result<Self, ControlError> {
+        let policies = Arc::new(LearnedPolicies::load(dir, variant)?);
+        Ok(Self::with_policies(policies, dir, seed))
+    }
+
+    /// A controller over policies already loaded (an evaluation loads them once).
+    pub fn with_policies(policies: Arc<LearnedPolicies>, dir: &Path, seed: u64) -> Self {
+        BcController {
+            policies,
+            weights_dir: dir.to_path_buf(),
+            seed,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            start_s: None,
+        }
+    }
+}
+
+fn not_finite(pose: &[f32; 6]) -> bool {
+    pose.iter().any(|v| !v.is_finite())
+}
+
+impl Controller for BcController {
+    fn name(&self) -> &str {
+        "bc"
+    }
+
+    fn provenance(&self) -> Provenance {
+        Provenance {
+            name: self.name().into(),
+            version: env!("CARGO_PKG_VERSION").into(),
+            parameters: serde_json::json!({
+                "variant": self.policies.variant,
+                "weights_dir": self.weights_dir.display().to_string(),
+                "seed": self.seed,
+                "near_goal": NEAR_GOAL,
+                "righting_fraction": RIGHTING_FRACTION,
+            }),
+            weights: self.policies.weights(),
+        }
+    }
+
+    fn reset(&mut self, _context: &PourContext) -> Result<(), ControlError> {
+        self.rng = ChaCha8Rng::seed_from_u64(self.seed);
+        self.start_s = None;
+        Ok(())
+    }
+
+    fn act(
+        &mut self,
+        history: &PourHistory,
+        context: &PourContext,
+    ) -> Result<Decision, ControlError> {
+        let Some(latest) = history.latest().copied() else {
+            return Ok(Decision::Move(context.start_pose));
+        };
+        let start_s = *self.start_s.get_or_insert(latest.time_s);
+        if latest.time_s - start_s >= context.time_budget_s - context.period_s {
+            return Ok(Decision::Stop);
+        }
+        if latest.quantity_g >= context.target_g {
+            return Ok(Decision::Stop);
+        }
+        let loaded = self.policies.for_pour(context);
+        let obs = loaded.observation(history, context)?;
+        let chunk = loaded
+            .policy
+            .propose(&obs, &mut self.rng)
+            .map_err(|e| ControlError::Model(e.to_string()))?;
+        let (Some(first), Some(last)) = (chunk.first(), chunk.last()) else {
+            return Err(ControlError::Model("the policy proposed an empty chunk".into()));
+        };
+        if not_finite(first) || not_finite(last) {
+            return Err(ControlError::NotFinite("pose proposal".into()));
+        }
+        let start_roll = context.start_pose.roll_deg;
+        let tilt_now = latest.pose.roll_deg - start_roll;
+        let tilt_end = f64::from(last[3]) - start_roll;
+        let near = obs.goal_distance() < NEAR_GOAL;
+        if near && tilt_now > 1.0 && tilt_end <= (1.0 - RIGHTING_FRACTION) * tilt_now {
+            return Ok(Decision::Stop);
+        }
+        Ok(Decision::Move(Pose::from_array(first.map(f64::from))))
+    }
+}

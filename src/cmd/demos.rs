@@ -1,0 +1,182 @@
+//! `quama-dose demos collect`: demonstrations on fresh seeded simulated stations, written in
+//! LeRobot's dataset format v3.0 for `quama-dose train` (and lerobot).
+//!
+//! By default the paper's training set (container A; water, honey, coix; 10, 20 and 30 g;
+//! 30 pours each, fills varied) poured by the scripted demonstrator `teleop` under the
+//! protocol's time budget. The trial seeds come from `--seed`; the default stream is not
+//! the evaluation's (`eval baseline --seed 1`), so nothing is trained on judged pours.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+use quama_engine::records::demo_record::{collect_episode, DemoGrid};
+use quama_engine::run::control::pd::PdController;
+use quama_engine::run::control::teleop::TeleopController;
+use quama_engine::run::control::Controller;
+use quama_engine::run::executor::ExecutorConfig;
+use quama_engine::ProfileLibrary;
+use quama_models::dataset::{DatasetInfo, LeRobotWriter};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    what: What,
+}
+
+#[derive(Debug, clap::Subcommand)]
+enum What {
+    /// Record demonstrations into a new LeRobot v3.0 dataset folder.
+    Collect(CollectArgs),
+}
+
+/// Controllers that can demonstrate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Demonstrator {
+    /// The scripted demonstrator standing in for the paper's human operators.
+    Teleop,
+    /// The PD baseline.
+    Pd,
+}
+
+impl Demonstrator {
+    fn name(self) -> &'static str {
+        match self {
+            Demonstrator::Teleop => "teleop",
+            Demonstrator::Pd => "pd",
+        }
+    }
+
+    /// A controller for one pour; the demonstrator's own randomness follows the trial seed.
+    fn build(self, trial_seed: u64) -> Box<dyn Controller> {
+        match self {
+            Demonstrator::Teleop => Box::new(TeleopController::new(trial_seed)),
+            Demonstrator::Pd => Box::new(PdController::default()),
+        }
+    }
+}
+
+#[derive(Debug, clap::Args)]
+struct CollectArgs {
+    /// The dataset folder to create (must not exist or be empty).
+    #[arg(long)]
+    out: PathBuf,
+    /// Materials, comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = ["water".to_string(), "honey".into(), "coix".into()])]
+    materials: Vec<String>,
+    /// Source containers, comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = ["A".to_string()])]
+    containers: Vec<String>,
+    /// Targets in grams, comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [10.0, 20.0, 30.0])]
+    targets: Vec<f64>,
+    /// Pours per material, container and target.
+    #[arg(long, default_value_t = 30)]
+    count: usize,
+    /// Lowest and highest initial fill, fractions of the container's capacity.
+    #[arg(long, default_value_t = 0.3)]
+    fill_min: f64,
+    #[arg(long, default_value_t = 0.9)]
+    fill_max: f64,
+    /// Who pours.
+    #[arg(long, value_enum, default_value_t = Demonstrator::Teleop)]
+    controller: Demonstrator,
+    /// Seed of the trial set (fills, simulator noise, the demonstrator's habits).
+    #[arg(long, default_value_t = 2026)]
+    seed: u64,
+    /// No progress bar.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    match args.what {
+        What::Collect(a) => runtime.block_on(collect(a)),
+    }
+}
+
+async fn collect(args: CollectArgs) -> anyhow::Result<ExitCode> {
+    if !(0.0..=1.0).contains(&args.fill_min)
+        || !(0.0..=1.0).contains(&args.fill_max)
+        || args.fill_min > args.fill_max
+    {
+        anyhow::bail!(
+            "--fill-min {} and --fill-max {} must be fractions of capacity with min <= max",
+            args.fill_min,
+            args.fill_max
+        );
+    }
+    if let Some(t) = args.targets.iter().find(|t| !(t.is_finite() && **t > 0.0)) {
+        anyhow::bail!("--targets: {t} is not a positive number of grams");
+    }
+    if args.count == 0 {
+        anyhow::bail!("--count must be at least 1");
+    }
+    let library = ProfileLibrary::builtin().map_err(|d| anyhow::anyhow!("{d}"))?;
+    for m in &args.materials {
+        library.material(m).with_context(|| format!("--materials: unknown material '{m}'"))?;
+    }
+    for c in &args.containers {
+        library.container(c).with_context(|| format!("--containers: unknown container '{c}'"))?;
+    }
+    let grid = DemoGrid {
+        materials: args.materials.clone(),
+        containers: args.containers.clone(),
+        targets_g: args.targets.clone(),
+        per_cell: args.count,
+        fill_range: (args.fill_min, args.fill_max),
+        seed: args.seed,
+    };
+    let trials = grid.trials();
+    let executor = ExecutorConfig::default();
+    let fps_hz = (1.0 / executor.period_s).round() as u32;
+    let mut writer = LeRobotWriter::create(&args.out, DatasetInfo::new("xarm6", fps_hz))
+        .with_context(|| format!("cannot create the dataset {}", args.out.display()))?;
+
+    let bar =
+        if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(trials.len() as u64) };
+    bar.set_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} episodes {elapsed} {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let mut abs_sum_g = 0.0;
+    let mut within_1g = 0usize;
+    for (i, trial) in trials.iter().enumerate() {
+        let mut controller = args.controller.build(trial.seed);
+        let (episode, result) = collect_episode(&library, trial, executor, controller.as_mut())
+            .await
+            .with_context(|| {
+                format!(
+                    "trial {i} ({} {} g from {})",
+                    trial.material, trial.target_g, trial.container
+                )
+            })?;
+        writer.push(&episode).with_context(|| format!("cannot write episode {i}"))?;
+        let error_g = result.result.abs_error_g();
+        abs_sum_g += error_g;
+        within_1g += usize::from(error_g <= 1.0);
+        bar.set_message(format!(
+            "{} MAE {:.3} g, Succ@1g {:.0}%",
+            args.controller.name(),
+            abs_sum_g / (i + 1) as f64,
+            100.0 * within_1g as f64 / (i + 1) as f64
+        ));
+        bar.inc(1);
+    }
+    bar.finish();
+    let summary = writer.finish().context("cannot finish the dataset")?;
+    let n = trials.len() as f64;
+    println!(
+        "{} episodes, {} frames by {} (seed {}) in {}: expert MAE {:.3} g, Succ@1g {:.1}%",
+        summary.total_episodes,
+        summary.total_frames,
+        args.controller.name(),
+        args.seed,
+        args.out.display(),
+        abs_sum_g / n,
+        100.0 * within_1g as f64 / n
+    );
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,267 @@
+//! `quama-dose train`: trains every shipped model from a demonstration dataset (LeRobot
+//! v3.0, from `demos collect`) and writes safetensors and model cards to a weights folder
+//! (the repository's `models/weights` by default).
+//!
+//! The models: the skill policy for liquids (ACT head) and for granules (diffusion head),
+//! goal-weighted and vanilla (ablation); the delta QPM and the absolute QPM (ablation). All
+//! train through `quama_models::train::fit` (seeded episode-level split, AdamW, early
+//! stopping, a wall-clock budget per model). `--evaluate` instead measures the QPMs in the
+//! weights folder on a dataset (1-step and K-step error by target).
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+use quama_engine::run::control::learned::{
+    default_weights_dir, policy_file, qpm_file, LoadedQpm, MaterialKind, PolicyVariant,
+};
+use quama_engine::ProfileLibrary;
+use quama_models::dataset::read_dataset;
+use quama_models::demo::Episode;
+use quama_models::policy::{train_policy, PolicyConfig, Weighting};
+use quama_models::qpm::{episode_windows, evaluate_qpm, train_qpm, QpmConfig, QpmVariant};
+use quama_models::train::{EpochProgress, FitConfig};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The dataset folder (LeRobot v3.0).
+    #[arg(long)]
+    data: PathBuf,
+    /// Where weights and cards go (default: the repository's models/weights).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Which models, comma-separated (default: all six).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    models: Vec<ModelName>,
+    /// Largest number of epochs per model.
+    #[arg(long, default_value_t = 40)]
+    max_epochs: usize,
+    /// Wall-clock budget per model, seconds (training stops after the epoch it runs out in).
+    #[arg(long, default_value_t = 130.0)]
+    budget_s: f64,
+    /// Epochs without improvement before stopping.
+    #[arg(long, default_value_t = 6)]
+    patience: usize,
+    #[arg(long, default_value_t = 256)]
+    batch_size: usize,
+    /// Fraction of episodes held out for validation (episode-level split).
+    #[arg(long, default_value_t = 0.2)]
+    validation: f64,
+    /// Seeds the split, initial weights, shuffling and diffusion noise.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Tiny networks (width 16, one layer), for tests and smoke runs.
+    #[arg(long)]
+    tiny: bool,
+    /// Measure the QPMs already in the weights folder on --data instead of training.
+    #[arg(long)]
+    evaluate: bool,
+    /// No progress bars.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+/// A shipped model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ModelName {
+    PolicyLiquid,
+    PolicyGranule,
+    PolicyLiquidVanilla,
+    PolicyGranuleVanilla,
+    QpmDelta,
+    QpmAbsolute,
+}
+
+const ALL: [ModelName; 6] = [
+    ModelName::PolicyLiquid,
+    ModelName::PolicyGranule,
+    ModelName::PolicyLiquidVanilla,
+    ModelName::PolicyGranuleVanilla,
+    ModelName::QpmDelta,
+    ModelName::QpmAbsolute,
+];
+
+impl ModelName {
+    fn file(self) -> &'static str {
+        use ModelName::*;
+        match self {
+            PolicyLiquid => policy_file(MaterialKind::Liquid, PolicyVariant::Weighted),
+            PolicyGranule => policy_file(MaterialKind::Granule, PolicyVariant::Weighted),
+            PolicyLiquidVanilla => policy_file(MaterialKind::Liquid, PolicyVariant::Vanilla),
+            PolicyGranuleVanilla => policy_file(MaterialKind::Granule, PolicyVariant::Vanilla),
+            QpmDelta => qpm_file(QpmVariant::Delta),
+            QpmAbsolute => qpm_file(QpmVariant::Absolute),
+        }
+    }
+}
+
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let out = args.out.clone().unwrap_or_else(default_weights_dir);
+    let episodes = read_dataset(&args.data)
+        .with_context(|| format!("cannot read the dataset {}", args.data.display()))?;
+    if args.evaluate {
+        return evaluate(&out, &episodes);
+    }
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let library = ProfileLibrary::builtin().map_err(|d| anyhow::anyhow!("{d}"))?;
+    let granular = |e: &Episode| library.material(&e.material).is_some_and(|m| m.is_granular());
+    let liquids: Vec<Episode> = episodes.iter().filter(|e| !granular(e)).cloned().collect();
+    let granules: Vec<Episode> = episodes.iter().filter(|e| granular(e)).cloned().collect();
+    let command = std::env::args().collect::<Vec<_>>().join(" ");
+    let fit = FitConfig {
+        max_epochs: args.max_epochs,
+        batch_size: args.batch_size,
+        patience: args.patience,
+        budget_s: Some(args.budget_s),
+        seed: args.seed,
+        ..FitConfig::default()
+    };
+    let models = if args.models.is_empty() { ALL.to_vec() } else { args.models.clone() };
+    let all_start = Instant::now();
+    for model in models {
+        let path = out.join(model.file());
+        let bar = progress_bar(args.quiet, model, fit.max_epochs);
+        let on_epoch = |p: &EpochProgress| {
+            bar.set_position(p.epoch as u64);
+            bar.set_message(format!(
+                "train {:.4} val {} best {:.4}@{}",
+                p.train_loss,
+                p.validation_loss.map_or("-".into(), |v| format!("{v:.4}")),
+                p.best_loss,
+                p.best_epoch
+            ));
+        };
+        let summary = match model {
+            ModelName::PolicyLiquid
+            | ModelName::PolicyGranule
+            | ModelName::PolicyLiquidVanilla
+            | ModelName::PolicyGranuleVanilla => {
+                let liquid =
+                    matches!(model, ModelName::PolicyLiquid | ModelName::PolicyLiquidVanilla);
+                let vanilla = matches!(
+                    model,
+                    ModelName::PolicyLiquidVanilla | ModelName::PolicyGranuleVanilla
+                );
+                let data = if liquid { &liquids } else { &granules };
+                if data.is_empty() {
+                    bar.finish_and_clear();
+                    eprintln!(
+                        "skipping {}: the dataset has no {} episodes",
+                        model.file(),
+                        if liquid { "liquid" } else { "granule" }
+                    );
+                    continue;
+                }
+                let mut cfg = if liquid { PolicyConfig::act() } else { PolicyConfig::diffusion() };
+                if vanilla {
+                    cfg.weighting = Weighting::Vanilla;
+                }
+                if args.tiny {
+                    cfg.d_model = 16;
+                    cfg.layers = 1;
+                    cfg.heads = 2;
+                    cfg.diffusion.train_steps = 20;
+                    cfg.diffusion.inference_steps = 4;
+                }
+                let trained = train_policy(data, cfg, &fit, args.validation, &command, on_epoch)
+                    .with_context(|| format!("training {}", model.file()))?;
+                trained.save(&path).with_context(|| format!("saving {}", path.display()))?;
+                format!(
+                    "{} episodes, best epoch {}/{} ({:?}), val loss {}, roll MAE {:.2} deg \
+                     (near goal {}), {:.0} s",
+                    data.len(),
+                    trained.report.best_epoch,
+                    trained.report.epochs_run,
+                    trained.report.stop,
+                    fmt_loss(trained.report.best_validation_loss),
+                    trained.metrics.roll_mae_deg,
+                    trained
+                        .metrics
+                        .near_goal_roll_mae_deg
+                        .map_or("-".into(), |v| format!("{v:.2} deg")),
+                    trained.report.training_time_s
+                )
+            }
+            ModelName::QpmDelta | ModelName::QpmAbsolute => {
+                let variant = if model == ModelName::QpmDelta {
+                    QpmVariant::Delta
+                } else {
+                    QpmVariant::Absolute
+                };
+                let mut cfg = QpmConfig { variant, ..QpmConfig::default() };
+                if args.tiny {
+                    cfg.d_model = 16;
+                    cfg.heads = 2;
+                }
+                let trained = train_qpm(&episodes, cfg, &fit, args.validation, &command, on_epoch)
+                    .with_context(|| format!("training {}", model.file()))?;
+                trained.save(&path).with_context(|| format!("saving {}", path.display()))?;
+                format!(
+                    "{} episodes, best epoch {}/{} ({:?}), val 1-step {:.3} g, K-step {:.3} g, \
+                     {:.0} s",
+                    episodes.len(),
+                    trained.report.best_epoch,
+                    trained.report.epochs_run,
+                    trained.report.stop,
+                    trained.metrics.one_step_mae_g,
+                    trained.metrics.k_step_mae_g,
+                    trained.report.training_time_s
+                )
+            }
+        };
+        bar.finish_and_clear();
+        println!("{}: {summary}", path.display());
+    }
+    println!("trained in {:.0} s", all_start.elapsed().as_secs_f64());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn fmt_loss(v: Option<f64>) -> String {
+    v.map_or("-".into(), |v| format!("{v:.4}"))
+}
+
+fn progress_bar(quiet: bool, model: ModelName, max_epochs: usize) -> ProgressBar {
+    let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(max_epochs as u64) };
+    bar.set_style(
+        ProgressStyle::with_template("{prefix:28} {bar:20} epoch {pos}/{len} {elapsed} {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.set_prefix(model.file());
+    bar
+}
+
+/// QPM errors on every window of `episodes`, by target and overall.
+fn evaluate(dir: &Path, episodes: &[Episode]) -> anyhow::Result<ExitCode> {
+    let mut targets: Vec<f64> = episodes.iter().map(|e| e.target_g).collect();
+    targets.sort_by(f64::total_cmp);
+    targets.dedup();
+    println!("| QPM | target g | windows | 1-step MAE g | K-step MAE g | mean MAE g |");
+    println!("|---|---|---|---|---|---|");
+    for variant in [QpmVariant::Delta, QpmVariant::Absolute] {
+        let loaded = LoadedQpm::load(dir, variant).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let cfg = loaded.qpm.config().clone();
+        let mut groups: Vec<(String, Vec<usize>)> = targets
+            .iter()
+            .map(|&t| {
+                let idx = (0..episodes.len()).filter(|&i| episodes[i].target_g == t).collect();
+                (format!("{t}"), idx)
+            })
+            .collect();
+        groups.push(("all".into(), (0..episodes.len()).collect()));
+        for (label, indices) in groups {
+            let windows = episode_windows(episodes, indices, &cfg)?;
+            let m = evaluate_qpm(&loaded.qpm, &windows, &candle_core::Device::Cpu)?;
+            println!(
+                "| {} | {label} | {} | {:.3} | {:.3} | {:.3} |",
+                qpm_file(variant),
+                m.windows,
+                m.one_step_mae_g,
+                m.k_step_mae_g,
+                m.mean_mae_g
+            );
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}

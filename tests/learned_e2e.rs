@@ -1,0 +1,186 @@
+//! End to end through the binary: `demos collect` records a few demonstrations in LeRobot's
+//! format, `train --tiny` trains every shipped model on them for a couple of epochs, and
+//! `run --controller bc` pours with the trained skill policy, its weights' hashes in the
+//! audit trail's run start.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use quama_engine::records::audit::AuditLog;
+use sha2::Digest;
+
+fn quama(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_quama-dose")).args(args).output().unwrap()
+}
+
+fn ok(out: &Output, what: &str) -> String {
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "{what} failed ({:?}):\n{stdout}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    stdout
+}
+
+#[test]
+fn demos_train_and_a_bc_pour_through_the_binary() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("demos");
+    let weights = dir.path().join("weights");
+    let (data_s, weights_s) = (data.to_str().unwrap(), weights.to_str().unwrap());
+
+    // Two liquid and two granule pours: enough for an episode-level split of each.
+    let collected = ok(
+        &quama(&[
+            "demos",
+            "collect",
+            "--quiet",
+            "--out",
+            data_s,
+            "--materials",
+            "water,coix",
+            "--targets",
+            "10",
+            "--count",
+            "3",
+            "--seed",
+            "5",
+        ]),
+        "demos collect",
+    );
+    assert!(collected.starts_with("6 episodes"), "{collected}");
+    assert!(collected.contains("by teleop (seed 5)"), "{collected}");
+    let episodes = quama_models::dataset::read_dataset(&data).unwrap();
+    assert_eq!(episodes.len(), 6);
+    assert_eq!(episodes.iter().filter(|e| e.material == "coix").count(), 3);
+    assert!(episodes.iter().all(|e| e.container == "A" && e.target_g == 10.0));
+    let seeds: std::collections::HashSet<u64> = episodes.iter().map(|e| e.seed).collect();
+    assert_eq!(seeds.len(), 6, "each episode has its own trial seed");
+
+    // The same seed collects the same data.
+    let again = dir.path().join("again");
+    ok(
+        &quama(&[
+            "demos",
+            "collect",
+            "--quiet",
+            "--out",
+            again.to_str().unwrap(),
+            "--materials",
+            "water,coix",
+            "--targets",
+            "10",
+            "--count",
+            "3",
+            "--seed",
+            "5",
+        ]),
+        "demos collect again",
+    );
+    let read = |p: &Path| quama_models::dataset::read_dataset(p).unwrap();
+    assert_eq!(
+        quama_models::dataset::dataset_hash(&read(&data)),
+        quama_models::dataset::dataset_hash(&read(&again))
+    );
+
+    let trained = ok(
+        &quama(&[
+            "train",
+            "--quiet",
+            "--tiny",
+            "--data",
+            data_s,
+            "--out",
+            weights_s,
+            "--max-epochs",
+            "2",
+            "--validation",
+            "0.34",
+        ]),
+        "train",
+    );
+    for file in [
+        "policy_liquid",
+        "policy_granule",
+        "policy_liquid_vanilla",
+        "policy_granule_vanilla",
+        "qpm_delta",
+        "qpm_absolute",
+    ] {
+        let path = weights.join(format!("{file}.safetensors"));
+        assert!(trained.contains(&path.display().to_string()), "{file} not reported:\n{trained}");
+        let card: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(weights.join(format!("{file}.card.json"))).unwrap(),
+        )
+        .unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        assert_eq!(card["weights_sha256"], hex::encode(sha2::Sha256::digest(&bytes)));
+        assert_eq!(card["dataset"]["episodes"].as_u64().unwrap() % 3, 0, "{file}");
+        assert!(card["dataset"]["validation_episodes"].as_u64().unwrap() >= 1, "{file}");
+        assert!(card["command"].as_str().unwrap().contains("train"), "{file}");
+        assert!(card["fit"]["epochs_run"].as_u64().unwrap() <= 2, "{file}");
+    }
+
+    // The QPM evaluation reads the weights back and reports finite errors.
+    let evaluated = ok(
+        &quama(&["train", "--evaluate", "--data", data_s, "--out", weights_s]),
+        "train --evaluate",
+    );
+    assert!(evaluated.contains("| qpm_delta.safetensors | all |"), "{evaluated}");
+    assert!(evaluated.contains("| qpm_absolute.safetensors | 10 |"), "{evaluated}");
+
+    // A BC pour with those weights; its run start names the policy files and their hashes.
+    let recipe = dir.path().join("bc.yaml");
+    std::fs::write(&recipe, "recipe: bc smoke\nsteps:\n  - pour 10 g water from A\n").unwrap();
+    let audit_dir = dir.path().join("audit");
+    let out = quama(&[
+        "run",
+        "--quiet",
+        "--format",
+        "json",
+        "--controller",
+        "bc",
+        "--weights",
+        weights_s,
+        "--audit-dir",
+        audit_dir.to_str().unwrap(),
+        recipe.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let json: serde_json::Value =
+        serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("no JSON ({e}): {stderr}"));
+    let log = AuditLog::read(Path::new(json["audit"].as_str().unwrap())).unwrap();
+    let start = log.run_start().unwrap();
+    assert_eq!(start.controller.as_ref().unwrap().name, "bc");
+    let liquid = weights.join("policy_liquid.safetensors");
+    let liquid_hash = hex::encode(sha2::Sha256::digest(std::fs::read(&liquid).unwrap()));
+    assert!(
+        start
+            .model_weights
+            .iter()
+            .any(|w| w.path.ends_with("policy_liquid.safetensors") && w.sha256 == liquid_hash),
+        "{:?}",
+        start.model_weights
+    );
+
+    // Missing weights: a clear error naming the file.
+    let empty = dir.path().join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    let out = quama(&[
+        "run",
+        "--quiet",
+        "--controller",
+        "bc",
+        "--weights",
+        empty.to_str().unwrap(),
+        "--audit-dir",
+        audit_dir.to_str().unwrap(),
+        recipe.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("policy_liquid.safetensors"), "{stderr}");
+    assert!(stderr.contains("quama-dose train"), "{stderr}");
+}
