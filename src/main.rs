@@ -1,7 +1,10 @@
 //! `quama-dose`: the command line. Argument parsing, output formatting and exit codes only;
 //! everything else lives in the library crates.
 
+#![forbid(unsafe_code)]
+
 mod cmd;
+mod output;
 mod station;
 
 use std::process::ExitCode;

@@ -12,9 +12,9 @@ use std::time::Duration;
 use anyhow::{bail, Context};
 use async_trait::async_trait;
 use quama_engine::language::station_file::{
-    ArmConfig, BalanceConfig, CanBackend, CanConfig, MtsicsConfig, StationFile,
+    ArmConfig, BalanceConfig, CanConfig, CanLink, MtsicsConfig, StationFile,
 };
-use quama_engine::run::station::{SourceHandler, Station};
+use quama_engine::run::station::{SourceError, SourceHandler, Station};
 use quama_hardware::can::{
     open_bus, CanBackend as DriverCanBackend, CanLoadCell, CanLoadCellConfig, NodeId, Scaling,
 };
@@ -84,26 +84,22 @@ async fn connect_mtsics(m: &MtsicsConfig, clock: &WallClock) -> anyhow::Result<B
     Ok(Box::new(MtSicsBalance::new(client, clock.clone(), ReadMode::Poll).with_info(info)))
 }
 
-/// The driver's CAN backend of a station file's CAN section.
+/// The driver's CAN backend of a station file's CAN section (whose check already
+/// required the fields each backend needs).
 fn can_backend(c: &CanConfig) -> anyhow::Result<DriverCanBackend> {
-    let need = |v: &Option<String>, what: &str| {
-        v.clone().with_context(|| format!("the CAN load cell's backend needs `{what}`"))
-    };
-    Ok(match c.backend {
-        CanBackend::Socketcan => {
-            DriverCanBackend::Socketcan { interface: need(&c.interface, "interface")? }
-        }
-        CanBackend::Slcan => DriverCanBackend::Slcan {
-            port: need(&c.port, "port")?,
-            bitrate_bps: c.bitrate.context("the slcan backend needs `bitrate`")?,
+    let link =
+        c.link().map_err(|m| anyhow::anyhow!("the CAN load cell's backend needs `{}`", m.field))?;
+    Ok(match link {
+        CanLink::Socketcan { interface } => DriverCanBackend::Socketcan { interface },
+        CanLink::Slcan { port, bitrate } => DriverCanBackend::Slcan {
+            port,
+            bitrate_bps: bitrate,
             tty_baud: 115_200,
             listen_only: false,
         },
-        CanBackend::Socketcand => DriverCanBackend::Socketcand {
-            address: need(&c.address, "address")?,
-            channel: need(&c.channel, "channel")?,
-            connect_timeout_s: 5.0,
-        },
+        CanLink::Socketcand { address, channel } => {
+            DriverCanBackend::Socketcand { address, channel, connect_timeout_s: 5.0 }
+        }
     })
 }
 
@@ -139,22 +135,22 @@ struct HeldSource {
 
 #[async_trait]
 impl SourceHandler for HeldSource {
-    async fn pick(&mut self, slot: &str) -> Result<(), String> {
+    async fn pick(&mut self, slot: &str) -> Result<(), SourceError> {
         match &self.held {
             Some(held) if held.eq_ignore_ascii_case(slot) => Ok(()),
-            Some(held) => Err(format!(
+            Some(held) => Err(SourceError::NeedsOperator(format!(
                 "this xArm has no gripper control: it holds the container of slot {held}, but \
                  the step pours from slot {slot}. Load slot {slot}'s container into the \
                  gripper, set `held: {slot}` in the station file's arm section, and run again"
-            )),
-            None => Err(format!(
+            ))),
+            None => Err(SourceError::NeedsOperator(format!(
                 "this xArm has no gripper control: load slot {slot}'s container into the \
                  gripper, set `held: {slot}` in the station file's arm section, and run again"
-            )),
+            ))),
         }
     }
 
-    async fn put_back(&mut self) -> Result<(), String> {
+    async fn put_back(&mut self) -> Result<(), SourceError> {
         // The container stays in the gripper: only the operator can take it out.
         Ok(())
     }
@@ -166,6 +162,7 @@ pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(20);
 #[cfg(test)]
 mod tests {
     use super::*;
+    use quama_engine::language::station_file::CanBackend;
 
     fn can(backend: CanBackend) -> CanConfig {
         CanConfig {
@@ -218,10 +215,10 @@ mod tests {
         let mut source = HeldSource { held: Some("A".into()) };
         assert_eq!(source.pick("a").await, Ok(()));
         assert_eq!(source.put_back().await, Ok(()));
-        let refused = source.pick("B").await.unwrap_err();
+        let refused = source.pick("B").await.unwrap_err().to_string();
         assert!(refused.contains("holds the container of slot A"), "{refused}");
         assert!(refused.contains("held: B"), "{refused}");
         let mut none = HeldSource { held: None };
-        assert!(none.pick("A").await.unwrap_err().contains("load slot A's container"));
+        assert!(none.pick("A").await.unwrap_err().to_string().contains("load slot A's container"));
     }
 }

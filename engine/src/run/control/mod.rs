@@ -24,7 +24,10 @@
 pub mod bc;
 pub mod learned;
 pub mod pd;
+pub mod registry;
 pub mod teleop;
+
+pub use registry::{ControllerSetup, ControllerSpec};
 
 use quama_station::{Pose, ScaleInfo};
 use serde::{Deserialize, Serialize};
