@@ -216,7 +216,8 @@ impl Prepared {
                 (Some(sim), station)
             }
         };
-        let setup = ControllerSetup::new(self.params.seed).with_weights_dir(self.params.weights.clone());
+        let setup =
+            ControllerSetup::new(self.params.seed).with_weights_dir(self.params.weights.clone());
         let controller = self.params.controller.build(&setup)?;
         let (writer, resume, resumed) = match &self.resume {
             None => {
