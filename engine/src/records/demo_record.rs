@@ -204,4 +204,31 @@ mod tests {
         assert!((f64::from(last.state[6]) - result.result.final_g).abs() < 0.05);
         assert_eq!(last.environment_state[1], 10.0);
     }
+
+    #[test]
+    fn the_paper_grid_is_270_seeded_pours_with_varied_fills_under_the_budget() {
+        let trials = DemoGrid::paper(11).trials();
+        assert_eq!(trials.len(), 270);
+        for material in ["water", "honey", "coix"] {
+            for target in [10.0, 20.0, 30.0] {
+                let cell: Vec<&Trial> = trials
+                    .iter()
+                    .filter(|t| t.material == material && t.target_g == target)
+                    .collect();
+                assert_eq!(cell.len(), 30, "{material} {target}");
+                assert!(cell.iter().all(|t| t.container == "A"));
+                assert!(cell
+                    .iter()
+                    .all(|t| t.time_limit_s == budget::default_time_limit_s(target)));
+            }
+        }
+        assert!(trials.iter().all(|t| (0.3..0.9).contains(&t.fill_fraction)));
+        let spread = trials.iter().map(|t| t.fill_fraction).fold(0.0f64, f64::max)
+            - trials.iter().map(|t| t.fill_fraction).fold(1.0f64, f64::min);
+        assert!(spread > 0.5, "fills vary across the range, spread {spread}");
+        let seeds: std::collections::HashSet<u64> = trials.iter().map(|t| t.seed).collect();
+        assert_eq!(seeds.len(), 270);
+        assert_eq!(trials, DemoGrid::paper(11).trials(), "the same seed, the same trials");
+        assert_ne!(trials, DemoGrid::paper(12).trials());
+    }
 }
