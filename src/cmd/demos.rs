@@ -143,6 +143,9 @@ async fn collect(args: CollectArgs) -> anyhow::Result<ExitCode> {
     );
     let mut abs_sum_g = 0.0;
     let mut within_1g = 0usize;
+    // Per material: (sum of |error|, pours within 1 g, pours).
+    let mut by_material: std::collections::BTreeMap<String, (f64, usize, usize)> =
+        std::collections::BTreeMap::new();
     for (i, trial) in trials.iter().enumerate() {
         let mut controller = args.controller.build(trial.seed);
         let (episode, result) = collect_episode(&library, trial, executor, controller.as_mut())
@@ -157,6 +160,8 @@ async fn collect(args: CollectArgs) -> anyhow::Result<ExitCode> {
         let error_g = result.result.abs_error_g();
         abs_sum_g += error_g;
         within_1g += usize::from(error_g <= 1.0);
+        let cell = by_material.entry(trial.material.clone()).or_default();
+        *cell = (cell.0 + error_g, cell.1 + usize::from(error_g <= 1.0), cell.2 + 1);
         bar.set_message(format!(
             "{} MAE {:.3} g, Succ@1g {:.0}%",
             args.controller.name(),
@@ -178,5 +183,12 @@ async fn collect(args: CollectArgs) -> anyhow::Result<ExitCode> {
         abs_sum_g / n,
         100.0 * within_1g as f64 / n
     );
+    for (material, (sum_g, within, count)) in &by_material {
+        println!(
+            "  {material}: {count} pours, MAE {:.3} g, Succ@1g {:.1}%",
+            sum_g / *count as f64,
+            100.0 * *within as f64 / *count as f64
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }
