@@ -11,11 +11,14 @@
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::Arc;
 
 use anyhow::Context;
 use quama_engine::language::budget;
 use quama_engine::records::metrics::Summary;
 use quama_engine::records::plot::{line_plot_svg, LinePlot, Series};
+use quama_engine::run::control::bc::BcController;
+use quama_engine::run::control::learned::{default_weights_dir, LearnedPolicies, PolicyVariant};
 use quama_engine::run::control::pd::{PdController, PdGains};
 use quama_engine::run::control::teleop::TeleopController;
 use quama_engine::run::control::Controller;
@@ -61,6 +64,10 @@ enum What {
 enum Which {
     Pd,
     Teleop,
+    /// The goal-weighted skill policy alone (the paper's BC), from --weights.
+    Bc,
+    /// The vanilla (unweighted) skill policy alone, the weighting's ablation.
+    BcVanilla,
 }
 
 impl Which {
@@ -68,6 +75,8 @@ impl Which {
         match self {
             Which::Pd => "pd",
             Which::Teleop => "teleop",
+            Which::Bc => "bc",
+            Which::BcVanilla => "bc-vanilla",
         }
     }
 }
@@ -85,6 +94,9 @@ struct BaselineArgs {
     controller: Vec<Which>,
     #[command(flatten)]
     gains: GainArgs,
+    /// The learned controllers' weights folder (default: the repository's models/weights).
+    #[arg(long, value_name = "DIR")]
+    weights: Option<PathBuf>,
     /// Also sweep the time budget and write tables, JSON and the SVG frontier here.
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
@@ -167,11 +179,27 @@ async fn evaluate(
     trials: &[Trial],
     which: Which,
     gains: PdGains,
+    weights: Option<&Path>,
 ) -> anyhow::Result<Vec<TrialResult>> {
+    let dir = weights.map_or_else(default_weights_dir, Path::to_path_buf);
+    // The learned policies are loaded once; each trial gets a fresh controller over them.
+    let policies = match which {
+        Which::Bc | Which::BcVanilla => {
+            let variant =
+                if which == Which::Bc { PolicyVariant::Weighted } else { PolicyVariant::Vanilla };
+            Some(Arc::new(
+                LearnedPolicies::load(&dir, variant).map_err(|e| anyhow::anyhow!("{e}"))?,
+            ))
+        }
+        Which::Pd | Which::Teleop => None,
+    };
     let make = move |trial: &Trial| -> Box<dyn Controller> {
-        match which {
-            Which::Pd => Box::new(PdController::new(gains)),
-            Which::Teleop => Box::new(TeleopController::new(trial.seed)),
+        match (which, &policies) {
+            (Which::Bc | Which::BcVanilla, Some(p)) => {
+                Box::new(BcController::with_policies(p.clone(), &dir, trial.seed))
+            }
+            (Which::Teleop, _) => Box::new(TeleopController::new(trial.seed)),
+            _ => Box::new(PdController::new(gains)),
         }
     };
     run_trials(library, trials, &SimConfig::default(), ExecutorConfig::default(), &make)
@@ -191,7 +219,7 @@ async fn baseline(library: &ProfileLibrary, args: BaselineArgs) -> anyhow::Resul
     let trials = baseline_trials(args.trials, args.seed);
     let mut runs = Vec::new();
     for &w in &which {
-        runs.push((w, evaluate(library, &trials, w, gains).await?));
+        runs.push((w, evaluate(library, &trials, w, gains, args.weights.as_deref()).await?));
     }
     let report = match args.format {
         Format::Json => {
@@ -219,7 +247,8 @@ async fn baseline(library: &ProfileLibrary, args: BaselineArgs) -> anyhow::Resul
     if let Some(dir) = &args.out {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
         write(dir, "baseline.md", &markdown(&args, gains, &runs))?;
-        let sweep = sweep(library, &trials, &which, gains, &args.sweep).await?;
+        let sweep =
+            sweep(library, &trials, &which, gains, &args.sweep, args.weights.as_deref()).await?;
         write(dir, "frontier.md", &sweep_markdown(&args, &sweep))?;
         write(dir, "frontier.svg", &sweep_svg(&sweep)?)?;
         eprintln!("wrote {} (baseline.md, frontier.md, frontier.svg)", dir.display());
@@ -332,6 +361,7 @@ async fn sweep(
     which: &[Which],
     gains: PdGains,
     budgets_s: &[f64],
+    weights: Option<&Path>,
 ) -> anyhow::Result<Vec<SweepPoint>> {
     let mut points = Vec::new();
     for &w in which {
@@ -341,7 +371,8 @@ async fn sweep(
                 "a sweep budget must be more than 0 and at most {} s, found {budget_s}",
                 budget::MAX_TIME_LIMIT_S
             );
-            let results = evaluate(library, &with_budget(trials, budget_s), w, gains).await?;
+            let results =
+                evaluate(library, &with_budget(trials, budget_s), w, gains, weights).await?;
             let (liquids, granules) = summarize_by_kind(&results);
             let mean_pour_s =
                 results.iter().map(|r| r.result.pour_s).sum::<f64>() / results.len().max(1) as f64;
@@ -427,7 +458,7 @@ async fn tune(library: &ProfileLibrary, args: TuneArgs) -> anyhow::Result<ExitCo
                     approach_rate_deg_per_s: approach,
                     ..PdGains::default()
                 };
-                let results = evaluate(library, &trials, Which::Pd, gains).await?;
+                let results = evaluate(library, &trials, Which::Pd, gains, None).await?;
                 let (l, g) = summarize_by_kind(&results);
                 let (l, g) = (l.map_or(f64::NAN, |s| s.mae_g), g.map_or(f64::NAN, |s| s.mae_g));
                 let mean = (l + g) / 2.0;

@@ -3,6 +3,7 @@
 
 pub mod audit;
 pub mod completions;
+pub mod demos;
 pub mod eval;
 pub mod experiments;
 pub mod report;
@@ -10,4 +11,5 @@ pub mod run;
 pub mod schema;
 pub mod sim_balance;
 pub mod sim_xarm;
+pub mod train;
 pub mod validate;

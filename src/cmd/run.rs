@@ -45,6 +45,9 @@ pub struct Args {
     /// The controller that pours.
     #[arg(long, default_value = "pd", value_parser = controller_names())]
     controller: String,
+    /// The learned controllers' weights folder (default: the repository's models/weights).
+    #[arg(long, value_name = "DIR")]
+    weights: Option<PathBuf>,
     /// Override a recipe parameter: `--set servings=4` (repeatable).
     #[arg(long = "set", value_name = "NAME=VALUE")]
     set: Vec<String>,
@@ -110,6 +113,7 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
             set: args.set.clone(),
             seed: args.seed,
             controller: args.controller.parse()?,
+            weights: args.weights.clone(),
         }),
     };
     let prepared = match session::prepare(request) {

@@ -51,6 +51,9 @@ pub struct RunParameters {
     /// Seed of the simulated station.
     pub seed: u64,
     pub controller: ControllerSpec,
+    /// The learned controllers' weights folder; `None` for the repository's models/weights.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weights: Option<PathBuf>,
 }
 
 impl RunParameters {
@@ -213,7 +216,9 @@ impl Prepared {
                 (Some(sim), station)
             }
         };
-        let controller = self.params.controller.build(&ControllerSetup::new(self.params.seed))?;
+        let setup =
+            ControllerSetup::new(self.params.seed).with_weights_dir(self.params.weights.clone());
+        let controller = self.params.controller.build(&setup)?;
         let (writer, resume, resumed) = match &self.resume {
             None => {
                 let run_id = crate::records::audit::suggest_run_id(now(), &self.plan.recipe_name);
@@ -470,6 +475,7 @@ mod tests {
             set: Vec::new(),
             seed: 4,
             controller: ControllerSpec::Pd,
+            weights: None,
         }
     }
 

@@ -4,8 +4,12 @@
 //! Adding a controller is one entry in the `registry!` list below: its doc line (the help
 //! text), its variant, its name, and how to build it from a [`ControllerSetup`].
 
+use std::path::PathBuf;
+
 use serde::{Deserialize, Serialize};
 
+use super::bc::BcController;
+use super::learned::PolicyVariant;
 use super::pd::PdController;
 use super::teleop::TeleopController;
 use super::{ControlError, Controller};
@@ -16,11 +20,25 @@ use super::{ControlError, Controller};
 pub struct ControllerSetup {
     /// The run's seed (a stochastic policy seeds its sampling from it, so a run repeats).
     pub seed: u64,
+    /// Where learned controllers load their weights from; `None` for the repository's
+    /// `models/weights` ([`super::learned::default_weights_dir`]).
+    pub weights_dir: Option<PathBuf>,
 }
 
 impl ControllerSetup {
     pub fn new(seed: u64) -> Self {
-        ControllerSetup { seed }
+        ControllerSetup { seed, weights_dir: None }
+    }
+
+    /// The same setup with learned weights from `dir`.
+    pub fn with_weights_dir(mut self, dir: Option<PathBuf>) -> Self {
+        self.weights_dir = dir;
+        self
+    }
+
+    /// The weights folder learned controllers use.
+    pub fn weights_dir(&self) -> PathBuf {
+        self.weights_dir.clone().unwrap_or_else(super::learned::default_weights_dir)
     }
 }
 
@@ -75,6 +93,12 @@ registry! {
     Pd = "pd" => |_| Ok(Box::new(PdController::default()));
     /// A scripted demonstrator pouring like a careful person (seeded by --seed).
     Teleop = "teleop" => |setup| Ok(Box::new(TeleopController::new(setup.seed)));
+    /// The skill policy alone (the paper's BC baseline), with the weights of --weights.
+    Bc = "bc" => |setup| Ok(Box::new(BcController::load(
+        &setup.weights_dir(),
+        PolicyVariant::Weighted,
+        setup.seed,
+    )?));
 }
 
 impl std::str::FromStr for ControllerSpec {
