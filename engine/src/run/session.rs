@@ -360,7 +360,10 @@ pub struct SessionEnd {
 impl Session {
     /// Times each pour tick's decision with `clock` (the binary's monotonic stopwatch): the
     /// trace then carries the planning time and late ticks are counted.
-    pub fn set_planning_clock(&mut self, clock: std::sync::Arc<dyn crate::run::station::PlanningClock>) {
+    pub fn set_planning_clock(
+        &mut self,
+        clock: std::sync::Arc<dyn crate::run::station::PlanningClock>,
+    ) {
         self.station.planning_clock = Some(clock);
     }
 

@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 use super::bc::BcController;
 use super::learned::PolicyVariant;
 use super::pd::PdController;
+use super::quama::QuamaController;
 use super::teleop::TeleopController;
 use super::{ControlError, Controller};
 
@@ -89,6 +90,12 @@ macro_rules! registry {
 }
 
 registry! {
+    /// QuaMa, the default: the skill policy refined every tick by the delta QPM through MPAR
+    /// (weights of --weights).
+    Quama = "quama" => |setup| Ok(Box::new(QuamaController::load(
+        &setup.weights_dir(),
+        setup.seed,
+    )?));
     /// The paper's PD baseline: tilt only, stops when the reading reaches the target.
     Pd = "pd" => |_| Ok(Box::new(PdController::default()));
     /// A scripted demonstrator pouring like a careful person (seeded by --seed).
@@ -135,6 +142,6 @@ mod tests {
             assert!(!spec.help().is_empty());
         }
         let unknown = "mpc".parse::<ControllerSpec>().unwrap_err();
-        assert_eq!(unknown.to_string(), "unknown controller 'mpc' (known: pd, teleop)");
+        assert_eq!(unknown.to_string(), "unknown controller 'mpc' (known: quama, pd, teleop, bc)");
     }
 }
