@@ -43,7 +43,7 @@ pub struct Args {
     #[arg(long)]
     station: Option<PathBuf>,
     /// The controller that pours.
-    #[arg(long, default_value = "quama", value_parser = controller_names())]
+    #[arg(long, default_value = "pd", value_parser = controller_names())]
     controller: String,
     /// The learned controllers' weights folder (default: the repository's models/weights).
     #[arg(long, value_name = "DIR")]
@@ -193,6 +193,7 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
                 "recipe_path": recipe_path,
                 "station": station_name,
                 "simulated": simulated,
+                "controller": report.controller,
                 "audit": end.audit_path,
                 "audit_head_sha256": head,
                 "all_within_tolerance": report.all_within_tolerance(),

@@ -471,8 +471,7 @@ mod tests {
 
     fn params() -> RunParameters {
         RunParameters {
-            recipe: Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("../recipes/calibration-series.yaml"),
+            recipe: Path::new(env!("CARGO_MANIFEST_DIR")).join("../recipes/soy-glaze.yaml"),
             station: None,
             profiles: None,
             set: Vec::new(),
