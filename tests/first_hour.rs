@@ -449,7 +449,11 @@ fn run_exit_statuses_are_distinct_documented_and_agree_with_validate() {
     assert_eq!(run(&["validate", missing]).status.code(), Some(2), "the same status");
     let bad = write(dir.path(), "bad.yaml", "recipe: t\nsteps:\n  - pour 15 g mlik from B\n");
     assert_eq!(status(&[s(&bad)]).0, Some(2));
-    let ok = write(dir.path(), "ok.yaml", "recipe: t\nsteps:\n  - pour 10 g water from A\n");
+    let ok = write(
+        dir.path(),
+        "ok.yaml",
+        "recipe: t\nsteps:\n  - pour 10 g water from A within 0.5 g\n",
+    );
     assert_eq!(status(&[s(&ok), "--set", "servings"]).0, Some(2), "a bad --set");
     assert_eq!(status(&[s(&ok)]).0, Some(0));
     // Honey drains off the lip after the PD baseline rights the cup (see the README).

@@ -74,9 +74,10 @@ struct CollectArgs {
     /// Pours per material, container and target.
     #[arg(long, default_value_t = 30)]
     count: usize,
-    /// Lowest and highest initial fill, fractions of the container's capacity.
+    /// Lowest initial fill, a fraction of the container's capacity.
     #[arg(long, default_value_t = 0.3)]
     fill_min: f64,
+    /// Highest initial fill, a fraction of the container's capacity.
     #[arg(long, default_value_t = 0.9)]
     fill_max: f64,
     /// Who pours.

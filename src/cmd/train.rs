@@ -44,6 +44,7 @@ pub struct Args {
     /// Epochs without improvement before stopping.
     #[arg(long, default_value_t = 6)]
     patience: usize,
+    /// Samples per training step.
     #[arg(long, default_value_t = 256)]
     batch_size: usize,
     /// Fraction of episodes held out for validation (episode-level split).
