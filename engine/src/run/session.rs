@@ -518,7 +518,9 @@ mod tests {
         let audit = session.audit_path().to_path_buf();
         let mut display = Display { audit: audit.clone(), records_at_step_end: Vec::new() };
         let end = session.run(&mut display, &AtomicBool::new(false)).await.unwrap();
-        assert!(end.report.all_within_tolerance(), "{:?}", end.report);
+        // Every step ran to its end (PD's accuracy is judged in the eval tests, not here).
+        assert!(end.report.stopped.is_none(), "{:?}", end.report);
+        assert!(end.report.steps.iter().all(|s| !s.skipped), "{:?}", end.report);
         // Each step's end was in the trail before the display heard of it.
         assert_eq!(display.records_at_step_end.len(), end.report.steps.len());
         assert!(display.records_at_step_end.windows(2).all(|w| w[1] > w[0]));
