@@ -51,7 +51,7 @@ fn run_with_the_demonstrator_records_it_and_its_seed() {
     assert_eq!(controller.name, "teleop");
     assert_eq!(controller.parameters["seed"], 5, "{:?}", controller.parameters);
     // Every pour ended on the demonstrator's stop or its budget, none aborted.
-    for step in json["steps"].as_array().unwrap() {
+    for step in json["report"]["steps"].as_array().unwrap() {
         let outcome = &step["pour"]["outcome"]["outcome"];
         assert_ne!(outcome, "aborted", "{step}");
     }
