@@ -127,7 +127,7 @@ fn run_one(
     let q = c.quick;
     let trials = |full: usize, quick: usize| c.trials.unwrap_or(if q { quick } else { full });
     let progress = |done: usize, total: usize| {
-        if done % 20 == 0 || done == total {
+        if done.is_multiple_of(20) || done == total {
             eprintln!("  {} {done}/{total}", e.name());
         }
     };
