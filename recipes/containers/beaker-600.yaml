@@ -7,7 +7,7 @@ wall_profile_mm:
   - [0, 45]
   - [120, 45]
 lip: {thickness_mm: 1.5, roundness_mm: 0.75}
-spout: {width_mm: 10}
+spout: {width_mm: 10, depth_mm: 3}
 opening_diameter_mm: 90
 capacity_ml: 600
 max_safe_tilt_deg: 90

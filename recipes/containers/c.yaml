@@ -7,7 +7,7 @@ wall_profile_mm:
   - [0, 45]
   - [110, 45]
 lip: {thickness_mm: 2.5, roundness_mm: 1.25}
-spout: {width_mm: 15}
+spout: {width_mm: 15, depth_mm: 5}
 opening_diameter_mm: 90
 capacity_ml: 650
 max_safe_tilt_deg: 110

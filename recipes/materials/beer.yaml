@@ -12,4 +12,7 @@ liquid:
   surface_tension_mn_per_m:
     value: 45.0
     source: "estimate: 40 to 50, alcohol and proteins lower it below water's"
+  contact_angle_deg:
+    value: 20.0
+    source: "estimate: an aqueous liquid of lower surface tension wets glass at least as well as water (10 to 30 deg)"
 notes: "Foams when poured; a thin foam layer damps sloshing."

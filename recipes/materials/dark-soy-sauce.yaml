@@ -12,3 +12,6 @@ liquid:
   surface_tension_mn_per_m:
     value: 45.0
     source: "estimate: about 45 (salt raises, proteins lower the value of water)"
+  contact_angle_deg:
+    value: 25.0
+    source: "estimate: an aqueous salt and sugar solution; a little above water"

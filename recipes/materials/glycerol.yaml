@@ -12,4 +12,7 @@ liquid:
   surface_tension_mn_per_m:
     value: 63.4
     source: "weak source (single web value); estimate range 62 to 64"
+  contact_angle_deg:
+    value: 30.0
+    source: "estimate: glycerol on clean glass about 20 to 40 deg (polar, wets glass, less than water)"
 notes: "Hygroscopic: absorbed water lowers the viscosity quickly."

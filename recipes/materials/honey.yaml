@@ -12,4 +12,7 @@ liquid:
   surface_tension_mn_per_m:
     value: 55.0
     source: "Wikipedia: Honey, 50 to 60"
+  contact_angle_deg:
+    value: 40.0
+    source: "estimate: a concentrated sugar solution on glass, 30 to 50 deg (sugar raises it above water)"
 notes: "Viscosity falls 10 to 19% per degree C near room temperature; 1% water is worth about 3.5 C."

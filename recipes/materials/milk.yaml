@@ -12,4 +12,7 @@ liquid:
   surface_tension_mn_per_m:
     value: 52.4
     source: "doi:10.1017/s0022029900023098, computed for 20 C (scatter 2.1)"
+  contact_angle_deg:
+    value: 25.0
+    source: "estimate: aqueous with fat and proteins that adsorb on glass; a little above water"
 notes: "Newtonian at low shear."

@@ -12,4 +12,7 @@ liquid:
   surface_tension_mn_per_m:
     value: 32.5
     source: "estimate: 31 to 34 for vegetable oils"
+  contact_angle_deg:
+    value: 15.0
+    source: "estimate: vegetable oils (31 to 34 mN/m) spread on glass; 10 to 20 deg"
 notes: "Peanut and olive oil are treated as this profile (estimate: same order of density and viscosity)."

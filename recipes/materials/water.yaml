@@ -12,4 +12,7 @@ liquid:
   surface_tension_mn_per_m:
     value: 72.7
     source: "IAPWS R1-76(2014), computed for 20 C"
+  contact_angle_deg:
+    value: 20.0
+    source: "estimate: water on clean glass 10 to 30 deg (reference LOW_FLOW_PHYSICS.md; 70 to 90 on plastics); middle taken"
 notes: "Capillary length 2.7 mm. The paper's training liquid."

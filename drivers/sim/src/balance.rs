@@ -43,7 +43,16 @@ pub struct BalanceModel {
     /// stable flag.
     pub stable_band_g: f64,
     pub stable_window_s: f64,
+    /// Step-to-step spread of the lag: at each new load (the pan leaving a settled state)
+    /// the time constant and the filter window are scaled by exp(spread z), z standard
+    /// normal, as a real cell's response varies with where and how a load lands. 0 for none.
+    #[serde(default)]
+    pub lag_spread: f64,
 }
+
+/// Lag spread fitted to the A&D capture (`tests/sim_balance.rs`): the coefficient of
+/// variation of the per-addition first-order time constants.
+pub const CAPTURED_LAG_SPREAD: f64 = 0.12;
 
 impl BalanceModel {
     /// A 0.01 g laboratory balance (2200 g), 10 frames/s, tau 0.16 s.
@@ -58,6 +67,7 @@ impl BalanceModel {
             capacity_g: 2200.0,
             stable_band_g: 0.01,
             stable_window_s: 0.6,
+            lag_spread: CAPTURED_LAG_SPREAD,
         }
     }
 
@@ -73,6 +83,7 @@ impl BalanceModel {
             capacity_g: 5000.0,
             stable_band_g: 0.1,
             stable_window_s: 1.0,
+            lag_spread: CAPTURED_LAG_SPREAD,
         }
     }
 
@@ -94,6 +105,7 @@ impl BalanceModel {
             // The capture's flag needs about 0.58 s of agreeing frames, but its frames also
             // ring after the impact, which this model leaves out; 0.8 s matches its latency.
             stable_window_s: 0.8,
+            lag_spread: CAPTURED_LAG_SPREAD,
         }
     }
 
@@ -125,6 +137,22 @@ pub struct BalanceSim {
     max_q: VecDeque<(f64, f64)>,
     last_unweighed_s: f64,
     latest: ScaleReading,
+    /// This load step's scale of the lag, and whether the cell has settled since the last
+    /// draw (its own stream, so the noise does not change with the spread).
+    #[serde(default = "one")]
+    lag_factor: f64,
+    #[serde(default)]
+    settled: bool,
+    #[serde(default = "lag_rng")]
+    lag_rng: ChaCha8Rng,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+fn lag_rng() -> ChaCha8Rng {
+    ChaCha8Rng::seed_from_u64(0x1a9_5eed)
 }
 
 impl BalanceSim {
@@ -147,11 +175,40 @@ impl BalanceSim {
             max_q: VecDeque::new(),
             last_unweighed_s: f64::MIN,
             latest: ScaleReading { time_s: 0.0, grams: 0.0, status: WeightStatus::Dynamic },
+            lag_factor: 1.0,
+            settled: true,
+            lag_rng: ChaCha8Rng::seed_from_u64(seed ^ 0x1a9_5eed),
         }
     }
 
     pub fn model(&self) -> &BalanceModel {
         &self.model
+    }
+
+    /// The present step's scale of the time constant and filter window.
+    pub fn lag_factor(&self) -> f64 {
+        self.lag_factor
+    }
+
+    fn filter_window_s(&self) -> f64 {
+        self.model.filter_window_s * self.lag_factor
+    }
+
+    /// A new load step (the load leaves a settled cell by more than ten readability steps)
+    /// draws the lag's scale; the cell counts as settled again within two steps.
+    fn draw_lag(&mut self, pan_load_g: f64) {
+        if self.model.lag_spread <= 0.0 {
+            return;
+        }
+        let gap = (pan_load_g - self.filtered_g).abs();
+        let quiet = 10.0 * self.model.resolution_g.max(1e-6);
+        if self.settled && gap > quiet {
+            let z: f64 = StandardNormal.sample(&mut self.lag_rng);
+            self.lag_factor = (self.model.lag_spread * z).clamp(-3.0, 3.0).exp();
+            self.settled = false;
+        } else if !self.settled && gap < 0.2 * quiet {
+            self.settled = true;
+        }
     }
 
     /// The balance's own time (the sum of the steps it was given).
@@ -165,7 +222,8 @@ impl BalanceSim {
         if dt_s.is_nan() || dt_s <= 0.0 {
             return;
         }
-        let tau = self.model.time_constant_s.max(1e-6);
+        self.draw_lag(pan_load_g);
+        let tau = (self.model.time_constant_s * self.lag_factor).max(1e-6);
         self.filtered_g += (pan_load_g - self.filtered_g) * (1.0 - (-dt_s / tau).exp());
         self.push_window(dt_s);
         self.time_s += dt_s;
@@ -176,7 +234,7 @@ impl BalanceSim {
     }
 
     fn push_window(&mut self, dt_s: f64) {
-        let width = self.model.filter_window_s;
+        let width = self.filter_window_s();
         if width <= 0.0 {
             return;
         }
@@ -196,7 +254,7 @@ impl BalanceSim {
     /// The filter output: the moving average of the lagged signal, or the lagged signal.
     /// Before the window has filled, the empty part counts as the starting (zero) load.
     fn signal_g(&self) -> f64 {
-        let width = self.model.filter_window_s;
+        let width = self.filter_window_s();
         if width <= 0.0 {
             self.filtered_g
         } else {

@@ -30,10 +30,14 @@ pub struct WallPoint {
     pub radius_mm: f64,
 }
 
-/// A pouring spout at the lip: it channels the stream into a notch of this width.
+/// A pouring spout at the lip: it channels the stream into a notch of this width, cut
+/// `depth_mm` below the rim, so that it is the container's lowest pouring point and the
+/// pour starts there (it faces the pouring direction, as a jug is held).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Spout {
     pub width_mm: f64,
+    #[serde(default)]
+    pub depth_mm: f64,
 }
 
 /// An axisymmetric source container as the gripper holds it.
@@ -44,6 +48,10 @@ pub struct ContainerGeometry {
     pub wall: Vec<WallPoint>,
     /// Thickness (and so roundness) of the lip: the length over which a film wets it.
     pub lip_thickness_mm: f64,
+    /// Radius of the rounded lip edge: the rounder, the more a slow stream follows the
+    /// outside wall instead of separating (the teapot effect).
+    #[serde(default = "default_lip_roundness_mm")]
+    pub lip_roundness_mm: f64,
     pub spout: Option<Spout>,
     /// Narrowest clear passage on the way out (a bottle's neck; the lip for a cup). Granules
     /// discharge and jam through this.
@@ -52,6 +60,10 @@ pub struct ContainerGeometry {
     /// frame (mm). The built-in profiles put the TCP at the pouring lip, as pouring rigs do,
     /// so that tilting pivots about the lip.
     pub grasp_offset_mm: [f64; 3],
+}
+
+fn default_lip_roundness_mm() -> f64 {
+    1.0
 }
 
 impl ContainerGeometry {
@@ -68,7 +80,7 @@ impl ContainerGeometry {
 
     /// A jug with a 12 mm spout: 90 mm wide, 120 mm deep.
     pub fn spouted_jug() -> Self {
-        Self::tapered(42.0, 45.0, 120.0, 2.0, Some(Spout { width_mm: 12.0 }))
+        Self::tapered(42.0, 45.0, 120.0, 2.0, Some(Spout { width_mm: 12.0, depth_mm: 4.0 }))
     }
 
     /// A bottle: 60 mm body, shoulder, and a neck of `neck_diameter_mm`.
@@ -83,6 +95,7 @@ impl ContainerGeometry {
         ContainerGeometry {
             wall,
             lip_thickness_mm: 2.0,
+            lip_roundness_mm: 1.0,
             spout: None,
             opening_diameter_mm: neck_diameter_mm,
             grasp_offset_mm: [0.0, rn, -170.0],
@@ -102,6 +115,7 @@ impl ContainerGeometry {
                 WallPoint { height_mm, radius_mm: lip_radius_mm },
             ],
             lip_thickness_mm,
+            lip_roundness_mm: lip_thickness_mm / 2.0,
             spout,
             opening_diameter_mm: 2.0 * lip_radius_mm,
             grasp_offset_mm: [0.0, lip_radius_mm, -height_mm],
@@ -150,6 +164,16 @@ impl ContainerGeometry {
             if !(s.width_mm > 0.0 && s.width_mm <= lip_d) {
                 return bad(format!("spout width {} mm must be in (0, {lip_d}] mm", s.width_mm));
             }
+            if !(s.depth_mm >= 0.0 && s.depth_mm < 0.5 * self.height_mm()) {
+                return bad(format!(
+                    "spout depth {} mm must be in [0, half the height {} mm)",
+                    s.depth_mm,
+                    self.height_mm()
+                ));
+            }
+        }
+        if !(self.lip_roundness_mm.is_finite() && self.lip_roundness_mm >= 0.0) {
+            return bad(format!("lip roundness {} mm", self.lip_roundness_mm));
         }
         if self.grasp_offset_mm.iter().any(|v| !v.is_finite()) {
             return bad("grasp offset is not finite".into());
@@ -193,10 +217,17 @@ impl ContainerGeometry {
         mm3 / 1000.0
     }
 
-    /// Height of the lowest lip point along world up, for a tilt, in container coordinates.
+    /// Height of the pouring point above the inner base along the axis: the rim, or the
+    /// bottom of the spout's notch.
+    pub fn pour_point_height_mm(&self) -> f64 {
+        self.height_mm() - self.spout.map_or(0.0, |s| s.depth_mm)
+    }
+
+    /// Height of the lowest pouring point (the spout where there is one) along world up,
+    /// for a tilt, in container coordinates.
     pub fn lip_level_mm(&self, tilt_deg: f64) -> f64 {
         let t = tilt_deg.to_radians();
-        -self.lip_radius_mm() * t.sin() + self.height_mm() * t.cos()
+        -self.lip_radius_mm() * t.sin() + self.pour_point_height_mm() * t.cos()
     }
 
     /// Exact volume (ml) inside the container below the plane {p : p.u <= s}, for a tilt, and

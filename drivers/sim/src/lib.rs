@@ -53,7 +53,7 @@ pub use balance::{BalanceModel, BalanceSim};
 pub use geometry::{ContainerGeometry, LipTable, Spout, WallPoint};
 pub use material::{GranularPhysics, LiquidPhysics, MaterialPhysics, SourceContainer};
 pub use station::{SimArm, SimClock, SimScale, SimStation};
-pub use world::{SimTruth, World};
+pub use world::{granular_exit_speed_mm_per_s, pour_pose, SimTruth, World};
 
 use quama_station::pose::Pose;
 

@@ -18,15 +18,24 @@ pub struct LiquidPhysics {
     /// Dynamic viscosity, mPa s (water 1).
     pub viscosity_mpa_s: f64,
     pub surface_tension_mn_per_m: f64,
+    /// Static contact angle on the container wall (glass or glaze), degrees: how readily
+    /// the liquid wets the lip and follows it down the outside (the teapot effect).
+    #[serde(default = "default_contact_angle_deg")]
+    pub contact_angle_deg: f64,
+}
+
+fn default_contact_angle_deg() -> f64 {
+    20.0
 }
 
 impl LiquidPhysics {
-    /// Water at 20 C: 0.9982 g/ml, 1.002 mPa s, 72.7 mN/m.
+    /// Water at 20 C: 0.9982 g/ml, 1.002 mPa s, 72.7 mN/m, 20 deg on glass (10 to 30).
     pub fn water() -> Self {
         LiquidPhysics {
             density_g_per_ml: 0.9982,
             viscosity_mpa_s: 1.002,
             surface_tension_mn_per_m: 72.7,
+            contact_angle_deg: 20.0,
         }
     }
 
@@ -36,6 +45,7 @@ impl LiquidPhysics {
             density_g_per_ml: 1.42,
             viscosity_mpa_s: 19_000.0,
             surface_tension_mn_per_m: 55.0,
+            contact_angle_deg: 40.0,
         }
     }
 
@@ -45,6 +55,7 @@ impl LiquidPhysics {
             density_g_per_ml: 1.03,
             viscosity_mpa_s: 2.08,
             surface_tension_mn_per_m: 52.4,
+            contact_angle_deg: 25.0,
         }
     }
 
@@ -54,6 +65,7 @@ impl LiquidPhysics {
             density_g_per_ml: 0.919,
             viscosity_mpa_s: 63.0,
             surface_tension_mn_per_m: 32.0,
+            contact_angle_deg: 15.0,
         }
     }
 
@@ -63,6 +75,7 @@ impl LiquidPhysics {
             density_g_per_ml: 1.26,
             viscosity_mpa_s: 1414.0,
             surface_tension_mn_per_m: 63.4,
+            contact_angle_deg: 30.0,
         }
     }
 
@@ -162,7 +175,16 @@ impl MaterialPhysics {
             MaterialPhysics::Liquid(l) => {
                 check("density_g_per_ml", l.density_g_per_ml)?;
                 check("viscosity_mpa_s", l.viscosity_mpa_s)?;
-                check("surface_tension_mn_per_m", l.surface_tension_mn_per_m)
+                check("surface_tension_mn_per_m", l.surface_tension_mn_per_m)?;
+                if !(l.contact_angle_deg.is_finite()
+                    && (0.0..=180.0).contains(&l.contact_angle_deg))
+                {
+                    return Err(SimError::Material(format!(
+                        "contact_angle_deg must be in 0..180, got {}",
+                        l.contact_angle_deg
+                    )));
+                }
+                Ok(())
             }
             MaterialPhysics::Granular(g) => {
                 check("bulk_density_g_per_ml", g.bulk_density_g_per_ml)?;

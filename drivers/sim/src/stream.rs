@@ -96,6 +96,14 @@ impl Stream {
         self.in_flight_g += mass_g;
     }
 
+    /// Mass lost beside the vessel without falling through the air (liquid running down
+    /// the outside of the source container).
+    pub fn spill(&mut self, mass_g: f64) {
+        if mass_g > 0.0 {
+            self.spilled_g += mass_g;
+        }
+    }
+
     /// Lands every parcel due by `t_s`; returns what reached the pan and its impact force
     /// averaged over the step `dt_s`.
     pub fn land_until(&mut self, t_s: f64, dt_s: f64, vessel: &super::VesselModel) -> Landing {

@@ -63,6 +63,15 @@ pub struct SimTruth {
     pub head_mm: Option<f64>,
     /// Container RMS acceleration, g.
     pub agitation_g: f64,
+    /// Tilt of a liquid's free surface relative to the container (lags it: sloshing).
+    #[serde(default)]
+    pub surface_tilt_deg: Option<f64>,
+    /// Liquid that ran down the outside of the lip (part of `spilled_g`).
+    #[serde(default)]
+    pub dribbled_g: f64,
+    /// Drops that have fallen from the held container's lip.
+    #[serde(default)]
+    pub drops: u64,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -114,6 +123,11 @@ pub struct World {
     pan_load_g: f64,
     flow_g_per_s: f64,
     source_lost_g: f64,
+    /// Container centre positions at the last two steps (mm), for its acceleration.
+    #[serde(default)]
+    centre_mm: Option<[[f64; 3]; 2]>,
+    #[serde(default)]
+    dribbled_g: f64,
 }
 
 impl World {
@@ -132,6 +146,8 @@ impl World {
             pan_load_g: 0.0,
             flow_g_per_s: 0.0,
             source_lost_g: 0.0,
+            centre_mm: None,
+            dribbled_g: 0.0,
         })
     }
 
@@ -188,6 +204,7 @@ impl World {
         }
         held.table();
         self.held = Some(held);
+        self.centre_mm = None;
         Ok(())
     }
 
@@ -236,10 +253,38 @@ impl World {
             let release = lip_release(&pose, &rot, &axis, &held.source.geometry);
             match &mut held.contents {
                 Contents::Liquid(liq) => {
+                    // The surface levels against gravity less the acceleration of the
+                    // liquid's centre (finite differences of its path).
+                    let g = held.source.geometry.grasp_offset_mm;
+                    let tcp = Vector3::new(pose.x_mm, pose.y_mm, pose.z_mm);
+                    let c = tcp
+                        + rot
+                            * Vector3::new(
+                                g[0],
+                                g[1],
+                                g[2] + 0.5 * held.source.geometry.height_mm(),
+                            );
+                    let c = [c.x, c.y, c.z];
+                    let accel = match self.centre_mm {
+                        Some([c1, c2]) => {
+                            Vector3::from_fn(|i, _| (c[i] - 2.0 * c1[i] + c2[i]) / (dt * dt))
+                        }
+                        None => Vector3::zeros(),
+                    };
+                    self.centre_mm = Some([c, self.centre_mm.map_or(c, |h| h[0])]);
+                    let up = Vector3::new(0.0, 0.0, G_MM_PER_S2) + accel;
+                    let apparent_deg = if up.norm() > 1e-9 {
+                        (axis.dot(&up) / up.norm()).clamp(-1.0, 1.0).acos().to_degrees()
+                    } else {
+                        tilt_deg
+                    };
+                    let fall_s = (2.0 * release.lip_mm[2].max(0.0) / G_MM_PER_S2).sqrt();
                     let out = liq.step(
                         &held.source.geometry,
                         &table,
                         tilt_deg,
+                        apparent_deg,
+                        fall_s,
                         &mut held.source.fill_g,
                         dt,
                     );
@@ -247,12 +292,16 @@ impl World {
                     self.flow_g_per_s = out.from_source_g / dt;
                     let r = Release { exit_speed_mm_per_s: out.exit_speed_mm_per_s, ..release };
                     self.stream.launch(t_end, out.stream_g, r, &self.cfg.vessel);
+                    let d = Release { exit_speed_mm_per_s: 0.0, ..release };
+                    self.stream.launch(t_end, out.drop_g, d, &self.cfg.vessel);
+                    self.stream.spill(out.dribble_g);
+                    self.dribbled_g += out.dribble_g;
                 }
                 Contents::Granular(gran) => {
                     let stream = &mut self.stream;
                     let vessel = &self.cfg.vessel;
                     let mut lost = 0.0;
-                    let exit = (G_MM_PER_S2 * gran.physics().particle_size_mm).sqrt();
+                    let exit = granular_exit_speed_mm_per_s(gran.physics());
                     let r = Release { exit_speed_mm_per_s: exit, ..release };
                     gran.step(
                         &held.source.geometry,
@@ -308,13 +357,14 @@ impl World {
             pose.yaw_deg.to_radians(),
         );
         let tilt_deg = (rot * Vector3::z()).z.clamp(-1.0, 1.0).acos().to_degrees();
-        let (source_g, film_g, head_mm) = self.held.as_ref().map_or((0.0, 0.0, None), |h| {
-            let head = match &h.contents {
-                Contents::Liquid(l) => l.head_mm(),
-                Contents::Granular(_) => None,
-            };
-            (h.mass_g(), h.film_g(), head)
-        });
+        let (source_g, film_g, head_mm, surface_tilt_deg, drops) =
+            self.held.as_ref().map_or((0.0, 0.0, None, None, 0), |h| {
+                let (head, surface, drops) = match &h.contents {
+                    Contents::Liquid(l) => (l.head_mm(), l.surface_tilt_deg(), l.drops()),
+                    Contents::Granular(_) => (None, None, 0),
+                };
+                (h.mass_g(), h.film_g(), head, surface, drops)
+            });
         SimTruth {
             time_s: self.time_s(),
             source_g,
@@ -328,6 +378,9 @@ impl World {
             source_lost_g: self.source_lost_g,
             head_mm,
             agitation_g: self.agitation_sq.sqrt() / G_MM_PER_S2,
+            surface_tilt_deg,
+            dribbled_g: self.dribbled_g,
+            drops,
         }
     }
 
@@ -335,6 +388,55 @@ impl World {
     pub fn is_jammed(&self) -> bool {
         matches!(self.held.as_ref().map(|h| &h.contents), Some(Contents::Granular(g)) if g.is_jammed())
     }
+}
+
+/// Speed at which grains leave the lip: of order sqrt(g d) (LOW_FLOW_PHYSICS.md, 0.2 to
+/// 0.5 m/s for beans and peanuts).
+pub fn granular_exit_speed_mm_per_s(physics: &super::GranularPhysics) -> f64 {
+    (G_MM_PER_S2 * physics.particle_size_mm).sqrt()
+}
+
+/// The pour pose for a source on a station: the upright gripper pose from which, once the
+/// container is tilted to where its fill starts to pour, the stream lands on the vessel's
+/// centre. From the geometry and that tilt come the lip's position and the direction of
+/// throw; from the material the exit speed (grains at sqrt(g d); a liquid between its drops,
+/// which fall straight down, and its stream three degrees past onset); from the lip's height
+/// the fall time. The home pose's height and yaw are kept.
+pub fn pour_pose(cfg: &SimConfig, source: &SourceContainer) -> Pose {
+    let home = cfg.home_pose;
+    let geometry = &source.geometry;
+    let table = geometry.lip_table();
+    let fill_ml = source.fill_g / source.material.density_g_per_ml().max(1e-9);
+    let (onset_deg, speed) = match source.material {
+        MaterialPhysics::Granular(g) => {
+            // The pile starts to move once its surface passes the static angle.
+            let rel = table.onset_tilt_deg(fill_ml);
+            ((rel + g.static_repose_deg).min(150.0), granular_exit_speed_mm_per_s(&g))
+        }
+        MaterialPhysics::Liquid(l) => {
+            let onset = table.onset_tilt_deg(fill_ml);
+            let state = LiquidState::new(l);
+            let tilt = (onset + 3.0).min(150.0);
+            let head = table.head_mm(tilt, fill_ml) - state.stop_head_mm();
+            (tilt, 0.5 * state.exit_speed_mm_per_s(geometry, tilt, head))
+        }
+    };
+    let pose = home.with_roll_deg(onset_deg);
+    let rot = UnitQuaternion::from_euler_angles(
+        pose.roll_deg.to_radians(),
+        pose.pitch_deg.to_radians(),
+        pose.yaw_deg.to_radians(),
+    );
+    let axis = rot * Vector3::z();
+    let release = lip_release(&pose, &rot, &axis, geometry);
+    let fall_s = (2.0 * release.lip_mm[2].max(0.0) / G_MM_PER_S2).sqrt();
+    let throw = speed * fall_s;
+    let land = [
+        release.lip_mm[0] + release.direction_xy[0] * throw,
+        release.lip_mm[1] + release.direction_xy[1] * throw,
+    ];
+    let c = cfg.vessel.center_xy_mm;
+    Pose { x_mm: home.x_mm + c[0] - land[0], y_mm: home.y_mm + c[1] - land[1], ..home }
 }
 
 /// The lowest lip point in the world and the horizontal direction the stream is thrown.
@@ -350,7 +452,7 @@ fn lip_release(
     // Down, made perpendicular to the axis: towards the lowest rim point.
     let down = -Vector3::z() + *axis * axis.z;
     let radial = if down.norm() > 1e-9 { down.normalize() } else { rot * -Vector3::y() };
-    let lip = base + *axis * geometry.height_mm() + radial * geometry.lip_radius_mm();
+    let lip = base + *axis * geometry.pour_point_height_mm() + radial * geometry.lip_radius_mm();
     let horiz = Vector3::new(radial.x, radial.y, 0.0);
     let dir = if horiz.norm() > 1e-9 { horiz.normalize() } else { Vector3::zeros() };
     Release {

@@ -175,7 +175,8 @@ fn settle_and_latency(
 fn calibrated_against_the_captured_a_and_d_balance() {
     let frames = capture();
     assert!(frames.len() > 200, "capture parsed: {} frames", frames.len());
-    let model = BalanceModel::and_0_1mg();
+    // The mean response; its step-to-step spread is the next test's.
+    let model = BalanceModel { lag_spread: 0.0, ..BalanceModel::and_0_1mg() };
     let plateau_g = 5.0067;
     let evs = events(&frames, plateau_g);
     assert_eq!(evs.len(), 20, "ten additions and ten removals");
@@ -292,6 +293,59 @@ fn calibrated_against_the_captured_a_and_d_balance() {
     );
 }
 
+fn cv(v: &[f64]) -> (f64, f64) {
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+    (mean, sd / mean)
+}
+
+#[test]
+fn lag_varies_from_step_to_step_as_in_the_capture() {
+    // Each of the capture's ten additions gets its own first-order fit; the model, with
+    // its seeded step-to-step spread, is replayed over the same schedule (aligned on the
+    // mean model) and fitted the same way, over several seeds.
+    let frames = capture();
+    let plateau_g = 5.0067;
+    let evs = events(&frames, plateau_g);
+    let mean_model = BalanceModel { lag_spread: 0.0, ..BalanceModel::and_0_1mg() };
+    let mut schedule = vec![(0.0, 0.0)];
+    let mut before = 0.0;
+    for ev in &evs {
+        schedule.push((align(mean_model, &frames, *ev, before), ev.load_after_g));
+        before = ev.load_after_g;
+    }
+    let adds: Vec<usize> = evs.iter().filter(|e| e.load_after_g > 0.0).map(|e| e.first).collect();
+    let rise = |series: &dyn Fn(usize) -> f64, first: usize| -> Vec<(f64, f64)> {
+        (first - 1..first + 5).map(|k| (frames[k].t_s, series(k))).collect()
+    };
+    let taus_cap: Vec<f64> =
+        adds.iter().map(|&a| fit_tau(&rise(&|k| frames[k].grams, a), plateau_g)).collect();
+    let (tau_cap, cv_cap) = cv(&taus_cap);
+    let queries: Vec<f64> = frames.iter().map(|f| f.t_s).collect();
+    let spread_of = |model: BalanceModel| {
+        let mut cvs = Vec::new();
+        for seed in 0..4 {
+            let sim = replay(model, seed, &schedule, &queries);
+            let taus: Vec<f64> =
+                adds.iter().map(|&a| fit_tau(&rise(&|k| sim[k].0, a), plateau_g)).collect();
+            cvs.push(cv(&taus).1);
+        }
+        cvs.iter().sum::<f64>() / cvs.len() as f64
+    };
+    let cv_model = spread_of(BalanceModel::and_0_1mg());
+    let cv_fixed = spread_of(mean_model);
+    println!(
+        "per-addition time constant: capture mean {tau_cap:.3} s, CV {:.0} %; model CV {:.0} % (lag_spread {}), {:.0} % without it (frame phase alone)",
+        cv_cap * 100.0,
+        cv_model * 100.0,
+        BalanceModel::and_0_1mg().lag_spread,
+        cv_fixed * 100.0
+    );
+    assert!(cv_model > 0.6 * cv_cap && cv_model < 1.6 * cv_cap, "{cv_model} vs {cv_cap}");
+    assert!(cv_fixed < cv_model, "the spread comes from the model, not the frame grid");
+}
+
 fn run_constant(
     model: BalanceModel,
     load_g: f64,
@@ -325,7 +379,12 @@ fn frames_come_at_the_update_rate_rounded_to_the_readability() {
 
 #[test]
 fn first_order_lag_reaches_63_percent_at_the_time_constant() {
-    let model = BalanceModel { noise_sd_g: 0.0, update_hz: 1000.0, ..BalanceModel::lab_0_01g() };
+    let model = BalanceModel {
+        noise_sd_g: 0.0,
+        update_hz: 1000.0,
+        lag_spread: 0.0,
+        ..BalanceModel::lab_0_01g()
+    };
     let mut sim = BalanceSim::new(model, 1);
     while sim.time_s() < model.time_constant_s - 1e-9 {
         sim.step(DT_S, 100.0);

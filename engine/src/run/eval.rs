@@ -92,7 +92,8 @@ pub async fn run_trial(
         fill_g,
     };
     let config = SimConfig { seed: trial.seed, ..base.clone() };
-    let pour_pose = config.home_pose;
+    // Over the vessel for this container, fill and material: the stream, not the lip.
+    let pour_pose = quama_sim::pour_pose(&config, &source);
     let (_sim, mut station) = single_source(config, source).map_err(EvalError::Station)?;
     station.sources.pick("A").await.map_err(EvalError::Station)?;
     let mut executor = Executor::new(&mut station, executor);

@@ -39,7 +39,8 @@ pub fn container_geometry(profile: &ContainerProfile) -> ContainerGeometry {
             .map(|&(height_mm, radius_mm)| WallPoint { height_mm, radius_mm })
             .collect(),
         lip_thickness_mm: profile.lip.thickness_mm,
-        spout: profile.spout.as_ref().map(|s| Spout { width_mm: s.width_mm }),
+        lip_roundness_mm: profile.lip.roundness_mm,
+        spout: profile.spout.as_ref().map(|s| Spout { width_mm: s.width_mm, depth_mm: s.depth_mm }),
         opening_diameter_mm: profile.opening_diameter_mm,
         // TCP at the pouring lip (the simulator's convention), whatever the real grasp.
         grasp_offset_mm: [0.0, profile.lip_radius_mm(), -profile.lip_height_mm()],
@@ -53,6 +54,7 @@ pub fn material_physics(profile: &MaterialProfile) -> MaterialPhysics {
             density_g_per_ml: l.density_g_per_ml.value,
             viscosity_mpa_s: l.viscosity_mpa_s.value,
             surface_tension_mn_per_m: l.surface_tension_mn_per_m.value,
+            contact_angle_deg: l.contact_angle_deg.value,
         }),
         MaterialKind::Granular(g) => MaterialPhysics::Granular(GranularPhysics {
             bulk_density_g_per_ml: g.bulk_density_g_per_ml.value,

@@ -53,7 +53,11 @@ pub struct LiquidProperties {
     pub density_g_per_ml: Sourced,
     /// Dynamic viscosity, mPa s (water: 1).
     pub viscosity_mpa_s: Sourced,
+    /// Surface tension, mN/m (water: 72.7): sets the drop mass and the capillary heads.
     pub surface_tension_mn_per_m: Sourced,
+    /// Static contact angle on glass or glaze, degrees (water 10 to 30): a well-wetting
+    /// liquid follows a rounded lip down the outside at low flow (the teapot effect).
+    pub contact_angle_deg: Sourced,
 }
 
 /// Properties of a granular material (discrete particles).
@@ -157,6 +161,9 @@ pub struct Lip {
 pub struct Spout {
     /// Width of the notch, where the stream leaves.
     pub width_mm: f64,
+    /// How far the notch dips below the rim: the spout is the lowest pouring point.
+    #[serde(default)]
+    pub depth_mm: f64,
 }
 
 /// A container profile file (`recipes/containers/*.yaml`).
@@ -333,6 +340,15 @@ pub fn check_material(root: &Node, file: MaterialFile) -> Result<MaterialProfile
                 15.0,
                 80.0,
                 "mN/m",
+                &mut out,
+            );
+            check_range(
+                root,
+                &["liquid", "contact_angle_deg"],
+                &l.contact_angle_deg,
+                0.0,
+                150.0,
+                "deg",
                 &mut out,
             );
             MaterialKind::Liquid(l)
@@ -523,6 +539,20 @@ pub fn check_container(root: &Node, c: &ContainerProfile) -> Result<(), Vec<Issu
                 Issue::new(
                     "spout",
                     format!("spout width {} mm must be within the lip ({lip_d} mm)", s.width_mm),
+                ),
+            ));
+        }
+        if !(s.depth_mm >= 0.0 && s.depth_mm < 0.5 * c.lip_height_mm()) {
+            out.push(issue_at(
+                root,
+                &["spout", "depth_mm"],
+                Issue::new(
+                    "spout",
+                    format!(
+                        "spout depth {} mm must be at least 0 and under half the height ({} mm)",
+                        s.depth_mm,
+                        0.5 * c.lip_height_mm()
+                    ),
                 ),
             ));
         }
