@@ -72,6 +72,9 @@ pub struct SimTruth {
     /// Drops that have fallen from the held container's lip.
     #[serde(default)]
     pub drops: u64,
+    /// The drop hanging from the lip (part of `film_g`).
+    #[serde(default)]
+    pub pendant_g: f64,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -357,13 +360,15 @@ impl World {
             pose.yaw_deg.to_radians(),
         );
         let tilt_deg = (rot * Vector3::z()).z.clamp(-1.0, 1.0).acos().to_degrees();
-        let (source_g, film_g, head_mm, surface_tilt_deg, drops) =
-            self.held.as_ref().map_or((0.0, 0.0, None, None, 0), |h| {
-                let (head, surface, drops) = match &h.contents {
-                    Contents::Liquid(l) => (l.head_mm(), l.surface_tilt_deg(), l.drops()),
-                    Contents::Granular(_) => (None, None, 0),
+        let (source_g, film_g, head_mm, surface_tilt_deg, drops, pendant_g) =
+            self.held.as_ref().map_or((0.0, 0.0, None, None, 0, 0.0), |h| {
+                let (head, surface, drops, pendant) = match &h.contents {
+                    Contents::Liquid(l) => {
+                        (l.head_mm(), l.surface_tilt_deg(), l.drops(), l.pendant_g())
+                    }
+                    Contents::Granular(_) => (None, None, 0, 0.0),
                 };
-                (h.mass_g(), h.film_g(), head, surface, drops)
+                (h.mass_g(), h.film_g(), head, surface, drops, pendant)
             });
         SimTruth {
             time_s: self.time_s(),
@@ -381,6 +386,7 @@ impl World {
             surface_tilt_deg,
             dribbled_g: self.dribbled_g,
             drops,
+            pendant_g,
         }
     }
 

@@ -159,7 +159,8 @@ fn capillary_hysteresis_flow_starts_late_and_stops_early() {
 #[test]
 fn mass_in_flight_lands_after_righting() {
     let station = station_with(cup(water(), 250.0));
-    set_roll(&station, 50.0);
+    // A gentle ramp: a jerk to 50 degrees would leave the surface sloshing.
+    ramp(&station, 0.0, 50.0, 20.0);
     run_for(&station, 2.0);
     let mid = station.truth();
     assert!(mid.in_flight_g > 0.1, "a stream in the air: {} g", mid.in_flight_g);
@@ -187,24 +188,30 @@ fn honey_drains_for_seconds_after_righting_water_does_not() {
     let drain = |m: MaterialPhysics, fill: f64, roll: f64| {
         let station = station_with(cup(m, fill));
         set_roll(&station, roll);
-        run_for(&station, 4.0);
+        // Long enough for honey's surface to level and its pour to run.
+        run_for(&station, 8.0);
         set_roll(&station, 0.0);
         let trace = run_for(&station, 8.0);
         let stop = trace.iter().position(|t| t.flow_g_per_s == 0.0).unwrap();
-        let film0 = trace[stop].film_g;
+        // The film proper: a drop left hanging on the lip stays there.
+        let film = |t: &SimTruth| t.film_g - t.pendant_g;
+        let film0 = film(&trace[stop]);
         let t80 = trace[stop..]
             .iter()
-            .find(|t| t.film_g < 0.2 * film0)
+            .find(|t| film(t) < 0.2 * film0)
             .map_or(f64::INFINITY, |t| t.time_s - trace[stop].time_s);
         let at =
             |dt: f64| trace[stop..].iter().find(|t| t.time_s >= trace[stop].time_s + dt).unwrap();
-        (film0, t80, at(4.0).landed_g - at(0.5).landed_g)
+        // What the film sheds late lands or, below the separation flow, runs down the
+        // outside of the lip (honey does both).
+        let shed = |t: &SimTruth| t.landed_g + t.dribbled_g;
+        (film0, t80, shed(at(4.0)) - shed(at(0.5)))
     };
     let (film_h, t80_h, late_h) = drain(honey(), 270.0, 55.0);
     let (film_w, t80_w, late_w) = drain(water(), 250.0, 50.0);
     assert!(film_h > 0.2, "honey leaves a film of {film_h} g");
     assert!(t80_h > 2.0, "honey's film drains over seconds: 80 % in {t80_h} s");
-    assert!(late_h > 0.1, "honey still drips late: {late_h} g from 0.5 to 4 s");
+    assert!(late_h > 0.1, "honey still sheds late: {late_h} g from 0.5 to 4 s");
     assert!(
         film_w < 0.2 && t80_w < t80_h / 2.0 && late_w < 0.02,
         "water: film {film_w} g, {t80_w} s, late {late_w} g"
@@ -215,7 +222,7 @@ fn honey_drains_for_seconds_after_righting_water_does_not() {
 #[test]
 fn a_falling_stream_pushes_the_pan_ahead_of_the_landed_mass() {
     let station = station_with(cup(water(), 250.0));
-    set_roll(&station, 50.0);
+    ramp(&station, 0.0, 50.0, 20.0);
     let trace = run_for(&station, 3.0);
     let t = trace.last().unwrap();
     let excess = t.pan_load_g - t.landed_g;

@@ -151,6 +151,11 @@ fn plausibility_table() {
         for (r, g) in row.iter().zip(geo) {
             if *name == "coix" {
                 assert!((r - g - 31.0).abs() < 8.0, "coix onset {r} vs geometric {g}");
+            } else if *name == "honey" {
+                // Honey's surface levels over seconds: under a 2 deg/s ramp it reaches the
+                // lip several levelling times (2 deg each) past the geometric onset.
+                let tau = quama_sim::liquid::levelling_s(&LiquidPhysics::honey(), 35.0, *g);
+                assert!(*r > *g && *r < g + 6.0 + 2.0 * 3.0 * tau, "honey onset {r} vs {g}");
             } else {
                 assert!(*r > *g && *r < g + 6.0, "{name} onset {r} vs geometric {g}");
             }

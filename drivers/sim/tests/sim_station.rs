@@ -74,7 +74,8 @@ fn mass_is_conserved_for_liquids_and_granules() {
         let station = SimStation::new(SimConfig::default()).unwrap();
         let start = source.fill_g;
         station.hold(source).unwrap();
-        let trace = pour(&station, 80.0, 1.5);
+        // Honey's surface takes seconds to level before it pours.
+        let trace = pour(&station, 80.0, 5.0);
         let mut moved = 0.0f64;
         for t in &trace {
             let accounted = t.landed_g + t.in_flight_g + t.film_g + t.spilled_g;
