@@ -35,6 +35,12 @@ pub struct TrialResult {
     pub trial: Trial,
     pub granular: bool,
     pub result: PourResult,
+    /// Ground truth from the simulator at the end of the trial: what fell (or ran) beside
+    /// the vessel, and what is in it.
+    #[serde(default)]
+    pub spilled_g: f64,
+    #[serde(default)]
+    pub landed_g: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -94,7 +100,7 @@ pub async fn run_trial(
     let config = SimConfig { seed: trial.seed, ..base.clone() };
     // Over the vessel for this container, fill and material: the stream, not the lip.
     let pour_pose = quama_sim::pour_pose(&config, &source);
-    let (_sim, mut station) = single_source(config, source).map_err(EvalError::Station)?;
+    let (sim, mut station) = single_source(config, source).map_err(EvalError::Station)?;
     station.sources.pick("A").await.map_err(EvalError::Station)?;
     let mut executor = Executor::new(&mut station, executor);
     let baseline_g = match executor.take_baseline(observer).await {
@@ -111,7 +117,14 @@ pub async fn run_trial(
         baseline_g,
     };
     let result = executor.pour(&spec, controller, observer).await;
-    Ok(TrialResult { trial: trial.clone(), granular: material.is_granular(), result })
+    let truth = sim.sim.truth();
+    Ok(TrialResult {
+        trial: trial.clone(),
+        granular: material.is_granular(),
+        result,
+        spilled_g: truth.spilled_g,
+        landed_g: truth.landed_g,
+    })
 }
 
 /// Runs trials one after another with a fresh controller from `make` for each.
