@@ -101,7 +101,9 @@ fn tables_from_the_shipped_profiles() {
         );
     }
 
-    println!("\nflow-onset tilt (deg) in container A under a 2 deg/s ramp (geometric onset in brackets)");
+    println!(
+        "\nflow-onset tilt (deg) in container A under a 2 deg/s ramp (geometric onset in brackets)"
+    );
     println!("| material | 30 % | 60 % | 90 % |");
     println!("|---|---|---|---|");
     let table = a.lip_table();
@@ -201,13 +203,11 @@ async fn pd_at_a_20_s_limit() {
         e.safety.max_pour_s = limit_s;
         e
     };
-    let make = || -> Box<dyn quama_engine::run::control::Controller> {
-        Box::new(PdController::default())
-    };
+    let make =
+        || -> Box<dyn quama_engine::run::control::Controller> { Box::new(PdController::default()) };
     for limit in [20.0, 60.0] {
-        let results = run_trials(&lib, &trials, &SimConfig::default(), exec(limit), &make)
-            .await
-            .unwrap();
+        let results =
+            run_trials(&lib, &trials, &SimConfig::default(), exec(limit), &make).await.unwrap();
         let water: Vec<f64> = results
             .iter()
             .filter(|r| r.trial.material == "water")

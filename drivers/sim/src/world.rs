@@ -459,7 +459,9 @@ fn lip_release(
     let down = -Vector3::z() + *axis * axis.z;
     let radial = if down.norm() > 1e-9 { down.normalize() } else { rot * -Vector3::y() };
     let lip = base + *axis * geometry.pour_point_height_mm() + radial * geometry.lip_radius_mm();
-    let horiz = Vector3::new(radial.x, radial.y, 0.0);
+    // What leaves moves out of the mouth, along the axis: thrown the way the axis leans
+    // (the lowest rim point's own direction turns back once the container is past 90 deg).
+    let horiz = Vector3::new(axis.x, axis.y, 0.0);
     let dir = if horiz.norm() > 1e-9 { horiz.normalize() } else { Vector3::zeros() };
     Release {
         lip_mm: [lip.x, lip.y, lip.z],
