@@ -9,7 +9,7 @@
 
 use quama_models::demo::{Episode, Frame};
 
-use crate::run::executor::{Phase, PourResult, StepObserver, TickRecord};
+use crate::run::executor::{ObserverError, Phase, PourResult, StepObserver, TickRecord};
 
 /// Collects the frames of one pour.
 #[derive(Debug, Clone, Default)]
@@ -32,6 +32,7 @@ impl DemoRecorder {
         container: &str,
         result: &PourResult,
         fps: f64,
+        seed: u64,
     ) -> Episode {
         Episode {
             task,
@@ -40,15 +41,16 @@ impl DemoRecorder {
             target_g: result.target_g,
             final_g: result.final_g,
             fps,
+            seed,
             frames: self.frames,
         }
     }
 }
 
 impl StepObserver for DemoRecorder {
-    fn on_tick(&mut self, tick: &TickRecord) {
+    fn on_tick(&mut self, tick: &TickRecord) -> Result<(), ObserverError> {
         if tick.phase == Phase::Baseline {
-            return;
+            return Ok(());
         }
         let start_s = *self.start_s.get_or_insert(tick.time_s);
         let pose = tick.pose.to_array();
@@ -68,6 +70,7 @@ impl StepObserver for DemoRecorder {
             environment_state: [q, self.target_g as f32],
             action: action.map(|v| v as f32),
         });
+        Ok(())
     }
 }
 
@@ -104,7 +107,7 @@ mod tests {
         .await
         .unwrap();
         let episode =
-            recorder.finish("pour 10 g water from A".into(), "water", "A", &result.result, 10.0);
+            recorder.finish("pour 10 g water from A".into(), "water", "A", &result.result, 10.0, 7);
         assert!(episode.frames.len() > 50, "only {} frames", episode.frames.len());
         // Ticks are 0.1 s apart and time only moves forward.
         assert!(episode.frames.windows(2).all(|w| w[1].timestamp_s > w[0].timestamp_s));
