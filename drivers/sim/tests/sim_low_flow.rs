@@ -254,8 +254,10 @@ fn viscous_surfaces_level_slowly_so_their_flow_lags_the_tilt() {
             if arrived.is_none() && truth.tilt_deg > target - 0.05 {
                 arrived = Some(t);
             }
-            if arrived.is_some() && truth.flow_g_per_s > half {
-                return t - arrived.unwrap();
+            if let Some(t_arrived) = arrived {
+                if truth.flow_g_per_s > half {
+                    return t - t_arrived;
+                }
             }
         }
         f64::INFINITY
