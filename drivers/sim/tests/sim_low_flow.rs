@@ -203,6 +203,50 @@ fn sloshing_mode_matches_the_cylinder_formula_and_a_mug() {
     assert!(peak > 0.5, "a quick stop leaves the surface ringing ({peak} deg)");
 }
 
+/// Tilts water from upright to 3 degrees past its onset at `rate` deg/s and holds: (grams
+/// that left the source in the 0.6 s after arriving, grams a surface level at every
+/// instant would have let out).
+fn arrival_g(rate_deg_per_s: f64) -> (f64, f64) {
+    let mut arm = ArmModel::default();
+    arm.max_speed_deg_per_s[0] = rate_deg_per_s;
+    let station = SimStation::new(SimConfig { arm, ..SimConfig::default() }).unwrap();
+    let source = cup(LiquidPhysics::water(), 0.6);
+    let (geometry, table) = (source.geometry.clone(), source.geometry.lip_table());
+    let target = table.onset_tilt_deg(geometry.capacity_ml() * 0.6) + 3.0;
+    station.hold(source).unwrap();
+    set_roll(&station, target);
+    let mut t = 0.0;
+    while station.truth().tilt_deg < target - 0.05 {
+        t += 0.001;
+        station.advance_to(t);
+    }
+    let before = station.truth().source_lost_g;
+    let state = LiquidState::new(LiquidPhysics::water());
+    let mut quasi_static = 0.0;
+    for i in 1..=600 {
+        let truth = station.truth();
+        quasi_static +=
+            state.steady_flow_g_per_s(&geometry, &table, truth.tilt_deg, truth.source_g) * 0.001;
+        station.advance_to(t + i as f64 * 0.001);
+    }
+    (station.truth().source_lost_g - before, quasi_static)
+}
+
+#[test]
+fn an_abrupt_stop_sends_a_surge_over_the_lip() {
+    // LOW_FLOW_PHYSICS.md: the way a controller stops changes the error. Tilted at full
+    // speed and stopped, the surface swings on past the container (the mode rings at about
+    // 3.5 Hz with a few per cent of damping) and a surge leaves over the lip; tilted slowly,
+    // the surface keeps level with it.
+    let (fast, fast_static) = arrival_g(180.0);
+    let (slow, slow_static) = arrival_g(5.0);
+    println!(
+        "water tilted to onset + 3 deg and held 0.6 s: at 180 deg/s {fast:.2} g leave (a level surface: {fast_static:.2} g), at 5 deg/s {slow:.2} g ({slow_static:.2} g)"
+    );
+    assert!(fast > 1.5 * fast_static, "a surge: {fast} g vs {fast_static} g");
+    assert!((slow - slow_static).abs() < 0.3 * slow_static, "{slow} vs {slow_static}");
+}
+
 #[test]
 fn viscous_surfaces_level_slowly_so_their_flow_lags_the_tilt() {
     // LOW_FLOW_PHYSICS.md: honey (10 to 20 Pa s) takes seconds to cross a cup, glycerol
