@@ -561,6 +561,8 @@ impl LiquidState {
 /// Largest u = h / rho tabulated; beyond it the integrals are taken directly.
 const LIP_U_MAX: f64 = 4.0;
 const LIP_U_STEPS: usize = 2000;
+/// Upper end of the far table.
+const LIP_U_FAR: f64 = 200.0;
 /// Below this u the closed forms of the parabolic lip are exact to 0.1 %.
 const LIP_U_SMALL: f64 = 0.005;
 
@@ -577,7 +579,26 @@ pub fn lip_integrals(u: f64) -> (f64, f64) {
         return (s2 * 3.0 * std::f64::consts::PI / 8.0 * u * u, s2 * 32.0 / 35.0 * u.powf(3.5));
     }
     if u >= LIP_U_MAX {
-        return lip_integrals_direct(u);
+        if u >= LIP_U_FAR {
+            return lip_integrals_direct(u);
+        }
+        // A deeply submerged lip (a viscous pour whose surface has not levelled stands far
+        // above it): a second, coarser table, so such steps cost no more than others.
+        static FAR: std::sync::OnceLock<Vec<(f64, f64)>> = std::sync::OnceLock::new();
+        let far = FAR.get_or_init(|| {
+            (0..=LIP_U_STEPS)
+                .map(|i| {
+                    lip_integrals_direct(
+                        LIP_U_MAX + i as f64 * (LIP_U_FAR - LIP_U_MAX) / LIP_U_STEPS as f64,
+                    )
+                })
+                .collect()
+        });
+        let x = (u - LIP_U_MAX) / (LIP_U_FAR - LIP_U_MAX) * LIP_U_STEPS as f64;
+        let i = (x.floor() as usize).min(LIP_U_STEPS - 1);
+        let f = x - i as f64;
+        let (a, b) = (far[i], far[i + 1]);
+        return (a.0 + f * (b.0 - a.0), a.1 + f * (b.1 - a.1));
     }
     static TABLE: std::sync::OnceLock<Vec<(f64, f64)>> = std::sync::OnceLock::new();
     let table = TABLE.get_or_init(|| {
@@ -592,7 +613,8 @@ pub fn lip_integrals(u: f64) -> (f64, f64) {
     (a.0 + f * (b.0 - a.0), a.1 + f * (b.1 - a.1))
 }
 
-fn lip_integrals_direct(u: f64) -> (f64, f64) {
+/// The lip integrals by quadrature over the wetted arc (what the tables hold).
+pub fn lip_integrals_direct(u: f64) -> (f64, f64) {
     // Integrate over the wetted arc only, where the integrand is smooth.
     let phi_w = if u >= 2.0 { std::f64::consts::PI } else { (1.0 - u).acos() };
     const N: usize = 400;

@@ -336,3 +336,17 @@ fn honey_steady_flow_stays_within_a_jar_pour_at_pouring_tilts() {
     assert!(flows[1] > 0.2 && flows[2] < 8.0, "{flows:?}");
     assert!(flows[3] < 40.0, "no longer 70 to 89 g/s at +20 deg: {flows:?}");
 }
+
+#[test]
+fn lip_integral_tables_match_the_quadrature() {
+    // The tables (near and far, for a deeply submerged viscous lip) against the integral.
+    use quama_sim::liquid::{lip_integrals, lip_integrals_direct};
+    for u in [0.01, 0.3, 1.0, 1.9, 3.99, 4.01, 7.3, 25.0, 120.0, 199.0] {
+        let (f, g) = lip_integrals(u);
+        let (fd, gd) = lip_integrals_direct(u);
+        assert!(
+            (f / fd - 1.0).abs() < 2e-3 && (g / gd - 1.0).abs() < 2e-3,
+            "u {u}: {f} {fd} {g} {gd}"
+        );
+    }
+}
