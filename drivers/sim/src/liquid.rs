@@ -106,6 +106,11 @@ pub struct LiquidState {
     pendant_g: f64,
     #[serde(default)]
     drops: u64,
+    /// Constants of this liquid in this container, computed once (the held container does
+    /// not change while its contents live): low-flow thresholds, the sloshing damping's
+    /// floor-plus-Stokes-layer part and its nu k^2.
+    #[serde(skip)]
+    consts: Option<(LowFlow, f64, f64)>,
 }
 
 /// What left the lip during one step.
@@ -225,7 +230,20 @@ impl LiquidState {
             last_tilt_deg: None,
             pendant_g: 0.0,
             drops: 0,
+            consts: None,
         }
+    }
+
+    fn consts(&mut self, geometry: &ContainerGeometry) -> (LowFlow, f64, f64) {
+        let physics = self.physics;
+        *self.consts.get_or_insert_with(|| {
+            let r = geometry.lip_radius_mm().max(1.0);
+            let nu = physics.kinematic_viscosity_mm2_per_s();
+            let k = SLOSH_XI / r;
+            let zeta0 =
+                SLOSH_ZETA_FLOOR + 0.83 * nu.sqrt() / (r.powf(0.75) * G_MM_PER_S2.powf(0.25));
+            (LowFlow::of(&physics, geometry), zeta0, nu * k * k)
+        })
     }
 
     /// Tilt of the free surface relative to the container (the container's tilt once it
@@ -410,7 +428,9 @@ impl LiquidState {
         let r = geometry.lip_radius_mm();
         let depth = fill_ml * 1000.0 / (std::f64::consts::PI * r * r);
         let omega = slosh_omega_rad_per_s(r, depth);
-        let c = 2.0 * slosh_zeta(&self.physics, r, omega) * omega;
+        // 2 zeta omega, zeta as in `slosh_zeta` (its constant parts cached).
+        let (_, zeta0, nu_k2) = self.consts(geometry);
+        let c = 2.0 * (zeta0 * omega + nu_k2);
         let v = self.surface_rate_deg_per_s;
         let v = (v + dt_s * (-omega * omega * (theta - apparent_tilt_deg) + c * container_rate))
             / (1.0 + c * dt_s);
@@ -511,7 +531,7 @@ impl LiquidState {
         if shed_g <= 0.0 {
             return (0.0, 0.0, 0.0);
         }
-        let low = LowFlow::of(&self.physics, geometry);
+        let (low, _, _) = self.consts(geometry);
         let q = shed_g / dt_s;
         let dribble_g = shed_g * low.dribble_fraction(q);
         let rest_g = shed_g - dribble_g;
