@@ -111,6 +111,9 @@ pub struct LiquidState {
     /// floor-plus-Stokes-layer part and its nu k^2.
     #[serde(skip)]
     consts: Option<(LowFlow, f64, f64)>,
+    /// Volume outflow over the lip at the last step.
+    #[serde(default)]
+    last_q_mm3_per_s: f64,
 }
 
 /// What left the lip during one step.
@@ -231,6 +234,7 @@ impl LiquidState {
             pendant_g: 0.0,
             drops: 0,
             consts: None,
+            last_q_mm3_per_s: 0.0,
         }
     }
 
@@ -469,11 +473,10 @@ impl LiquidState {
         let lip_area = 0.25 * area;
         let tau = levelling_s(&self.physics, geometry.lip_radius_mm(), surface_tilt);
         let head_lip_old = self.lip_head_mm.unwrap_or(head_geo);
+        // The outflow at the old lip head is the last step's (one flow evaluation a step).
         let (q_old, dq) = if self.flowing {
-            let h = head_lip_old - stop;
-            let (qi, qv) = self.flow_limits_mm3_per_s(geometry, surface_tilt, h);
-            let q = if qi > 0.0 && qv > 0.0 { qi * qv / (qi + qv) } else { 0.0 };
-            (q, 2.0 * q / h.max(0.01))
+            let q = self.last_q_mm3_per_s;
+            (q, 2.0 * q / (head_lip_old - stop).max(0.01))
         } else {
             (0.0, 0.0)
         };
@@ -506,6 +509,7 @@ impl LiquidState {
             self.film_thickness_mm *= self.film_width_mm / w;
             self.film_width_mm = w;
         }
+        self.last_q_mm3_per_s = q_mm3;
         self.outflow_g_per_s = from_source_g / dt_s;
         let shed_g = self.step_film(geometry, from_source_g, dt_s);
         let exit_speed =
