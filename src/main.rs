@@ -25,6 +25,10 @@ enum Command {
     Run(Box<cmd::run::Args>),
     /// Print a shell completion script.
     Completions(cmd::completions::Args),
+    /// Record demonstrations on the simulator into a LeRobot v3.0 dataset.
+    Demos(cmd::demos::Args),
+    /// Train the shipped models (skill policies, QPMs) from a demonstration dataset.
+    Train(Box<cmd::train::Args>),
     /// Evaluate controllers on the simulator with the paper's protocol.
     Eval(cmd::eval::Args),
     /// Verify, show or export an audit trail.
@@ -42,11 +46,18 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    // candle's CPU kernels use rayon; on the shared 2-core machines two threads measured
+    // 3-4x faster than one per logical core. Set before any pool exists.
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        std::env::set_var("RAYON_NUM_THREADS", "2");
+    }
     let cli = Cli::parse();
     init_logging();
     let outcome = match cli.command {
         Command::Run(args) => cmd::run::run(*args),
         Command::Completions(args) => cmd::completions::run(args, &mut Cli::command()),
+        Command::Demos(args) => cmd::demos::run(args),
+        Command::Train(args) => cmd::train::run(*args),
         Command::Eval(args) => cmd::eval::run(args),
         Command::Audit(args) => cmd::audit::run(args),
         Command::Report(args) => cmd::report::run(args),
@@ -62,6 +73,18 @@ fn main() -> ExitCode {
             ExitCode::from(2)
         }
     }
+}
+
+/// The stopwatch of the controllers' planning time (a monotonic wall clock: the binary may
+/// read one, the engine may not).
+pub(crate) fn planning_clock() -> std::sync::Arc<dyn quama_engine::run::station::PlanningClock> {
+    struct Monotonic(std::time::Instant);
+    impl quama_engine::run::station::PlanningClock for Monotonic {
+        fn now_s(&self) -> f64 {
+            self.0.elapsed().as_secs_f64()
+        }
+    }
+    std::sync::Arc::new(Monotonic(std::time::Instant::now()))
 }
 
 /// Logs go to stderr, filtered by `RUST_LOG` (default: warnings).

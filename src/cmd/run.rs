@@ -43,8 +43,11 @@ pub struct Args {
     #[arg(long)]
     station: Option<PathBuf>,
     /// The controller that pours.
-    #[arg(long, default_value = "pd", value_parser = controller_names())]
+    #[arg(long, default_value = "quama", value_parser = controller_names())]
     controller: String,
+    /// The learned controllers' weights folder (default: the repository's models/weights).
+    #[arg(long, value_name = "DIR")]
+    weights: Option<PathBuf>,
     /// Override a recipe parameter: `--set servings=4` (repeatable).
     #[arg(long = "set", value_name = "NAME=VALUE")]
     set: Vec<String>,
@@ -110,6 +113,7 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
             set: args.set.clone(),
             seed: args.seed,
             controller: args.controller.parse()?,
+            weights: args.weights.clone(),
         }),
     };
     let prepared = match session::prepare(request) {
@@ -150,8 +154,9 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
         .sim_speed
         .filter(|f| f.is_finite() && *f > 0.0)
         .map(|factor| Pacing { factor, real: Box::new(WallClock::new()) });
-    let session =
+    let mut session =
         prepared.open(hardware, &args.audit_dir, identity, Box::new(context::now), pacing)?;
+    session.set_planning_clock(crate::planning_clock());
     if let (Some(audit), Some(i)) = (&args.resume, session.resumed()) {
         eprintln!(
             "resuming {}: step {} had dispensed {:.2} g of {:.2} g; pouring only the remainder",
@@ -310,6 +315,10 @@ fn step_result(step: &StepReport) -> String {
             let verdict = match &p.outcome {
                 StepOutcome::WithinTolerance => "within tolerance".into(),
                 StepOutcome::OutOfTolerance => "OUT OF TOLERANCE".to_string(),
+                StepOutcome::BudgetReached { within_tolerance } => {
+                    let t = if *within_tolerance { "within" } else { "OUT OF" };
+                    format!("time budget reached, {t} tolerance")
+                }
                 StepOutcome::Aborted { reason } => {
                     format!("ABORTED ({reason})")
                 }
@@ -340,6 +349,7 @@ fn summary_table(report: &RunReport) -> String {
                 match &p.outcome {
                     StepOutcome::WithinTolerance => "ok".to_string(),
                     StepOutcome::OutOfTolerance => "out of tolerance".to_string(),
+                    StepOutcome::BudgetReached { .. } => "budget reached".to_string(),
                     StepOutcome::Aborted { .. } => "aborted".to_string(),
                 },
             ),
@@ -359,6 +369,15 @@ fn summary_table(report: &RunReport) -> String {
             under,
             s.duration_s,
             outcome
+        ));
+    }
+    // Planning time against the control period (what a 10 Hz loop on these cores allows).
+    let pours: Vec<_> = report.steps.iter().filter_map(|s| s.pour.as_ref()).collect();
+    let late: usize = pours.iter().map(|p| p.late_ticks).sum();
+    if let Some(max_s) = pours.iter().filter_map(|p| p.max_planning_s).reduce(f64::max) {
+        out.push_str(&format!(
+            "planning: longest tick {:.1} ms; {late} tick(s) missed the control period\n",
+            max_s * 1e3
         ));
     }
     out

@@ -69,6 +69,7 @@ impl RunObserver for AuditRecorder {
             pose,
             action: tick.action.map_or(pose, |a| a.to_array()),
             tilt_deg: tick.pose.roll_deg,
+            planning_s: tick.planning_s,
         };
         self.writer.tick(&record)?;
         self.ticks_since_progress += 1;
@@ -105,6 +106,7 @@ impl RunObserver for AuditRecorder {
         );
         end.outcome = match pour.outcome {
             PourOutcome::WithinTolerance => StepOutcome::WithinTolerance,
+            PourOutcome::BudgetReached { .. } => StepOutcome::BudgetReached,
             _ => StepOutcome::OutOfTolerance,
         };
         Ok(self.writer.step_end(end, time)?)

@@ -51,6 +51,9 @@ pub struct RunParameters {
     /// Seed of the simulated station.
     pub seed: u64,
     pub controller: ControllerSpec,
+    /// The learned controllers' weights folder; `None` for the repository's models/weights.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weights: Option<PathBuf>,
 }
 
 impl RunParameters {
@@ -204,16 +207,18 @@ impl Prepared {
                 )?;
                 let station = match pacing {
                     Some(Pacing { factor, real }) if factor.is_finite() && factor > 0.0 => {
-                        let Station { arm, scale, clock, sources } = station;
+                        let Station { arm, scale, clock, sources, planning_clock } = station;
                         let clock = Box::new(PacedClock::new(clock, real, factor));
-                        Station { arm, scale, clock, sources }
+                        Station { arm, scale, clock, sources, planning_clock }
                     }
                     _ => station,
                 };
                 (Some(sim), station)
             }
         };
-        let controller = self.params.controller.build(&ControllerSetup::new(self.params.seed))?;
+        let setup =
+            ControllerSetup::new(self.params.seed).with_weights_dir(self.params.weights.clone());
+        let controller = self.params.controller.build(&setup)?;
         let (writer, resume, resumed) = match &self.resume {
             None => {
                 let run_id = crate::records::audit::suggest_run_id(now(), &self.plan.recipe_name);
@@ -353,6 +358,15 @@ pub struct SessionEnd {
 }
 
 impl Session {
+    /// Times each pour tick's decision with `clock` (the binary's monotonic stopwatch): the
+    /// trace then carries the planning time and late ticks are counted.
+    pub fn set_planning_clock(
+        &mut self,
+        clock: std::sync::Arc<dyn crate::run::station::PlanningClock>,
+    ) {
+        self.station.planning_clock = Some(clock);
+    }
+
     pub fn audit_path(&self) -> &Path {
         &self.audit_path
     }
@@ -464,6 +478,7 @@ mod tests {
             set: Vec::new(),
             seed: 4,
             controller: ControllerSpec::Pd,
+            weights: None,
         }
     }
 

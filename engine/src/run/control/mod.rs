@@ -15,10 +15,20 @@
 //! the true tilt to the container's safe tilt and the position to an envelope around the
 //! pour pose. [`Controller::provenance`] goes into the audit trail's run start.
 //!
+//! - [`quama::QuamaController`]: the paper's method (skill policy, delta QPM, MPAR), `run`'s
+//!   default.
 //! - [`pd::PdController`]: the paper's PD baseline (its reference [18]).
+//! - [`bc::BcController`]: the skill policy alone, the paper's BC baseline; the weights
+//!   it and the QuaMa controller load are found through [`learned`].
+//! - [`teleop::TeleopController`]: a scripted demonstrator standing in for the paper's human
+//!   operators (the source of training demonstrations).
 
+pub mod bc;
+pub mod learned;
 pub mod pd;
+pub mod quama;
 pub mod registry;
+pub mod teleop;
 
 pub use registry::{ControllerSetup, ControllerSpec};
 
@@ -60,7 +70,9 @@ pub struct PourContext {
     pub envelope_mm: f64,
     /// The control period, seconds (0.1 at 10 Hz).
     pub period_s: f64,
-    /// Longest the pouring phase may take, seconds; the executor aborts the step after it.
+    /// Longest the pouring phase may take, seconds: at the first tick this long after the
+    /// pour's first observation the executor rights the container itself and the step ends
+    /// with its error as `budget_reached`.
     pub time_budget_s: f64,
     /// What is poured.
     pub material: MaterialProfile,
