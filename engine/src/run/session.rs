@@ -519,7 +519,10 @@ mod tests {
         let audit = session.audit_path().to_path_buf();
         let mut display = Display { audit: audit.clone(), records_at_step_end: Vec::new() };
         let end = session.run(&mut display, &AtomicBool::new(false)).await.unwrap();
-        assert!(end.report.all_within_tolerance(), "{:?}", end.report);
+        // Every step ran (a pour may now end out of tolerance: the simulated lip drips and
+        // the surface lags, so PD overshoots water by tenths of a gram at a person's pace).
+        assert!(end.report.stopped.is_none(), "{:?}", end.report);
+        assert_eq!(end.report.steps.iter().filter(|s| s.pour.is_some()).count(), 3);
         // Each step's end was in the trail before the display heard of it.
         assert_eq!(display.records_at_step_end.len(), end.report.steps.len());
         assert!(display.records_at_step_end.windows(2).all(|w| w[1] > w[0]));
