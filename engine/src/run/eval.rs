@@ -46,6 +46,9 @@ pub struct TrialResult {
     pub result: PourResult,
     /// Mass that missed the vessel (the simulator's books), grams.
     pub spilled_g: f64,
+    /// Mass in the vessel at the end (the simulator's books), grams.
+    #[serde(default)]
+    pub landed_g: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -193,7 +196,8 @@ pub async fn run_trial_timed(
         fill_g,
     };
     let config = SimConfig { seed: trial.seed, ..base.clone() };
-    let pour_pose = config.home_pose;
+    // Over the vessel for this container, fill and material: the stream, not the lip.
+    let pour_pose = quama_sim::pour_pose(&config, &source);
     let (sim, mut station) = single_source(config, source)?;
     station.planning_clock = planning_clock;
     station.sources.pick("A").await?;
@@ -214,8 +218,14 @@ pub async fn run_trial_timed(
         baseline_g,
     };
     let result = executor.pour(&spec, controller, observer).await;
-    let spilled_g = sim.sim.truth().spilled_g;
-    Ok(TrialResult { trial: trial.clone(), granular: material.is_granular(), result, spilled_g })
+    let truth = sim.sim.truth();
+    Ok(TrialResult {
+        trial: trial.clone(),
+        granular: material.is_granular(),
+        result,
+        spilled_g: truth.spilled_g,
+        landed_g: truth.landed_g,
+    })
 }
 
 /// Runs trials one after another with a fresh controller from `make` for each (given the

@@ -518,7 +518,7 @@ mod tests {
         let audit = session.audit_path().to_path_buf();
         let mut display = Display { audit: audit.clone(), records_at_step_end: Vec::new() };
         let end = session.run(&mut display, &AtomicBool::new(false)).await.unwrap();
-        // Every step ran to its end (PD's accuracy is judged in the eval tests, not here).
+        // Every step ran to its end (PD's accuracy is judged by eval, not here).
         assert!(end.report.stopped.is_none(), "{:?}", end.report);
         assert!(end.report.steps.iter().all(|s| !s.skipped), "{:?}", end.report);
         // Each step's end was in the trail before the display heard of it.
