@@ -4,7 +4,9 @@
 //! `cargo test -p quama-engine --release --test sim_profiles -- --nocapture --test-threads 1`
 
 use quama_engine::run::control::pd::PdController;
-use quama_engine::run::eval::{baseline_trials, run_trial, run_trials, summarize_by_kind, Trial};
+use quama_engine::run::eval::{
+    baseline_trials, run_trial, run_trials, summarize_by_kind, with_budget, Trial,
+};
 use quama_engine::run::executor::{ExecutorConfig, NoObserver};
 use quama_engine::run::sim_station::{container_geometry, material_physics};
 use quama_engine::ProfileLibrary;
@@ -168,6 +170,7 @@ async fn granules_poured_by_pd_land_in_the_vessel() {
                 target_g: 10.0,
                 fill_fraction: 0.6,
                 seed: 5,
+                time_limit_s: quama_engine::language::budget::default_time_limit_s(10.0),
             };
             let mut pd = PdController::default();
             let r = run_trial(
@@ -193,21 +196,20 @@ async fn granules_poured_by_pd_land_in_the_vessel() {
 }
 
 #[tokio::test]
-async fn pd_at_a_20_s_limit() {
-    // PD on the baseline protocol with the pour cut at 20 s (a budget-like setting until
-    // budgets exist), and at the 60 s safety limit.
+async fn pd_at_the_protocol_budget_and_a_20_s_limit() {
+    // PD on the baseline protocol, each pour under the protocol's budget and then cut at 20 s.
     let lib = library();
-    let trials = baseline_trials(10, 1);
-    let exec = |limit_s: f64| {
-        let mut e = ExecutorConfig::default();
-        e.safety.max_pour_s = limit_s;
-        e
+    let budgeted = baseline_trials(10, 1);
+    let make = |_: &Trial| -> Box<dyn quama_engine::run::control::Controller> {
+        Box::new(PdController::default())
     };
-    let make =
-        || -> Box<dyn quama_engine::run::control::Controller> { Box::new(PdController::default()) };
-    for limit in [20.0, 60.0] {
+    for (name, trials) in
+        [("the protocol budget", budgeted.clone()), ("20 s", with_budget(&budgeted, 20.0))]
+    {
         let results =
-            run_trials(&lib, &trials, &SimConfig::default(), exec(limit), &make).await.unwrap();
+            run_trials(&lib, &trials, &SimConfig::default(), ExecutorConfig::default(), &make)
+                .await
+                .unwrap();
         let water: Vec<f64> = results
             .iter()
             .filter(|r| r.trial.material == "water")
@@ -220,8 +222,12 @@ async fn pd_at_a_20_s_limit() {
         let mean_pour = results.iter().map(|r| r.result.pour_s).sum::<f64>() / n;
         let spilled = results.iter().map(|r| r.spilled_g).sum::<f64>() / n;
         println!(
-            "PD, pour limit {limit} s, seed 1: water MAE {water_mae:.3} g; liquids MAE {:.3} g (over {:.3}, under {:.3}); granules MAE {:.3} g (over {:.3}, under {:.3}); mean pour {mean_pour:.1} s; mean spilled {spilled:.3} g",
+            "PD, {name}, seed 1: water MAE {water_mae:.3} g; liquids MAE {:.3} g (over {:.3}, under {:.3}); granules MAE {:.3} g (over {:.3}, under {:.3}); mean pour {mean_pour:.1} s; mean spilled {spilled:.3} g",
             liq.mae_g, liq.overshoot_g, liq.undershoot_g, gran.mae_g, gran.overshoot_g, gran.undershoot_g
+        );
+        assert!(
+            results.iter().all(|r| r.result.pour_s <= r.trial.time_limit_s + 0.5),
+            "a pour overran its budget"
         );
     }
 }
