@@ -46,10 +46,12 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    // candle's CPU kernels use rayon; on the shared 2-core machines two threads measured
-    // 3-4x faster than one per logical core. Set before any pool exists.
+    // candle's CPU kernels use rayon, and the networks here are small: one thread measured
+    // 126 ms a training step against 540 ms with two on the shared 2-core machine (load 5
+    // to 7), where rayon's waiting threads compete with everything else. The MPAR tree
+    // search runs its own threads. Set before any pool exists.
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-        std::env::set_var("RAYON_NUM_THREADS", "2");
+        std::env::set_var("RAYON_NUM_THREADS", "1");
     }
     let cli = Cli::parse();
     init_logging();

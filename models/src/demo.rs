@@ -22,6 +22,14 @@ pub struct Frame {
     pub environment_state: [f32; 2],
     /// Commanded x, y, z (mm), roll, pitch, yaw (deg).
     pub action: [f32; 6],
+    /// The tilt at which the flow should start (deg): where the level surface of what is
+    /// left in the container (the fill less the poured quantity) reaches the lip, plus a
+    /// granule's angle of repose. The engine knows it from the container's shape and the
+    /// declared fill, and so does the demonstrator, so the policy is given it too: without
+    /// it no observation says where the flow will begin. Non-observation column
+    /// `quama.onset_tilt_deg`; 0 in records made before it was kept.
+    #[serde(default)]
+    pub onset_tilt_deg: f32,
 }
 
 /// One demonstrated pour with what it was a pour of.
@@ -44,15 +52,80 @@ pub struct Episode {
 }
 
 impl Episode {
+    /// The pose where the pour began (the first frame's), the origin of the episode's
+    /// pour frame (see [`to_pour_frame`]).
+    pub fn pour_origin(&self) -> [f32; 6] {
+        let mut origin = [0.0; 6];
+        if let Some(first) = self.frames.first() {
+            origin.copy_from_slice(&first.state[..6]);
+        }
+        origin
+    }
+
     /// The quantity of each frame, grams.
     pub fn quantities_g(&self) -> impl Iterator<Item = f32> + '_ {
         self.frames.iter().map(|f| f.state[6])
     }
 }
 
+/// A pose in the pour frame: position (mm) and angles (deg, wrapped to [-180, 180))
+/// relative to `origin`, the pose where the pour began. The networks see and propose poses
+/// in this frame, so what they learned at one station's pour pose (the vessel's place, the
+/// height the simulator's throw chose) holds at another's.
+pub fn to_pour_frame(pose: &[f32; 6], origin: &[f32; 6]) -> [f32; 6] {
+    std::array::from_fn(|d| {
+        let delta = pose[d] - origin[d];
+        if d >= 3 {
+            wrap_deg(delta)
+        } else {
+            delta
+        }
+    })
+}
+
+/// The inverse of [`to_pour_frame`]: a pour-frame pose back at the station.
+pub fn from_pour_frame(relative: &[f32; 6], origin: &[f32; 6]) -> [f32; 6] {
+    std::array::from_fn(|d| {
+        let absolute = relative[d] + origin[d];
+        if d >= 3 {
+            wrap_deg(absolute)
+        } else {
+            absolute
+        }
+    })
+}
+
+/// Wraps an angle difference into [-180, 180) degrees, so a yaw near +-180 does not read as
+/// a 360-degree turn. Angles already in range are returned unchanged (bit for bit).
+pub(crate) fn wrap_deg(a: f32) -> f32 {
+    if (-180.0..180.0).contains(&a) {
+        a
+    } else {
+        (a + 180.0).rem_euclid(360.0) - 180.0
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_pour_frame_is_relative_to_the_origin_and_round_trips() {
+        let origin = [400.0, 12.5, 140.0, 0.0, 0.0, 170.0];
+        let pose = [401.0, 12.5, 139.0, 35.0, -2.0, -175.0];
+        let rel = to_pour_frame(&pose, &origin);
+        assert_eq!(rel[..5], [1.0, 0.0, -1.0, 35.0, -2.0]);
+        assert!((rel[5] - 15.0).abs() < 1e-4, "yaw wraps: {}", rel[5]);
+        let back = from_pour_frame(&rel, &origin);
+        assert!(back.iter().zip(&pose).all(|(a, b)| (a - b).abs() < 1e-4), "{back:?}");
+    }
+
+    #[test]
+    fn angle_differences_wrap() {
+        assert_eq!(wrap_deg(350.0), -10.0);
+        assert_eq!(wrap_deg(-190.0), 170.0);
+        assert_eq!(wrap_deg(12.5), 12.5);
+    }
 
     #[test]
     fn episodes_recorded_before_seeds_read_with_seed_zero() {

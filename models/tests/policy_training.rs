@@ -86,11 +86,13 @@ fn train_and_check(
 fn act_training_lowers_the_loss_and_proposes_a_tilt_back_near_the_goal() {
     let (policy, _) = train_and_check(small(PolicyConfig::act()), 8, 0.5);
     let at = |quantity_g: f32, roll: f32| {
+        // In the pour frame: relative to the pose where the pour began.
         let obs = PolicyObservation {
-            pose: [300.0, 0.0, 200.0, roll, 0.0, 0.0],
+            pose: [0.0, 0.0, 0.0, roll, 0.0, 0.0],
             quantity_g,
             target_g: 20.0,
             quantity_deltas_g: vec![0.4, 0.4, 0.4, 0.4, 0.4],
+            onset_tilt_deg: 25.0,
         };
         policy.propose(&obs, &mut ChaCha8Rng::seed_from_u64(0)).unwrap()
     };

@@ -44,6 +44,7 @@ fn sample(quantity_g: f32, target_g: f32, roll: f32) -> PolicySample {
             quantity_g,
             target_g,
             quantity_deltas_g: vec![0.3, 0.2, 0.1, 0.0, 0.0],
+            onset_tilt_deg: 28.0,
         },
         relative_chunk: (0..8).map(|k| [0.0, 0.0, 0.0, k as f32 - roll * 0.1, 0.0, 0.0]).collect(),
     }

@@ -16,8 +16,9 @@ use rand::{Rng, SeedableRng};
 
 use crate::language::budget;
 use crate::language::profile::ProfileLibrary;
+use crate::run::control::onset::flow_onset_tilt_deg;
 use crate::run::control::Controller;
-use crate::run::eval::{run_trial, EvalError, Trial, TrialResult};
+use crate::run::eval::{run_trial, EvalError, PourSource, Trial, TrialResult};
 use crate::run::executor::{
     ExecutorConfig, ObserverError, Phase, PourResult, StepObserver, TickRecord,
 };
@@ -87,7 +88,7 @@ pub async fn collect_episode(
     executor: ExecutorConfig,
     controller: &mut dyn Controller,
 ) -> Result<(Episode, TrialResult), EvalError> {
-    let mut recorder = DemoRecorder::new(trial.target_g);
+    let mut recorder = DemoRecorder::new(trial.target_g, trial.source(library)?);
     let result =
         run_trial(library, trial, &SimConfig::default(), executor, controller, &mut recorder)
             .await?;
@@ -103,16 +104,17 @@ pub async fn collect_episode(
 }
 
 /// Collects the frames of one pour.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct DemoRecorder {
     frames: Vec<Frame>,
     start_s: Option<f64>,
     target_g: f64,
+    source: PourSource,
 }
 
 impl DemoRecorder {
-    pub fn new(target_g: f64) -> Self {
-        DemoRecorder { frames: Vec::new(), start_s: None, target_g }
+    pub fn new(target_g: f64, source: PourSource) -> Self {
+        DemoRecorder { frames: Vec::new(), start_s: None, target_g, source }
     }
 
     /// The episode, once the pour is over.
@@ -160,6 +162,11 @@ impl StepObserver for DemoRecorder {
             ],
             environment_state: [q, self.target_g as f32],
             action: action.map(|v| v as f32),
+            onset_tilt_deg: flow_onset_tilt_deg(
+                &self.source.material,
+                &self.source.container,
+                self.source.fill_g - tick.quantity_g,
+            ) as f32,
         });
         Ok(())
     }
@@ -181,7 +188,7 @@ mod tests {
             seed: 3,
             time_limit_s: 15.0,
         };
-        let mut recorder = DemoRecorder::new(trial.target_g);
+        let mut recorder = DemoRecorder::new(trial.target_g, trial.source(&library).unwrap());
         let mut pd = PdController::default();
         let result = run_trial(
             &library,

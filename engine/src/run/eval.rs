@@ -17,7 +17,7 @@ use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
 use crate::language::budget;
-use crate::language::profile::ProfileLibrary;
+use crate::language::profile::{ContainerProfile, MaterialProfile, ProfileLibrary};
 use crate::records::metrics::Summary;
 use crate::run::control::Controller;
 use crate::run::executor::{
@@ -36,6 +36,29 @@ pub struct Trial {
     pub seed: u64,
     /// The pour's time budget, seconds.
     pub time_limit_s: f64,
+}
+
+impl Trial {
+    /// What this trial pours from: the profiles it names and its initial fill.
+    pub fn source(&self, library: &ProfileLibrary) -> Result<PourSource, EvalError> {
+        let material = library
+            .material(&self.material)
+            .ok_or_else(|| EvalError::UnknownMaterial(self.material.clone()))?;
+        let container = library
+            .container(&self.container)
+            .ok_or_else(|| EvalError::UnknownContainer(self.container.clone()))?;
+        let fill_g = self.fill_fraction * container.capacity_ml * material.density_g_per_ml();
+        Ok(PourSource { material: material.clone(), container: container.clone(), fill_g })
+    }
+}
+
+/// What a pour pours from: the material, the container and its fill.
+#[derive(Debug, Clone)]
+pub struct PourSource {
+    pub material: MaterialProfile,
+    pub container: ContainerProfile,
+    /// The fill at the start of the pour, grams.
+    pub fill_g: f64,
 }
 
 /// A trial and how it went.
@@ -183,16 +206,10 @@ pub async fn run_trial_timed(
     observer: &mut dyn StepObserver,
     planning_clock: Option<std::sync::Arc<dyn crate::run::station::PlanningClock>>,
 ) -> Result<TrialResult, EvalError> {
-    let material = library
-        .material(&trial.material)
-        .ok_or_else(|| EvalError::UnknownMaterial(trial.material.clone()))?;
-    let container = library
-        .container(&trial.container)
-        .ok_or_else(|| EvalError::UnknownContainer(trial.container.clone()))?;
-    let fill_g = trial.fill_fraction * container.capacity_ml * material.density_g_per_ml();
+    let PourSource { material, container, fill_g } = trial.source(library)?;
     let source = SourceContainer {
-        geometry: container_geometry(container),
-        material: material_physics(material),
+        geometry: container_geometry(&container),
+        material: material_physics(&material),
         fill_g,
     };
     let config = SimConfig { seed: trial.seed, ..base.clone() };

@@ -96,6 +96,7 @@ pub fn read_dataset(dir: impl AsRef<Path>) -> Result<Vec<Episode>, DatasetError>
                 }
                 frames.push(Frame {
                     timestamp_s: data.time_s[r],
+                    onset_tilt_deg: data.onset_tilt_deg[r],
                     state: array(&data.state[r * 7..(r + 1) * 7]),
                     environment_state: array(&data.environment_state[r * 2..(r + 1) * 2]),
                     action: array(&data.action[r * 6..(r + 1) * 6]),
@@ -366,6 +367,7 @@ struct DataColumns {
     environment_state: Vec<f32>,
     action: Vec<f32>,
     time_s: Vec<f32>,
+    onset_tilt_deg: Vec<f32>,
     frame_index: Vec<i64>,
     episode_index: Vec<i64>,
     index: Vec<i64>,
@@ -380,6 +382,9 @@ fn read_data_file(path: &Path) -> Result<DataColumns, DatasetError> {
         data.action.extend_from_slice(fixed_f32(&batch, schema::ACTION, 6, path)?);
         data.time_s
             .extend_from_slice(column::<Float32Array>(&batch, schema::TIME_S, path)?.values());
+        data.onset_tilt_deg.extend_from_slice(
+            column::<Float32Array>(&batch, schema::ONSET_TILT_DEG, path)?.values(),
+        );
         let ints = |name| column::<Int64Array>(&batch, name, path).map(|a| a.values().to_vec());
         data.frame_index.extend(ints(schema::FRAME_INDEX)?);
         data.episode_index.extend(ints(schema::EPISODE_INDEX)?);

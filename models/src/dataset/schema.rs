@@ -15,6 +15,7 @@ pub(crate) const EPISODE_INDEX: &str = "episode_index";
 pub(crate) const INDEX: &str = "index";
 pub(crate) const TASK_INDEX: &str = "task_index";
 pub(crate) const TIME_S: &str = "quama.time_s";
+pub(crate) const ONSET_TILT_DEG: &str = "quama.onset_tilt_deg";
 pub(crate) const SEED: &str = "quama.seed";
 pub(crate) const MATERIAL: &str = "quama.material";
 pub(crate) const CONTAINER: &str = "quama.container";
@@ -69,7 +70,7 @@ pub(crate) struct Feature {
 
 /// Every per-frame column, in file order. All are listed in `info.json`: lerobot casts the
 /// data files to exactly the listed features, so an unlisted column would fail to load.
-pub(crate) const FEATURES: [Feature; 12] = [
+pub(crate) const FEATURES: [Feature; 13] = [
     Feature { key: STATE, dtype: Dtype::Float32, dim: 7, names: Some(&STATE_NAMES) },
     Feature { key: ENV_STATE, dtype: Dtype::Float32, dim: 2, names: Some(&ENV_STATE_NAMES) },
     Feature { key: ACTION, dtype: Dtype::Float32, dim: 6, names: Some(&ACTION_NAMES) },
@@ -79,6 +80,7 @@ pub(crate) const FEATURES: [Feature; 12] = [
     Feature { key: INDEX, dtype: Dtype::Int64, dim: 1, names: None },
     Feature { key: TASK_INDEX, dtype: Dtype::Int64, dim: 1, names: None },
     Feature { key: TIME_S, dtype: Dtype::Float32, dim: 1, names: None },
+    Feature { key: ONSET_TILT_DEG, dtype: Dtype::Float32, dim: 1, names: None },
     Feature { key: SEED, dtype: Dtype::Int64, dim: 1, names: None },
     Feature { key: MATERIAL, dtype: Dtype::String, dim: 1, names: None },
     Feature { key: CONTAINER, dtype: Dtype::String, dim: 1, names: None },

@@ -140,6 +140,7 @@ pub(crate) fn episode_columns(feature: &Feature, ep: &Episode, at: Placement) ->
         schema::INDEX => per_frame(&|i| (at.first_index + i as i64) as f64),
         schema::TASK_INDEX => per_frame(&|_| at.task_index as f64),
         schema::TIME_S => per_frame(&|i| f64::from(ep.frames[i].timestamp_s)),
+        schema::ONSET_TILT_DEG => per_frame(&|i| f64::from(ep.frames[i].onset_tilt_deg)),
         schema::SEED => per_frame(&|_| seed_to_i64(ep.seed) as f64),
         // String features carry no statistics.
         _ => Vec::new(),

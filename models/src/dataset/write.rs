@@ -243,6 +243,9 @@ impl LeRobotWriter {
             if !f.timestamp_s.is_finite() {
                 return Err(bad("timestamp_s"));
             }
+            if !f.onset_tilt_deg.is_finite() {
+                return Err(bad(schema::ONSET_TILT_DEG));
+            }
             if !f.state.iter().all(|v| v.is_finite()) {
                 return Err(bad(schema::STATE));
             }
@@ -382,6 +385,7 @@ fn data_batch(
         ints(&|i| at.first_index + i as i64),
         ints(&|_| at.task_index),
         Arc::new(Float32Array::from_iter_values(ep.frames.iter().map(|f| f.timestamp_s))),
+        Arc::new(Float32Array::from_iter_values(ep.frames.iter().map(|f| f.onset_tilt_deg))),
         ints(&|_| stats::seed_to_i64(ep.seed)),
         Arc::new(StringArray::from_iter_values(std::iter::repeat_n(&ep.material, n))),
         Arc::new(StringArray::from_iter_values(std::iter::repeat_n(&ep.container, n))),

@@ -28,13 +28,13 @@ pub use sample::{
     batch_weights, goal_weight, PolicyNormalisation, PolicyObservation, PolicySample, POSE_DIM,
 };
 
+use crate::demo::wrap_deg;
 use crate::demo::Episode;
 use crate::train::{
     self, fit, seeded_var_builder, split_episodes, DatasetSummary, EpochProgress, FitConfig,
     FitReport, ModelCard, Phase, TrainError, WeightsMeta,
 };
 use net::{timestep_embedding, ChunkNet};
-use sample::wrap_deg;
 
 /// The `kind` of skill-policy weight files and cards.
 pub const POLICY_KIND: &str = "skill_policy";

@@ -3,17 +3,19 @@
 use serde::{Deserialize, Serialize};
 
 use super::{PolicyConfig, PolicyError, Weighting};
-use crate::demo::Episode;
+use crate::demo::{to_pour_frame, Episode};
 
 /// Pose dimensions: x, y, z (mm), roll, pitch, yaw (deg).
 pub const POSE_DIM: usize = 6;
-/// Observation features before the quantity changes: the pose, q_t, q*, q* - q_t, q_t / q*.
-pub(crate) const BASE_FEATURES: usize = POSE_DIM + 4;
+/// Observation features before the quantity changes: the pose, q_t, q*, q* - q_t, q_t / q*,
+/// the onset tilt and the tilt still to go to it.
+pub(crate) const BASE_FEATURES: usize = POSE_DIM + 6;
 
 /// What the policy sees at one control tick.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PolicyObservation {
-    /// Current end-effector pose: x, y, z (mm), roll, pitch, yaw (deg).
+    /// Current end-effector pose in the pour frame ([`crate::demo::to_pour_frame`]): x, y,
+    /// z (mm), roll, pitch, yaw (deg) relative to the pose where the pour began.
     pub pose: [f32; POSE_DIM],
     /// Poured quantity now (g).
     pub quantity_g: f32,
@@ -22,6 +24,8 @@ pub struct PolicyObservation {
     /// The last quantity changes, most recent first: `q_t - q_{t-1}`, `q_{t-1} - q_{t-2}`,
     /// ... (g per tick), zero before the pour began. Length `history_deltas`.
     pub quantity_deltas_g: Vec<f32>,
+    /// Where the flow should start, deg ([`crate::demo::Frame::onset_tilt_deg`]).
+    pub onset_tilt_deg: f32,
 }
 
 impl PolicyObservation {
@@ -32,6 +36,7 @@ impl PolicyObservation {
         target_g: f32,
         quantities_g: &[f32],
         history_deltas: usize,
+        onset_tilt_deg: f32,
     ) -> Result<Self, PolicyError> {
         let quantity_g = *quantities_g.last().ok_or(PolicyError::EmptyHistory)?;
         Ok(PolicyObservation {
@@ -39,13 +44,15 @@ impl PolicyObservation {
             quantity_g,
             target_g,
             quantity_deltas_g: recent_deltas(quantities_g, quantities_g.len() - 1, history_deltas),
+            onset_tilt_deg,
         })
     }
 
-    /// The raw feature vector: pose (6), `q_t`, `q*`, `q* - q_t`, `q_t / q*`, then the
-    /// quantity changes. The remaining quantity and the progress ratio are given
-    /// explicitly because stopping depends on them, and a small network should not have to
-    /// learn a division.
+    /// The raw feature vector: pose (6), `q_t`, `q*`, `q* - q_t`, `q_t / q*`, the onset
+    /// tilt and `onset - roll`, then the quantity changes. The remaining quantity, the
+    /// progress ratio and the tilt to go are given explicitly because stopping and slowing
+    /// depend on them, and a small network should not have to learn a subtraction or a
+    /// division.
     pub fn features(&self, cfg: &PolicyConfig) -> Result<Vec<f32>, PolicyError> {
         if self.quantity_deltas_g.len() != cfg.history_deltas {
             return Err(PolicyError::HistoryLength {
@@ -63,6 +70,8 @@ impl PolicyObservation {
             self.target_g,
             self.target_g - self.quantity_g,
             self.quantity_g / self.target_g,
+            self.onset_tilt_deg,
+            self.onset_tilt_deg - self.pose[3],
         ]);
         f.extend_from_slice(&self.quantity_deltas_g);
         if f.iter().any(|x| !x.is_finite()) {
@@ -88,17 +97,6 @@ fn recent_deltas(q: &[f32], now: usize, n: usize) -> Vec<f32> {
         .collect()
 }
 
-/// Wraps an angle difference into [-180, 180) degrees, so a yaw near +-180 does not read as
-/// a 360-degree turn.
-/// Angles already in range are returned unchanged (bit for bit).
-pub(crate) fn wrap_deg(a: f32) -> f32 {
-    if (-180.0..180.0).contains(&a) {
-        a
-    } else {
-        (a + 180.0).rem_euclid(360.0) - 180.0
-    }
-}
-
 /// One training sample: the observation at tick t and the K commanded poses from t on,
 /// relative to the pose at t (angles wrapped), with its goal distance for the weighting.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -113,26 +111,24 @@ impl PolicySample {
     pub fn from_episode(episode: &Episode, cfg: &PolicyConfig) -> Result<Vec<Self>, PolicyError> {
         let frames = &episode.frames;
         let quantities: Vec<f32> = episode.quantities_g().collect();
+        let origin = episode.pour_origin();
         let mut samples = Vec::with_capacity(frames.len());
         for (t, frame) in frames.iter().enumerate() {
-            let mut pose = [0.0; POSE_DIM];
-            pose.copy_from_slice(&frame.state[..POSE_DIM]);
+            let mut state = [0.0; POSE_DIM];
+            state.copy_from_slice(&frame.state[..POSE_DIM]);
+            let pose = to_pour_frame(&state, &origin);
             let observation = PolicyObservation {
                 pose,
                 quantity_g: frame.state[6],
                 target_g: frame.environment_state[1],
                 quantity_deltas_g: recent_deltas(&quantities, t, cfg.history_deltas),
+                onset_tilt_deg: frame.onset_tilt_deg,
             };
             observation.features(cfg)?;
             let relative_chunk = (0..cfg.chunk_len)
                 .map(|k| {
                     let action = &frames[(t + k).min(frames.len() - 1)].action;
-                    let mut rel = [0.0; POSE_DIM];
-                    for d in 0..POSE_DIM {
-                        let delta = action[d] - pose[d];
-                        rel[d] = if d >= 3 { wrap_deg(delta) } else { delta };
-                    }
-                    rel
+                    to_pour_frame(action, &state)
                 })
                 .collect::<Vec<_>>();
             if relative_chunk.iter().flatten().any(|x| !x.is_finite()) {
@@ -170,8 +166,8 @@ pub fn batch_weights(goal_distances: &[f32], alpha: f32, weighting: Weighting) -
 
 /// Standardisation of the network's inputs and outputs, fitted on the training samples:
 /// `(x - mean) / std` per observation feature and per (chunk step, pose dimension) of the
-/// relative chunk. Each std is floored (1 mm or deg for the pose, 0.1 g for quantities,
-/// 0.01 for the progress ratio and for the relative poses) so that a dimension constant in
+/// relative chunk. Each std is floored (1 mm or deg for the pose and the onset tilts, 0.1 g
+/// for quantities, 0.01 for the progress ratio and for the relative poses) so that a dimension constant in
 /// the demonstrations is not blown up by a tiny std at run time.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PolicyNormalisation {
@@ -193,6 +189,7 @@ impl PolicyNormalisation {
             .map(|i| match i {
                 0..POSE_DIM => 1.0,
                 9 => 0.01,
+                10 | 11 => 1.0,
                 _ => 0.1,
             })
             .collect();
@@ -247,12 +244,5 @@ mod tests {
     fn deltas_are_most_recent_first_and_zero_padded() {
         assert_eq!(recent_deltas(&[0.0, 1.0, 3.0], 2, 4), vec![2.0, 1.0, 0.0, 0.0]);
         assert_eq!(recent_deltas(&[5.0], 0, 2), vec![0.0, 0.0]);
-    }
-
-    #[test]
-    fn angle_differences_wrap() {
-        assert_eq!(wrap_deg(350.0), -10.0);
-        assert_eq!(wrap_deg(-190.0), 170.0);
-        assert_eq!(wrap_deg(12.5), 12.5);
     }
 }

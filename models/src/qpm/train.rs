@@ -36,7 +36,9 @@ pub enum QpmTrainError {
     Meta(serde_json::Error),
 }
 
-/// The windows of every episode in `indices`, with each episode's target kept for grouping.
+/// The windows of every episode in `indices`, with each episode's target kept for grouping;
+/// actions in the episode's pour frame ([`crate::demo::to_pour_frame`]), as the controller
+/// gives them.
 pub fn episode_windows(
     episodes: &[Episode],
     indices: impl IntoIterator<Item = usize>,
@@ -46,7 +48,9 @@ pub fn episode_windows(
     for i in indices {
         let e = &episodes[i];
         let quantities: Vec<f32> = e.quantities_g().collect();
-        let actions: Vec<[f32; 6]> = e.frames.iter().map(|f| f.action).collect();
+        let origin = e.pour_origin();
+        let actions: Vec<[f32; 6]> =
+            e.frames.iter().map(|f| crate::demo::to_pour_frame(&f.action, &origin)).collect();
         all.extend(QpmSample::windows(&quantities, &actions, e.target_g as f32, cfg)?);
     }
     Ok(all)

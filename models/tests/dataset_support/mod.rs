@@ -49,6 +49,7 @@ pub fn episodes(count: usize, frames: usize, seed: u64) -> Vec<Episode> {
                             0.0,
                             0.0,
                         ],
+                        onset_tilt_deg: 30.0 + rng.gen_range(0.0..1.0f32),
                     }
                 })
                 .collect();

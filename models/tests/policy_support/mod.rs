@@ -32,6 +32,7 @@ pub fn pour_episode(target_g: f32, seed: u64) -> Episode {
             state: [300.0, y_jitter, 200.0, roll, 0.0, 0.0, q],
             environment_state: [q, target_g],
             action: [300.0, 0.0, 200.0, command, 0.0, 0.0],
+            onset_tilt_deg: threshold_deg,
         });
         // First-order delay between tilt and what the balance reads.
         let flow = gain * (command - threshold_deg).max(0.0);

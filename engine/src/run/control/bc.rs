@@ -18,11 +18,10 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use quama_models::policy::NEAR_GOAL;
-use quama_station::Pose;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use super::learned::{LearnedPolicies, PolicyVariant};
+use super::learned::{at_station, LearnedPolicies, PolicyVariant};
 use super::{ControlError, Controller, Decision, PourContext, PourHistory, Provenance};
 
 /// Fraction of the tilt (from the start pose) the chunk's last pose must give back for the
@@ -114,13 +113,13 @@ impl Controller for BcController {
         if not_finite(first) || not_finite(last) {
             return Err(ControlError::NotFinite("pose proposal".into()));
         }
-        let start_roll = context.start_pose.roll_deg;
-        let tilt_now = latest.pose.roll_deg - start_roll;
-        let tilt_end = f64::from(last[3]) - start_roll;
+        // The chunk is in the pour frame: its roll is the tilt from the start pose.
+        let tilt_now = latest.pose.roll_deg - context.start_pose.roll_deg;
+        let tilt_end = f64::from(last[3]);
         let near = obs.goal_distance() < NEAR_GOAL;
         if near && tilt_now > 1.0 && tilt_end <= (1.0 - RIGHTING_FRACTION) * tilt_now {
             return Ok(Decision::Stop);
         }
-        Ok(Decision::Move(Pose::from_array(first.map(f64::from))))
+        Ok(Decision::Move(at_station(first, context)))
     }
 }

@@ -18,6 +18,7 @@ use candle_nn::VarMap;
 use quama_models::policy::{PolicyObservation, SkillPolicy, POSE_DIM};
 use quama_models::qpm::{load_qpm, Qpm, QpmVariant};
 
+use super::onset::flow_onset_tilt_deg;
 use super::{ControlError, PourContext, PourHistory, WeightsHash};
 
 /// The repository's `models/weights`, resolved at build time so that `cargo run` on a fresh
@@ -165,6 +166,18 @@ pub fn pose_f32(pose: &quama_station::Pose) -> [f32; POSE_DIM] {
     pose.to_array().map(|v| v as f32)
 }
 
+/// A pose in this pour's frame (relative to the upright pose where it began), as the
+/// networks were trained on it ([`quama_models::demo::to_pour_frame`]).
+pub fn in_pour_frame(pose: &quama_station::Pose, context: &PourContext) -> [f32; POSE_DIM] {
+    quama_models::demo::to_pour_frame(&pose_f32(pose), &pose_f32(&context.start_pose))
+}
+
+/// A pose the networks proposed in this pour's frame, back at the station.
+pub fn at_station(relative: &[f32; POSE_DIM], context: &PourContext) -> quama_station::Pose {
+    let absolute = quama_models::demo::from_pour_frame(relative, &pose_f32(&context.start_pose));
+    quama_station::Pose::from_array(absolute.map(f64::from))
+}
+
 /// The skill policy's observation at the latest tick: pose, quantity, target and the last
 /// `history_deltas` quantity changes, as the demonstrations were recorded.
 pub fn policy_observation(
@@ -176,11 +189,14 @@ pub fn policy_observation(
         .latest()
         .ok_or_else(|| ControlError::Unsupported("an empty pour history".into()))?;
     let quantities: Vec<f32> = history.observations.iter().map(|o| o.quantity_g as f32).collect();
+    let remaining_g = context.fill_g - latest.quantity_g;
+    let onset_deg = flow_onset_tilt_deg(&context.material, &context.container, remaining_g);
     PolicyObservation::from_history(
-        pose_f32(&latest.pose),
+        in_pour_frame(&latest.pose, context),
         context.target_g as f32,
         &quantities,
         history_deltas,
+        onset_deg as f32,
     )
     .map_err(|e| ControlError::Model(e.to_string()))
 }

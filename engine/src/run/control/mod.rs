@@ -25,6 +25,7 @@
 
 pub mod bc;
 pub mod learned;
+pub mod onset;
 pub mod pd;
 pub mod quama;
 pub mod registry;

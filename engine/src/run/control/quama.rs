@@ -28,7 +28,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::learned::{pose_f32, LearnedPolicies, LoadedQpm, PolicyVariant};
+use super::learned::{at_station, in_pour_frame, LearnedPolicies, LoadedQpm, PolicyVariant};
 use super::{ControlError, Controller, Decision, PourContext, PourHistory, Provenance};
 
 /// The configuration file read from the weights folder, when present.
@@ -147,15 +147,20 @@ impl QuamaModels {
 /// (`QpmSample::windows`): frame `s` is paired with the command after frame `s - 1`, and
 /// the first frame with the first command; before any command exists, with the pose the
 /// arm holds.
-pub fn qpm_history(history: &PourHistory, frames: usize) -> Result<QpmHistory, ControlError> {
+pub fn qpm_history(
+    history: &PourHistory,
+    context: &PourContext,
+    frames: usize,
+) -> Result<QpmHistory, ControlError> {
     let quantities: Vec<f32> = history.observations.iter().map(|o| o.quantity_g as f32).collect();
     let first = history
         .actions
         .first()
         .or(history.observations.first().map(|o| &o.pose))
         .ok_or_else(|| ControlError::Unsupported("an empty pour history".into()))?;
-    let previous: Vec<[f32; ACTION_DIM]> = std::iter::once(pose_f32(first))
-        .chain(history.actions.iter().take(quantities.len() - 1).map(pose_f32))
+    let frame = |pose: &Pose| in_pour_frame(pose, context);
+    let previous: Vec<[f32; ACTION_DIM]> = std::iter::once(frame(first))
+        .chain(history.actions.iter().take(quantities.len() - 1).map(frame))
         .collect();
     QpmHistory::from_recent(&quantities, &previous, frames)
         .map_err(|e| ControlError::Model(e.to_string()))
@@ -221,8 +226,12 @@ impl QuamaController {
     }
 
     /// The QPM history at the latest tick (see [`qpm_history`]).
-    fn qpm_history(&self, history: &PourHistory) -> Result<QpmHistory, ControlError> {
-        qpm_history(history, self.models.qpm_weights.config.history)
+    fn qpm_history(
+        &self,
+        history: &PourHistory,
+        context: &PourContext,
+    ) -> Result<QpmHistory, ControlError> {
+        qpm_history(history, context, self.models.qpm_weights.config.history)
     }
 
     /// The QPM's predicted quantity K ticks after commanding the upright pose from now on.
@@ -232,7 +241,7 @@ impl QuamaController {
         context: &PourContext,
     ) -> Result<f32, ControlError> {
         let k = self.models.qpm_weights.config.horizon;
-        let upright = pose_f32(&context.start_pose);
+        let upright = in_pour_frame(&context.start_pose, context);
         let actions: Vec<f32> = (0..k).flat_map(|_| upright).collect();
         let model = |e: &dyn std::fmt::Display| ControlError::Model(e.to_string());
         let batch =
@@ -297,7 +306,7 @@ impl Controller for QuamaController {
         if latest.quantity_g >= context.target_g {
             return Ok(Decision::Stop);
         }
-        let qpm_history = self.qpm_history(history)?;
+        let qpm_history = self.qpm_history(history, context)?;
         let righting_final_g = self.righting_prediction_g(&qpm_history, context)?;
         let stop =
             f64::from(righting_final_g) >= context.target_g - self.models.config.stop_margin_g;
@@ -320,7 +329,7 @@ impl Controller for QuamaController {
         if refinement.action.iter().any(|v| !v.is_finite()) {
             return Err(ControlError::NotFinite("refined action".into()));
         }
-        let action = Pose::from_array(refinement.action.map(f64::from));
+        let action = at_station(&refinement.action, context);
         self.last_plan = Some(TickPlan { proposed_roll_deg, refinement, righting_final_g });
         Ok(if stop { Decision::Stop } else { Decision::Move(action) })
     }

@@ -34,7 +34,7 @@ use super::{
     ControlError, Controller, Decision, Observation, PourContext, PourHistory, Provenance,
 };
 use crate::language::profile::MaterialKind;
-use crate::run::sim_station::container_geometry;
+use super::onset::flow_onset_tilt_deg;
 
 /// How the demonstrator pours: a careful person's reaction, pace and habits.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -196,14 +196,7 @@ impl TeleopController {
     /// fill reaches the lip; for granules, a pile's slope further (its static angle of
     /// repose: the pile turns with the cup until it avalanches).
     fn onset_tilt_deg(context: &PourContext) -> f64 {
-        let density = context.material.density_g_per_ml();
-        let volume_ml = if density > 0.0 { context.fill_g / density } else { 0.0 };
-        let level_deg =
-            container_geometry(&context.container).lip_table().onset_tilt_deg(volume_ml);
-        match &context.material.kind {
-            MaterialKind::Granular(g) => level_deg + g.static_repose_deg.value,
-            MaterialKind::Liquid(_) => level_deg,
-        }
+        flow_onset_tilt_deg(&context.material, &context.container, context.fill_g)
     }
 
     /// How long after tipping back the person expects the flow to go on landing: longer for

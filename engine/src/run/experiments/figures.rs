@@ -2,6 +2,7 @@
 //! SVG plots (the shared plot layer, [`crate::records::plot`]).
 
 use candle_core::Device;
+use quama_models::demo::to_pour_frame;
 use quama_models::qpm::{QpmBatch, QpmSample};
 
 use super::tables::{json, unique_methods};
@@ -96,11 +97,16 @@ pub fn fig5(runs: &[Run], targets_g: &[f64], reps: usize) -> Result<Vec<Output>,
     ])
 }
 
-/// One recorded pour as QPM windows (what the controller saw and commanded).
+/// One recorded pour as QPM windows (what the controller saw and commanded), the actions in
+/// the pour frame of its first tick, as the QPM was trained.
 fn windows(run: &Run, horizon_cfg: &quama_models::qpm::QpmConfig) -> Vec<QpmSample> {
     let q: Vec<f32> = run.ticks.iter().map(|t| t.quantity_g as f32).collect();
-    let a: Vec<[f32; 6]> =
-        run.ticks.iter().map(|t| pose_f32(&t.action.unwrap_or(t.pose))).collect();
+    let Some(origin) = run.ticks.first().map(|t| pose_f32(&t.pose)) else { return Vec::new() };
+    let a: Vec<[f32; 6]> = run
+        .ticks
+        .iter()
+        .map(|t| to_pour_frame(&pose_f32(&t.action.unwrap_or(t.pose)), &origin))
+        .collect();
     QpmSample::windows(&q, &a, run.result.trial.target_g as f32, horizon_cfg).unwrap_or_default()
 }
 
