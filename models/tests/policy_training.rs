@@ -101,8 +101,8 @@ fn act_training_lowers_the_loss_and_proposes_a_tilt_back_near_the_goal() {
     assert_eq!(early.len(), 8);
     // Demonstrations right the container once near the target and keep tilting early on.
     assert!(late[7][3] < early[7][3] - 5.0, "early {:?} late {:?}", early[7], late[7]);
-    // Position stays where the demonstrations held it.
-    assert!(early.iter().all(|p| (p[0] - 300.0).abs() < 5.0 && (p[2] - 200.0).abs() < 5.0));
+    // Position stays where the demonstrations held it: the pour frame's origin.
+    assert!(early.iter().all(|p| p[0].abs() < 5.0 && p[2].abs() < 5.0), "{early:?}");
 }
 
 #[test]

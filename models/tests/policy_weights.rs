@@ -21,11 +21,14 @@ fn close(a: &[f32], b: &[f64]) {
 
 #[test]
 fn eq4_weight_matches_hand_computation() {
-    // |15 - 20| / 20 = 0.25; exp(-10 * 0.25) = exp(-2.5).
-    close(&[goal_weight(15.0, 20.0, 10.0)], &[0.082_084_998_623_898_8]);
-    close(&[goal_weight(20.0, 20.0, 10.0)], &[1.0]);
+    // Quantities normalised by a 20 g scale: |15 - 20| / 20 = 0.25; exp(-10 * 0.25).
+    close(&[goal_weight(15.0, 20.0, 20.0, 10.0)], &[0.082_084_998_623_898_8]);
+    close(&[goal_weight(20.0, 20.0, 20.0, 10.0)], &[1.0]);
     // Overshoot counts like undershoot: |22 - 20| / 20 = 0.1.
-    close(&[goal_weight(22.0, 20.0, 10.0)], &[(-1.0f64).exp()]);
+    close(&[goal_weight(22.0, 20.0, 20.0, 10.0)], &[(-1.0f64).exp()]);
+    // The scale is the training set's, not the pour's: a 10 g pour's start under a 30 g
+    // scale, exp(-10 * 10 / 30).
+    close(&[goal_weight(0.0, 10.0, 30.0, 10.0)], &[(-10.0f64 / 3.0).exp()]);
     // Distances 0, 0.25, 1: raw 1, e^-2.5, e^-10, then divided by their sum 1.0821304...
     close(
         &batch_weights(&[0.0, 0.25, 1.0], 10.0, Weighting::Goal),
@@ -64,8 +67,9 @@ fn batch_weights_and_eq5_loss_follow_the_switch() {
 
     let goal = for_weighting(Weighting::Goal);
     let batch = goal.batch(&refs, rng).unwrap();
-    // Distances 0.05, 0, 0.8: raw e^-0.5, 1, e^-8 over their sum.
-    close(&batch.weights_host, &[0.377_461_850_293_52, 0.622_329_381_456_755, 2.087_682_497_2e-4]);
+    // Normalised by the largest target, 20 g: distances 0.05, 0, 0.4; raw e^-0.5, 1, e^-4
+    // over their sum.
+    close(&batch.weights_host, &[0.3732849440803858, 0.61544282733744, 0.01127222858217413]);
     // Eq. 5: the batch loss is the weighted sum of each sample's own loss.
     let own: Vec<f32> = refs
         .iter()

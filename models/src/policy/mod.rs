@@ -190,7 +190,9 @@ impl SkillPolicy {
             );
         }
         let actions = Tensor::from_vec(actions, (b, k, POSE_DIM), &self.device)?;
-        let distances: Vec<f32> = samples.iter().map(|s| s.observation.goal_distance()).collect();
+        let scale = self.normalisation.quantity_scale_g;
+        let distances: Vec<f32> =
+            samples.iter().map(|s| s.observation.weighting_distance(scale)).collect();
         let weights_host = batch_weights(&distances, self.cfg.alpha, self.cfg.weighting);
         let weights = Tensor::from_slice(&weights_host, b, &self.device)?;
         let diffusion = match &self.schedule {

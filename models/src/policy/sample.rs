@@ -80,10 +80,16 @@ impl PolicyObservation {
         Ok(f)
     }
 
-    /// `|q_t - q*| / q*`: the distance to the goal as a fraction of the target, the `s` of
-    /// the weighting (so a 30 g and a 10 g pour are weighted alike at the same progress).
+    /// `|q_t - q*| / q*`: the distance to the goal as a fraction of the target (what the
+    /// controllers call near the goal, [`super::NEAR_GOAL`]).
     pub fn goal_distance(&self) -> f32 {
         (self.quantity_g - self.target_g).abs() / self.target_g
+    }
+
+    /// `|q_t - q*| / q_scale`: the distance to the goal on the normalised quantity, the `s`
+    /// of Eq. 4 ([`PolicyNormalisation::quantity_scale_g`]).
+    pub fn weighting_distance(&self, quantity_scale_g: f32) -> f32 {
+        (self.quantity_g - self.target_g).abs() / quantity_scale_g
     }
 }
 
@@ -140,12 +146,13 @@ impl PolicySample {
     }
 }
 
-/// Eq. 4 before normalisation: `exp(-alpha |q_t - q*| / q*)`.
-pub fn goal_weight(quantity_g: f32, target_g: f32, alpha: f32) -> f32 {
-    (-alpha * (quantity_g - target_g).abs() / target_g).exp()
+/// Eq. 4 before normalisation: `exp(-alpha |q_t - q*| / q_scale)`, the quantities
+/// normalised by the training set's largest target `q_scale`.
+pub fn goal_weight(quantity_g: f32, target_g: f32, quantity_scale_g: f32, alpha: f32) -> f32 {
+    (-alpha * (quantity_g - target_g).abs() / quantity_scale_g).exp()
 }
 
-/// The weights of one batch from the samples' goal distances `|q_t - q*| / q*`, summing to
+/// The weights of one batch from the samples' goal distances `|q_t - q*| / q_scale`, summing to
 /// one. `Goal` normalises Eq. 4's weights over the batch (so Eq. 5 is a weighted mean and
 /// the loss scale does not depend on how near the goal a batch happens to be); computed
 /// relative to the batch's nearest sample so that far-overshot samples cannot underflow
@@ -176,6 +183,12 @@ pub struct PolicyNormalisation {
     /// K x 6, chunk step major.
     pub action_mean: Vec<f32>,
     pub action_std: Vec<f32>,
+    /// The normalisation of Eq. 4's quantities: the largest target of the training set, so
+    /// `s = |q_t - q*| / q_scale` lies in [0, 1] before the target. (Dividing by each
+    /// pour's own target instead gives the start of every pour `s = 1` and a weight of
+    /// e^-10 at alpha 10: the approach to the flow is then barely learned at all, and
+    /// measured so, the policy stalled short of the flow on most 10 g pours.)
+    pub quantity_scale_g: f32,
 }
 
 impl PolicyNormalisation {
@@ -200,7 +213,15 @@ impl PolicyNormalisation {
             return Err(PolicyError::ChunkLength { expected: cfg.chunk_len });
         }
         let (action_mean, action_std) = mean_std(&actions, &vec![0.01; cfg.chunk_len * POSE_DIM]);
-        Ok(PolicyNormalisation { feature_mean, feature_std, action_mean, action_std })
+        let quantity_scale_g =
+            samples.iter().map(|s| s.observation.target_g).fold(0.0f32, f32::max);
+        Ok(PolicyNormalisation {
+            feature_mean,
+            feature_std,
+            action_mean,
+            action_std,
+            quantity_scale_g,
+        })
     }
 
     pub(crate) fn check(&self, cfg: &PolicyConfig) -> Result<(), PolicyError> {
@@ -210,6 +231,7 @@ impl PolicyNormalisation {
             || self.feature_std.len() != f
             || self.action_mean.len() != a
             || self.action_std.len() != a
+            || !(self.quantity_scale_g.is_finite() && self.quantity_scale_g > 0.0)
             || self.feature_std.iter().chain(&self.action_std).any(|s| !(s.is_finite() && *s > 0.0))
         {
             return Err(PolicyError::NormalisationMismatch);

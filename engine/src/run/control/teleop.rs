@@ -30,11 +30,11 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use super::onset::flow_onset_tilt_deg;
 use super::{
     ControlError, Controller, Decision, Observation, PourContext, PourHistory, Provenance,
 };
 use crate::language::profile::MaterialKind;
-use super::onset::flow_onset_tilt_deg;
 
 /// How the demonstrator pours: a careful person's reaction, pace and habits.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
