@@ -47,6 +47,35 @@ impl QpmHistory {
         };
         Ok(history_at(quantities_g, last, history, |s| previous_actions[s]))
     }
+
+    /// The history after the frames `quantities_g` (absolute, grams), each led to by the
+    /// action beside it: what the QPM would see once they happened, to roll a prediction
+    /// past its own horizon.
+    pub fn advanced(
+        &self,
+        quantities_g: &[f32],
+        actions: &[[f32; ACTION_DIM]],
+    ) -> Result<Self, QpmError> {
+        if quantities_g.len() != actions.len() {
+            return Err(QpmError::Length {
+                what: "actions",
+                expected: quantities_g.len(),
+                actual: actions.len(),
+            });
+        }
+        let h = self.hist_dq_g.len();
+        let mut q: Vec<f32> = self.hist_dq_g.iter().map(|dq| dq + self.q_now_g).collect();
+        q.extend_from_slice(quantities_g);
+        let mut a = self.hist_actions.clone();
+        a.extend_from_slice(actions);
+        let q = &q[q.len() - h..];
+        let q_now_g = q[h - 1];
+        Ok(QpmHistory {
+            hist_dq_g: q.iter().map(|v| v - q_now_g).collect(),
+            hist_actions: a[a.len() - h..].to_vec(),
+            q_now_g,
+        })
+    }
 }
 
 /// The history at frame `t` of an episode; `led_to(s)` is the action that led to frame
@@ -317,5 +346,21 @@ impl QpmNormalizer {
             quantity_offset_g: offset as f32,
             quantity_scale_g: if scale < MIN_STD { 1.0 } else { scale as f32 },
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_advanced_history_is_the_history_of_the_longer_pour() {
+        let q = [0.0, 0.5, 1.5, 3.0, 4.0];
+        let a: Vec<[f32; ACTION_DIM]> =
+            (0..5).map(|i| [0.0, 0.0, 0.0, i as f32, 0.0, 0.0]).collect();
+        let whole = QpmHistory::from_recent(&q, &a, 3).unwrap();
+        let early = QpmHistory::from_recent(&q[..3], &a[..3], 3).unwrap();
+        assert_eq!(early.advanced(&q[3..], &a[3..]).unwrap(), whole);
+        assert!(early.advanced(&q[3..], &a[4..]).is_err());
     }
 }

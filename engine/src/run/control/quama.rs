@@ -8,7 +8,8 @@
 //! is asked about that plan too: the executor's righting (the upright pose commanded for K
 //! ticks, what the demonstrations record after a stop). The pour stops at the first tick
 //! where the QPM predicts that righting now still reaches the target,
-//! `q_hat_{t+K}(right now) >= q* - stop_margin_g`: from then on every tick of tilt only
+//! `q_hat_{t+nK}(right now) >= q* - stop_margin_g` (the prediction rolled over n =
+//! `righting_horizons` QPM horizons): from then on every tick of tilt only
 //! adds to what is in flight. Two guards stay whatever the model says: the reading has
 //! reached the target (more flow can only overshoot), and the time budget is one period
 //! from its end (righting then ends the pour cleanly instead of an abort).
@@ -45,13 +46,22 @@ pub struct QuamaConfig {
     /// only when it is predicted to reach it).
     #[serde(default)]
     pub stop_margin_g: f64,
+    /// QPM horizons the righting prediction is rolled over (each one's predictions become
+    /// the next one's history): 1 is the paper's K ticks; more reaches the flow a viscous
+    /// liquid keeps giving for seconds after the container is righted.
+    #[serde(default = "one")]
+    pub righting_horizons: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 impl Default for QuamaConfig {
     /// The paper's MPAR (roll deltas -0.5, 0, +0.5 deg over K = 8, two threads) and the
     /// stop at the predicted target.
     fn default() -> Self {
-        QuamaConfig { mpar: MparConfig::default(), stop_margin_g: 0.0 }
+        QuamaConfig { mpar: MparConfig::default(), stop_margin_g: 0.0, righting_horizons: 1 }
     }
 }
 
@@ -72,12 +82,18 @@ impl QuamaConfig {
         let cfg: QuamaConfig = serde_json::from_str(&text).map_err(|e| {
             ControlError::Model(format!(
                 "{}:{}:{}: {e} (fields: mpar {{deltas, horizon, dimension, threads}}, \
-                 stop_margin_g; delete the file for the defaults)",
+                 stop_margin_g, righting_horizons; delete the file for the defaults)",
                 path.display(),
                 e.line(),
                 e.column()
             ))
         })?;
+        if !(1..=10).contains(&cfg.righting_horizons) {
+            return Err(ControlError::Model(format!(
+                "{}: righting_horizons must lie in 1..=10",
+                path.display()
+            )));
+        }
         if !(cfg.stop_margin_g.is_finite() && cfg.stop_margin_g >= 0.0) {
             return Err(ControlError::Model(format!(
                 "{}: stop_margin_g must be a number of grams >= 0",
@@ -234,7 +250,8 @@ impl QuamaController {
         qpm_history(history, context, self.models.qpm_weights.config.history)
     }
 
-    /// The QPM's predicted quantity K ticks after commanding the upright pose from now on.
+    /// The QPM's predicted quantity `righting_horizons` x K ticks after commanding the
+    /// upright pose from now on.
     fn righting_prediction_g(
         &self,
         history: &QpmHistory,
@@ -242,20 +259,28 @@ impl QuamaController {
     ) -> Result<f32, ControlError> {
         let k = self.models.qpm_weights.config.horizon;
         let upright = in_pour_frame(&context.start_pose, context);
-        let actions: Vec<f32> = (0..k).flat_map(|_| upright).collect();
         let model = |e: &dyn std::fmt::Display| ControlError::Model(e.to_string());
-        let batch =
-            QpmBatch::for_candidates(history, actions, k, &Device::Cpu).map_err(|e| model(&e))?;
-        let q = self
-            .models
-            .qpm
-            .qpm
-            .predict_quantity_g(&batch)
-            .and_then(|t| t.to_vec2::<f32>())
-            .map_err(|e| model(&e))?;
-        let last = q.first().and_then(|row| row.last()).copied();
-        last.filter(|v| v.is_finite())
-            .ok_or_else(|| ControlError::NotFinite("QPM prediction for righting".into()))
+        let mut history = history.clone();
+        let mut last = history.q_now_g;
+        for _ in 0..self.models.config.righting_horizons {
+            let actions: Vec<f32> = (0..k).flat_map(|_| upright).collect();
+            let batch = QpmBatch::for_candidates(&history, actions, k, &Device::Cpu)
+                .map_err(|e| model(&e))?;
+            let q = self
+                .models
+                .qpm
+                .qpm
+                .predict_quantity_g(&batch)
+                .and_then(|t| t.to_vec2::<f32>())
+                .map_err(|e| model(&e))?;
+            let row = q.into_iter().next().unwrap_or_default();
+            if row.len() != k || row.iter().any(|v| !v.is_finite()) {
+                return Err(ControlError::NotFinite("QPM prediction for righting".into()));
+            }
+            last = row[k - 1];
+            history = history.advanced(&row, &vec![upright; k]).map_err(|e| model(&e))?;
+        }
+        Ok(last)
     }
 }
 
@@ -278,6 +303,7 @@ impl Controller for QuamaController {
                 "config_file": m.config_file.as_ref().map(|p| p.display().to_string()),
                 "mpar": self.tree.config(),
                 "stop_margin_g": m.config.stop_margin_g,
+                "righting_horizons": m.config.righting_horizons,
                 "seed": self.seed,
             }),
             weights,
