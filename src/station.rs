@@ -11,16 +11,16 @@ use std::time::Duration;
 
 use anyhow::{bail, Context};
 use async_trait::async_trait;
-use quama_engine::language::station_file::{
-    ArmConfig, BalanceConfig, CanConfig, CanLink, MtsicsConfig, StationFile,
-};
+use quama_engine::language::station_file::{ArmConfig, BalanceConfig, StationFile};
 use quama_engine::run::station::{SourceError, SourceHandler, Station};
+use quama_hardware::can::station::CanConfig;
 use quama_hardware::can::{
-    open_bus, CanBackend as DriverCanBackend, CanLoadCell, CanLoadCellConfig, NodeId, Scaling,
+    open_bus, CanBackend as DriverCanBackend, CanLoadCell, CanLoadCellConfig,
 };
+use quama_hardware::mtsics::station::MtsicsConfig;
 use quama_hardware::mtsics::{self, ClientConfig, Endpoint, MtSicsBalance, ReadMode};
-use quama_hardware::xarm::{XArm, XArmAddress, XArmConfig};
-use quama_station::{Scale, ScaleInfo, WallClock};
+use quama_hardware::xarm::{XArm, XArmConfig};
+use quama_station::{Scale, WallClock};
 
 /// Connects to the station file's arm and balance.
 pub async fn connect(file: &StationFile) -> anyhow::Result<Station> {
@@ -37,12 +37,8 @@ pub async fn connect(file: &StationFile) -> anyhow::Result<Station> {
         );
     }
     let clock = WallClock::new();
-    let address: XArmAddress = arm.address.parse()?;
-    let config = XArmConfig {
-        speed_mm_s: arm.speed_mm_s,
-        acc_mm_s2: arm.accel_mm_s2,
-        ..XArmConfig::new(address.clone())
-    };
+    let config = XArmConfig::from_station(arm)?;
+    let address = config.address.clone();
     let xarm = XArm::connect(config).await.with_context(|| format!("xArm at {address}"))?;
     let scale = connect_balance(file, &clock).await?;
     Ok(Station {
@@ -66,23 +62,12 @@ async fn connect_balance(file: &StationFile, clock: &WallClock) -> anyhow::Resul
 }
 
 async fn connect_mtsics(m: &MtsicsConfig, clock: &WallClock) -> anyhow::Result<Box<dyn Scale>> {
-    let endpoint = match (&m.tcp, &m.serial) {
-        (Some(address), _) => Endpoint::Tcp(address.clone()),
-        (None, Some(serial)) => Endpoint::Serial(mtsics::SerialSettings {
-            path: serial.port.clone(),
-            baud_rate: serial.baud,
-        }),
-        (None, None) => bail!("the MT-SICS balance needs `tcp` or `serial`"),
-    };
+    let endpoint = Endpoint::from(m.link().map_err(|p| anyhow::anyhow!(p.message))?);
     let client = mtsics::connect(&endpoint, ClientConfig::default())
         .await
         .with_context(|| format!("MT-SICS balance at {endpoint:?}"))?;
-    let info = ScaleInfo {
-        resolution_g: Some(m.resolution_g),
-        capacity_g: Some(m.capacity_g),
-        ..ScaleInfo::UNDECLARED
-    };
-    Ok(Box::new(MtSicsBalance::new(client, clock.clone(), ReadMode::Poll).with_info(info)))
+    let balance = MtSicsBalance::new(client, clock.clone(), ReadMode::Poll);
+    Ok(Box::new(balance.with_info(m.scale_info())))
 }
 
 /// The driver's CAN backend of a station file's CAN section (whose check already
@@ -90,42 +75,17 @@ async fn connect_mtsics(m: &MtsicsConfig, clock: &WallClock) -> anyhow::Result<B
 fn can_backend(c: &CanConfig) -> anyhow::Result<DriverCanBackend> {
     let link =
         c.link().map_err(|m| anyhow::anyhow!("the CAN load cell's backend needs `{}`", m.field))?;
-    Ok(match link {
-        CanLink::Socketcan { interface } => DriverCanBackend::Socketcan { interface },
-        CanLink::Slcan { port, bitrate } => DriverCanBackend::Slcan {
-            port,
-            bitrate_bps: bitrate,
-            tty_baud: 115_200,
-            listen_only: false,
-        },
-        CanLink::Socketcand { address, channel } => {
-            DriverCanBackend::Socketcand { address, channel, connect_timeout_s: 5.0 }
-        }
-    })
+    Ok(DriverCanBackend::from(link))
 }
 
 async fn connect_can(c: &CanConfig, clock: &WallClock) -> anyhow::Result<Box<dyn Scale>> {
-    let scaling = match (c.grams_per_count(), c.decimal_digits) {
-        (Some(g), _) => Scaling::CountsPerGram(1.0 / g),
-        (None, Some(d)) => Scaling::DecimalDigits(d),
-        (None, None) => {
-            bail!("the CAN load cell needs counts_per_gram, scale_g_per_count or decimal_digits")
-        }
-    };
-    let node = NodeId::new(c.node_id).map_err(|e| anyhow::anyhow!("node_id: {e}"))?;
+    let config = CanLoadCellConfig::from_station(c)?;
     let bus = open_bus(&can_backend(c)?, None).await.context("opening the CAN bus")?;
     let clock = clock.clone();
-    let cell = CanLoadCell::start(bus, CanLoadCellConfig::new(node, scaling), move || {
-        quama_station::StationClock::now_s(&clock)
-    })
-    .await
-    .context("starting the CAN load cell")?;
-    let info = ScaleInfo {
-        resolution_g: c.resolution_g,
-        capacity_g: Some(c.capacity_g),
-        ..ScaleInfo::UNDECLARED
-    };
-    Ok(Box::new(cell.with_info(info)))
+    let cell = CanLoadCell::start(bus, config, move || quama_station::StationClock::now_s(&clock))
+        .await
+        .context("starting the CAN load cell")?;
+    Ok(Box::new(cell.with_info(c.scale_info())))
 }
 
 /// The one container the operator loaded into the gripper.
@@ -163,7 +123,7 @@ pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(20);
 #[cfg(test)]
 mod tests {
     use super::*;
-    use quama_engine::language::station_file::CanBackend;
+    use quama_hardware::can::station::CanBackend;
 
     fn can(backend: CanBackend) -> CanConfig {
         CanConfig {

@@ -10,6 +10,7 @@
 
 pub mod arm;
 pub mod clock;
+pub mod config;
 pub mod pose;
 pub mod scale;
 

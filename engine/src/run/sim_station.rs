@@ -113,15 +113,7 @@ pub fn world_config(
         config.balance = balance_model(balance.profile);
     }
     if let ArmConfig::Sim(arm) = &station.arm {
-        if let Some(v) = arm.max_speed_mm_s {
-            config.arm.max_speed_mm_per_s = [v; 3];
-        }
-        if let Some(a) = arm.max_accel_mm_s2 {
-            config.arm.max_accel_mm_per_s2 = [a; 3];
-        }
-        if let Some(r) = arm.max_roll_rate_deg_s {
-            config.arm.max_speed_deg_per_s[0] = r;
-        }
+        arm.apply(&mut config.arm);
     }
     config.vessel = VesselModel {
         rim_height_mm: vessel.container.lip_height_mm(),

@@ -4,6 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use quama_station::config::CanLink;
 use serde::{Deserialize, Serialize};
 
 use super::bus::CanBus;
@@ -56,6 +57,27 @@ fn default_connect_timeout_s() -> f64 {
 }
 fn default_pacing() -> Pacing {
     Pacing::RealTime
+}
+
+/// The bus a station file's CAN section names; the section's own check required the
+/// fields, and the knobs a station file does not give take their defaults.
+impl From<CanLink> for CanBackend {
+    fn from(link: CanLink) -> Self {
+        match link {
+            CanLink::Socketcan { interface } => CanBackend::Socketcan { interface },
+            CanLink::Slcan { port, bitrate } => CanBackend::Slcan {
+                port,
+                bitrate_bps: bitrate,
+                tty_baud: default_tty_baud(),
+                listen_only: false,
+            },
+            CanLink::Socketcand { address, channel } => CanBackend::Socketcand {
+                address,
+                channel,
+                connect_timeout_s: default_connect_timeout_s(),
+            },
+        }
+    }
 }
 
 impl CanBackend {

@@ -73,6 +73,8 @@ pub enum ConfigError {
     Timeout { field: &'static str, value_s: f64 },
     #[error("{field} must be finite non-negative seconds, not {value_s}")]
     Duration { field: &'static str, value_s: f64 },
+    #[error("the load cell needs counts_per_gram, scale_g_per_count or decimal_digits")]
+    NoScaling,
 }
 
 impl CanError {

@@ -28,6 +28,7 @@ use super::cia404::{self, CellState, Scaling, StatusBits, TpdoLayout};
 use super::error::{CanError, ConfigError};
 use super::frame::CanFrame;
 use super::stability::{StabilityCriterion, StabilityWindow};
+use quama_station::config::CanConfig;
 use quama_station::scale::{Scale, ScaleError, ScaleInfo, ScaleReading, WeightStatus};
 
 /// CiA 404 tare value (the "tare zero" object).
@@ -97,6 +98,17 @@ fn default_sdo_timeout_s() -> f64 {
 }
 
 impl CanLoadCellConfig {
+    /// The cell a station file's CAN section describes, with the defaults for the rest:
+    /// its count scale (or decimal digits) and node id.
+    pub fn from_station(section: &CanConfig) -> Result<Self, CanError> {
+        let scaling = match (section.grams_per_count(), section.decimal_digits) {
+            (Some(g), _) => Scaling::CountsPerGram(1.0 / g),
+            (None, Some(d)) => Scaling::DecimalDigits(d),
+            (None, None) => return Err(ConfigError::NoScaling.into()),
+        };
+        Ok(CanLoadCellConfig::new(NodeId::new(section.node_id)?, scaling))
+    }
+
     /// A config with the defaults: status byte at byte 4, SDO tare, NMT start, 10 Hz timing.
     pub fn new(node_id: NodeId, scaling: Scaling) -> Self {
         CanLoadCellConfig {

@@ -60,6 +60,9 @@ pub use load_cell::{
     to_scale_error, CanLoadCell, CanLoadCellConfig, TareMethod, AUTOTARE, AUTOTARE_SIGNATURE,
     DECIMAL_DIGITS, MAX_DRAIN_FRAMES, TARE_VALUE,
 };
+/// The station file's CAN section, this backend's configuration (kept with the station
+/// traits so the engine can read station files without linking this crate).
+pub use quama_station::config::can as station;
 pub use recorder::RecordingBus;
 pub use replay::{Pacing, ReplayBus};
 pub use serial::SerialStream;

@@ -23,6 +23,7 @@ use super::client::{ClientConfig, MtSicsClient, Weighing};
 use super::error::MtSicsError;
 use super::transport::{connect_tcp, open_serial, SerialSettings};
 use quama_station::clock::StationClock;
+use quama_station::config::MtsicsLink;
 use quama_station::scale::{Scale, ScaleError, ScaleInfo, ScaleReading, WeightStatus};
 
 /// How [`MtSicsBalance::read`] gets its weight.
@@ -45,6 +46,18 @@ pub enum Endpoint {
     /// `host:port` of the balance's Ethernet interface.
     Tcp(String),
     Serial(SerialSettings),
+}
+
+/// Where a station file's MT-SICS section says the balance is.
+impl From<MtsicsLink> for Endpoint {
+    fn from(link: MtsicsLink) -> Self {
+        match link {
+            MtsicsLink::Tcp(address) => Endpoint::Tcp(address),
+            MtsicsLink::Serial(serial) => {
+                Endpoint::Serial(SerialSettings { path: serial.port, baud_rate: serial.baud })
+            }
+        }
+    }
 }
 
 /// Connects a client to `endpoint`; TCP connects within the reply timeout.

@@ -37,6 +37,9 @@ pub use backend::{BalanceBackend, LagBalance, LagBalanceConfig};
 pub use balance::{connect, Endpoint, Link, MtSicsBalance, ReadMode};
 pub use client::{ClientConfig, MtSicsClient, Weighing};
 pub use error::MtSicsError;
+/// The station file's MT-SICS section, this backend's configuration (kept with the station
+/// traits so the engine can read station files without linking this crate).
+pub use quama_station::config::mtsics as station;
 pub use reply::{parse_reply, Reply};
 pub use server::{serve_connection, serve_tcp, ServerConfig, SharedBalance};
 pub use sim_backend::SimBalanceBackend;

@@ -28,6 +28,7 @@ use super::error::XArmError;
 use super::frame::FrameError;
 use super::params::{MoveLine, ServoCartesian, VersionInfo, WirePose};
 use quama_station::arm::{Arm, ArmError};
+use quama_station::config::XarmConfig as XarmSection;
 use quama_station::pose::Pose;
 
 /// A byte stream to a controller.
@@ -98,6 +99,16 @@ pub struct XArmConfig {
 }
 
 impl XArmConfig {
+    /// The driver's configuration of a station file's xArm section: its address and
+    /// motion limits, the driver's defaults for the rest.
+    pub fn from_station(section: &XarmSection) -> Result<Self, XArmError> {
+        Ok(XArmConfig {
+            speed_mm_s: section.speed_mm_s,
+            acc_mm_s2: section.accel_mm_s2,
+            ..XArmConfig::new(section.address.parse()?)
+        })
+    }
+
     pub fn new(address: XArmAddress) -> Self {
         XArmConfig {
             address,

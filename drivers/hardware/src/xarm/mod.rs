@@ -32,6 +32,9 @@ pub use client::{ClientConfig, ReportReader, Timeouts, XArmClient};
 pub use controller::{Boundary, ControllerConfig, SimController};
 pub use device::{CommandStyle, XArm, XArmAddress, XArmConfig};
 pub use error::XArmError;
+/// The station file's xArm section, this backend's configuration (kept with the station
+/// traits so the engine can read station files without linking this crate).
+pub use quama_station::config::xarm as station;
 pub use report::{Report, ReportKind};
 pub use server::{PoseSample, ServerConfig, SimXArmServer};
 pub use world_backend::WorldArm;

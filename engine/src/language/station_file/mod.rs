@@ -14,7 +14,9 @@
 //! The types are read through the span-keeping deserializer, so a typo in a station file is
 //! reported at its line like one in a recipe; [`StationFile::check`] adds what the schema
 //! cannot say (containers and materials exist, fills fit, the vessel fits on the balance).
-//! Opening devices is the drivers' business: this module only describes them.
+//! The device sections are the drivers' own configuration types (`quama_station::config`
+//! for the hardware, `quama_sim::config` for the simulator), embedded here with their checks;
+//! opening devices is the drivers' business.
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -24,6 +26,13 @@ use quama_station::Pose;
 use schemars::JsonSchema;
 use serde::de::{self, Deserializer, MapAccess, Visitor};
 use serde::{Deserialize, Serialize};
+
+pub use quama_sim::config::{SimArmConfig, SimBalanceConfig};
+use quama_station::config::{positive, ConfigProblem};
+pub use quama_station::config::{
+    CanBackend, CanConfig, CanLink, MissingLinkField, MtsicsConfig, MtsicsLink, SerialLink,
+    XarmConfig,
+};
 
 use crate::language::diagnostic::{Diagnostics, Issue, Source};
 use crate::language::profile::{check_container, issue_at, ContainerProfile, ProfileLibrary};
@@ -70,36 +79,6 @@ pub enum ArmConfig {
     Xarm(XarmConfig),
 }
 
-/// Optional limits of the simulated arm (the simulator's defaults otherwise).
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
-#[serde(deny_unknown_fields)]
-pub struct SimArmConfig {
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub max_speed_mm_s: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub max_accel_mm_s2: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub max_roll_rate_deg_s: Option<f64>,
-}
-
-/// A real xArm, driven over its controller's TCP protocol.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
-#[serde(deny_unknown_fields)]
-pub struct XarmConfig {
-    /// `"192.168.1.200"` (port 502 implied), `"host:port"`, or `"unix:/path"` for a local
-    /// simulated controller.
-    pub address: String,
-    pub speed_mm_s: f64,
-    pub accel_mm_s2: f64,
-    /// Tool centre point relative to the flange, mm.
-    pub tool_offset_mm: [f64; 3],
-    /// The slot whose container the operator has loaded into the gripper. The xArm has no
-    /// gripper protocol here, so it holds one source container at a time: pours from any
-    /// other slot stop and ask the operator to load that one (and change this field).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub held: Option<String>,
-}
-
 /// The balance under the receiving vessel.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case", deny_unknown_fields)]
@@ -109,136 +88,9 @@ pub enum BalanceConfig {
     Can(CanConfig),
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
-#[serde(deny_unknown_fields)]
-pub struct SimBalanceConfig {
-    pub profile: SimBalanceProfile,
-}
-
 /// The simulated balances; their resolution and capacity live with the simulator's
 /// models ([`quama_sim::balance::BalancePreset`]), the one table of them.
 pub type SimBalanceProfile = quama_sim::balance::BalancePreset;
-
-/// A Mettler Toledo balance speaking MT-SICS over serial or TCP (exactly one).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
-#[serde(deny_unknown_fields)]
-#[schemars(transform = serial_or_tcp)]
-pub struct MtsicsConfig {
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub serial: Option<SerialLink>,
-    /// `"host:port"` of a serial-to-Ethernet bridge or a balance with an Ethernet port.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub tcp: Option<String>,
-    /// Readability of the balance (from its plate), g.
-    pub resolution_g: f64,
-    /// Maximum load, g.
-    pub capacity_g: f64,
-}
-
-fn serial_or_tcp(schema: &mut schemars::Schema) {
-    schema.insert(
-        "oneOf".into(),
-        serde_json::json!([{"required": ["serial"]}, {"required": ["tcp"]}]),
-    );
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
-#[serde(deny_unknown_fields)]
-pub struct SerialLink {
-    pub port: String,
-    pub baud: u32,
-}
-
-/// How a CAN load cell is reached.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
-#[serde(rename_all = "snake_case")]
-pub enum CanBackend {
-    /// Linux SocketCAN: needs `interface`.
-    Socketcan,
-    /// A serial-line CAN adapter (Lawicel SLCAN): needs `port` and `bitrate`.
-    Slcan,
-    /// A socketcand daemon over TCP: needs `address` and `channel`.
-    Socketcand,
-}
-
-/// A CAN load cell sending its weight in a TPDO.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
-#[serde(deny_unknown_fields)]
-pub struct CanConfig {
-    pub backend: CanBackend,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub interface: Option<String>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub port: Option<String>,
-    /// `"host:port"` of socketcand.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub address: Option<String>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub channel: Option<String>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub bitrate: Option<u32>,
-    /// CANopen node id, 1 to 127.
-    pub node_id: u8,
-    /// Raw counts per gram (give this or `scale_g_per_count`).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub counts_per_gram: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub scale_g_per_count: Option<f64>,
-    /// Decimal digits the cell reports (display precision).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub decimal_digits: Option<u8>,
-    /// Maximum load, g.
-    pub capacity_g: f64,
-    /// Readability, g; by default one count.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub resolution_g: Option<f64>,
-}
-
-/// A CAN section's link, with the fields its backend needs: the one place they are
-/// required (the station check reports a missing one; the binary opens the bus from this).
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub enum CanLink {
-    Socketcan { interface: String },
-    Slcan { port: String, bitrate: u32 },
-    Socketcand { address: String, channel: String },
-}
-
-/// A CAN backend without a field it needs.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("the {backend} backend needs '{field}'")]
-pub struct MissingLinkField {
-    pub backend: &'static str,
-    pub field: &'static str,
-}
-
-impl CanConfig {
-    /// The link this section describes, or the first field its backend lacks.
-    pub fn link(&self) -> Result<CanLink, MissingLinkField> {
-        let need = |backend: &'static str, field: &'static str, v: &Option<String>| {
-            v.clone().ok_or(MissingLinkField { backend, field })
-        };
-        Ok(match self.backend {
-            CanBackend::Socketcan => {
-                CanLink::Socketcan { interface: need("socketcan", "interface", &self.interface)? }
-            }
-            CanBackend::Slcan => CanLink::Slcan {
-                port: need("slcan", "port", &self.port)?,
-                bitrate: self
-                    .bitrate
-                    .ok_or(MissingLinkField { backend: "slcan", field: "bitrate" })?,
-            },
-            CanBackend::Socketcand => CanLink::Socketcand {
-                address: need("socketcand", "address", &self.address)?,
-                channel: need("socketcand", "channel", &self.channel)?,
-            },
-        })
-    }
-
-    /// Grams per raw count, from whichever of the two was given.
-    pub fn grams_per_count(&self) -> Option<f64> {
-        self.scale_g_per_count.or(self.counts_per_gram.map(|c| 1.0 / c))
-    }
-}
 
 impl BalanceConfig {
     /// Readability in grams: the smallest change the balance reports.
@@ -246,7 +98,7 @@ impl BalanceConfig {
         match self {
             BalanceConfig::Sim(s) => s.profile.resolution_g(),
             BalanceConfig::Mtsics(m) => m.resolution_g,
-            BalanceConfig::Can(c) => c.resolution_g.or(c.grams_per_count()).unwrap_or(f64::NAN),
+            BalanceConfig::Can(c) => c.readability_g().unwrap_or(f64::NAN),
         }
     }
 
@@ -472,121 +324,50 @@ impl StationFile {
                 );
             }
         }
-        match &self.arm {
-            ArmConfig::Xarm(x) => {
-                if !valid_address(&x.address) {
-                    bad(
-                        &["arm", "xarm", "address"],
-                        "invalid-address",
-                        format!("'{}' is not an IPv4 address, host:port or unix:/path", x.address),
-                    );
-                }
-                if !(x.speed_mm_s > 0.0 && x.speed_mm_s <= 1000.0) {
-                    bad(
-                        &["arm", "xarm", "speed_mm_s"],
-                        "out-of-range",
-                        format!(
-                            "speed {} mm/s is outside 0 to 1000 (the xArm's limit)",
-                            x.speed_mm_s
-                        ),
-                    );
-                }
-                if !(x.accel_mm_s2 > 0.0 && x.accel_mm_s2 <= 50_000.0) {
-                    bad(
-                        &["arm", "xarm", "accel_mm_s2"],
-                        "out-of-range",
-                        format!("acceleration {} mm/s2 is outside 0 to 50000", x.accel_mm_s2),
-                    );
-                }
-                if let Some(held) = &x.held {
-                    if self.slot(held).is_none() {
-                        let known: Vec<&str> = self.slots.keys().map(String::as_str).collect();
-                        bad(
-                            &["arm", "xarm", "held"],
-                            "unknown-slot",
-                            format!(
-                                "held slot '{held}' is not one of the station's slots ({})",
-                                known.join(", ")
-                            ),
-                        );
-                    }
-                }
-            }
-            ArmConfig::Sim(s) => {
-                for (name, v) in [
-                    ("max_speed_mm_s", s.max_speed_mm_s),
-                    ("max_accel_mm_s2", s.max_accel_mm_s2),
-                    ("max_roll_rate_deg_s", s.max_roll_rate_deg_s),
-                ] {
-                    if v.is_some_and(|v| v <= 0.0) {
-                        bad(
-                            &["arm", "sim", name],
+        // Each device section checks its own fields; the station adds where they sit.
+        let arm = match &self.arm {
+            ArmConfig::Xarm(x) => (["arm", "xarm"], x.problems()),
+            ArmConfig::Sim(s) => (
+                ["arm", "sim"],
+                s.nonpositive_fields()
+                    .into_iter()
+                    .map(|name| {
+                        ConfigProblem::new(
+                            Some(name),
                             "out-of-range",
                             format!("{name} must be positive"),
-                        );
-                    }
-                }
+                        )
+                    })
+                    .collect(),
+            ),
+        };
+        let balance = match &self.balance {
+            BalanceConfig::Sim(_) => (["balance", "sim"], Vec::new()),
+            BalanceConfig::Mtsics(m) => (["balance", "mtsics"], m.problems()),
+            BalanceConfig::Can(c) => (["balance", "can"], c.problems()),
+        };
+        // Which slot the arm holds is a fact of the whole station.
+        let mut held = None;
+        if let ArmConfig::Xarm(XarmConfig { held: Some(slot), .. }) = &self.arm {
+            if self.slot(slot).is_none() {
+                let known: Vec<&str> = self.slots.keys().map(String::as_str).collect();
+                held = Some(ConfigProblem::new(
+                    Some("held"),
+                    "unknown-slot",
+                    format!(
+                        "held slot '{slot}' is not one of the station's slots ({})",
+                        known.join(", ")
+                    ),
+                ));
             }
         }
-        match &self.balance {
-            BalanceConfig::Sim(_) => {}
-            BalanceConfig::Mtsics(m) => {
-                if m.serial.is_some() == m.tcp.is_some() {
-                    bad(
-                        &["balance", "mtsics"],
-                        "invalid-link",
-                        "give exactly one of 'serial' and 'tcp'".into(),
-                    );
-                }
-                if let Some(t) = &m.tcp {
-                    if !valid_host_port(t) {
-                        bad(
-                            &["balance", "mtsics", "tcp"],
-                            "invalid-address",
-                            format!("'{t}' is not host:port"),
-                        );
-                    }
-                }
-                if !(m.resolution_g > 0.0 && m.resolution_g < m.capacity_g) {
-                    bad(
-                        &["balance", "mtsics", "resolution_g"],
-                        "out-of-range",
-                        "resolution must be positive and below the capacity".into(),
-                    );
-                }
-            }
-            BalanceConfig::Can(c) => {
-                if let Err(missing) = c.link() {
-                    bad(&["balance", "can", "backend"], "missing-field", missing.to_string());
-                }
-                if c.counts_per_gram.is_some() == c.scale_g_per_count.is_some() {
-                    bad(
-                        &["balance", "can"],
-                        "invalid-scale",
-                        "give exactly one of 'counts_per_gram' and 'scale_g_per_count'".into(),
-                    );
-                }
-                if c.grams_per_count().is_some_and(|g| !(g > 0.0 && g.is_finite())) {
-                    bad(
-                        &["balance", "can"],
-                        "invalid-scale",
-                        "the count scale must be positive".into(),
-                    );
-                }
-                if !(1..=127).contains(&c.node_id) {
-                    bad(
-                        &["balance", "can", "node_id"],
-                        "out-of-range",
-                        format!("node id {} is outside 1 to 127", c.node_id),
-                    );
-                }
-                if !positive(c.capacity_g) {
-                    bad(
-                        &["balance", "can", "capacity_g"],
-                        "out-of-range",
-                        "capacity must be positive".into(),
-                    );
-                }
+        let (arm_at, mut arm_problems) = arm;
+        arm_problems.extend(held);
+        for (prefix, problems) in [(arm_at, arm_problems), balance] {
+            for p in problems {
+                let mut path = prefix.to_vec();
+                path.extend(p.field);
+                bad(&path, p.code, p.message);
             }
         }
         if !positive(self.vessel.capacity_g) {
@@ -704,29 +485,6 @@ impl StationFile {
             Err(out)
         }
     }
-}
-
-/// Positive and finite (NaN is not).
-fn positive(v: f64) -> bool {
-    v > 0.0 && v.is_finite()
-}
-
-fn valid_host_port(s: &str) -> bool {
-    match s.rsplit_once(':') {
-        Some((host, port)) => {
-            !host.is_empty()
-                && !host.contains(char::is_whitespace)
-                && port.parse::<u16>().is_ok_and(|p| p > 0)
-        }
-        None => false,
-    }
-}
-
-fn valid_address(s: &str) -> bool {
-    if let Some(path) = s.strip_prefix("unix:") {
-        return path.starts_with('/') || path.starts_with('.');
-    }
-    s.parse::<std::net::Ipv4Addr>().is_ok() || valid_host_port(s)
 }
 
 #[cfg(test)]
