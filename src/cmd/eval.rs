@@ -467,7 +467,7 @@ async fn tune(library: &ProfileLibrary, args: TuneArgs) -> anyhow::Result<ExitCo
                     .filter(|r| {
                         matches!(
                             r.result.outcome,
-                            quama_engine::run::executor::StepOutcome::BudgetReached { .. }
+                            quama_engine::run::executor::PourOutcome::BudgetReached { .. }
                         )
                     })
                     .count();

@@ -15,7 +15,7 @@ use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use quama_engine::language::plan::FillOrigin;
 use quama_engine::run::control::ControllerSpec;
-use quama_engine::run::executor::{ObserverError, StepOutcome, TickRecord};
+use quama_engine::run::executor::{ObserverError, PourOutcome, TickRecord};
 use quama_engine::run::run_loop::{RunObserver, RunReport, StepKind, StepReport, StepStarted};
 use quama_engine::run::session::{
     self, Identity, Pacing, RunParameters, SessionError, SessionRequest,
@@ -314,13 +314,13 @@ fn step_result(step: &StepReport) -> String {
         None => format!("done in {:.1} s", step.duration_s),
         Some(p) => {
             let verdict = match &p.outcome {
-                StepOutcome::WithinTolerance => "within tolerance".into(),
-                StepOutcome::OutOfTolerance => "OUT OF TOLERANCE".to_string(),
-                StepOutcome::BudgetReached { within_tolerance } => {
+                PourOutcome::WithinTolerance => "within tolerance".into(),
+                PourOutcome::OutOfTolerance => "OUT OF TOLERANCE".to_string(),
+                PourOutcome::BudgetReached { within_tolerance } => {
                     let t = if *within_tolerance { "within" } else { "OUT OF" };
                     format!("time budget reached, {t} tolerance")
                 }
-                StepOutcome::Aborted { reason } => {
+                PourOutcome::Aborted { reason } => {
                     format!("ABORTED ({reason})")
                 }
             };
@@ -348,10 +348,10 @@ fn summary_table(report: &RunReport) -> String {
                 format!("{:.2}", p.overshoot_g),
                 format!("{:.2}", p.undershoot_g),
                 match &p.outcome {
-                    StepOutcome::WithinTolerance => "ok".to_string(),
-                    StepOutcome::OutOfTolerance => "out of tolerance".to_string(),
-                    StepOutcome::BudgetReached { .. } => "budget reached".to_string(),
-                    StepOutcome::Aborted { .. } => "aborted".to_string(),
+                    PourOutcome::WithinTolerance => "ok".to_string(),
+                    PourOutcome::OutOfTolerance => "out of tolerance".to_string(),
+                    PourOutcome::BudgetReached { .. } => "budget reached".to_string(),
+                    PourOutcome::Aborted { .. } => "aborted".to_string(),
                 },
             ),
             None => {

@@ -2,8 +2,8 @@
 //! loop into an [`AuditWriter`]. Wall-clock time for records comes from a closure the binary
 //! passes in (the engine never reads the clock itself).
 
-use crate::records::audit::{Abort, AuditTime, AuditWriter, StepEnd, StepOutcome, StepStart, Tick};
-use crate::run::executor::{ObserverError, StepOutcome as PourOutcome, TickRecord};
+use crate::records::audit::{Abort, AuditTime, AuditWriter, StepEnd, StepStart, Tick};
+use crate::run::executor::{ObserverError, PourOutcome, TickRecord};
 use crate::run::run_loop::{RunObserver, StepReport, StepStarted};
 
 /// Ticks between progress records: a crash loses at most this many ticks of evidence of
@@ -104,11 +104,7 @@ impl RunObserver for AuditRecorder {
             step.duration_s,
             pour.controller.clone(),
         );
-        end.outcome = match pour.outcome {
-            PourOutcome::WithinTolerance => StepOutcome::WithinTolerance,
-            PourOutcome::BudgetReached { .. } => StepOutcome::BudgetReached,
-            _ => StepOutcome::OutOfTolerance,
-        };
+        end.outcome = pour.outcome.step_outcome();
         Ok(self.writer.step_end(end, time)?)
     }
 }

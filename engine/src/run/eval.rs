@@ -21,7 +21,7 @@ use crate::language::profile::ProfileLibrary;
 use crate::records::metrics::Summary;
 use crate::run::control::Controller;
 use crate::run::executor::{
-    Executor, ExecutorConfig, NoObserver, PourResult, PourSpec, StepObserver, StepOutcome,
+    Executor, ExecutorConfig, NoObserver, PourOutcome, PourResult, PourSpec, StepObserver,
 };
 use crate::run::sim_station::{container_geometry, material_physics, single_source};
 
@@ -147,11 +147,11 @@ pub fn cells(results: &[TrialResult]) -> Vec<Cell> {
                 mean_spilled_g: cell.iter().map(|r| r.spilled_g).sum::<f64>() / n,
                 budget_reached: cell
                     .iter()
-                    .filter(|r| matches!(r.result.outcome, StepOutcome::BudgetReached { .. }))
+                    .filter(|r| matches!(r.result.outcome, PourOutcome::BudgetReached { .. }))
                     .count(),
                 aborted: cell
                     .iter()
-                    .filter(|r| matches!(r.result.outcome, StepOutcome::Aborted { .. }))
+                    .filter(|r| matches!(r.result.outcome, PourOutcome::Aborted { .. }))
                     .count(),
                 material,
                 target_g,
@@ -299,7 +299,7 @@ mod tests {
                 assert!(
                     matches!(
                         r.result.outcome,
-                        StepOutcome::WithinTolerance | StepOutcome::OutOfTolerance
+                        PourOutcome::WithinTolerance | PourOutcome::OutOfTolerance
                     ),
                     "{name} {target_g} g: {:?}",
                     r.result

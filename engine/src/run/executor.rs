@@ -10,7 +10,7 @@
 //!
 //! Every tick is handed to a [`StepObserver`] (traces, demonstrations, progress bars).
 //! Time comes only from the station's clock. On any fault (the controller's errors
-//! included) the container is righted and the step ends as [`StepOutcome::Aborted`] with
+//! included) the container is righted and the step ends as [`PourOutcome::Aborted`] with
 //! the mass dispensed so far.
 //!
 //! The executor owns safety whatever the controller asks: every command's true tilt (the
@@ -20,7 +20,7 @@
 //!
 //! Every pour has a time budget ([`PourSpec::time_budget_s`], told to the controller): once
 //! the pouring phase has lasted that long the executor rights the container, lets the
-//! balance settle and ends the step with its error as [`StepOutcome::BudgetReached`]. The
+//! balance settle and ends the step with its error as [`PourOutcome::BudgetReached`]. The
 //! safety monitor's hard time limit stays above the budget
 //! ([`crate::language::budget::hard_time_limit_s`]).
 
@@ -29,6 +29,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::language::budget;
 use crate::language::profile::{ContainerProfile, MaterialProfile};
+use crate::records::audit::StepOutcome;
 use crate::run::control::{
     ControlError, Controller, Decision, Observation, PourContext, PourHistory,
 };
@@ -161,10 +162,12 @@ impl<F: FnMut(&TickRecord)> StepObserver for F {
     }
 }
 
-/// How a step ended.
+/// How a pour ended, with the details the run needs: whether a pour cut at its budget was
+/// within tolerance, why an aborted one stopped. Its kind is the one [`StepOutcome`] the
+/// audit trail records ([`PourOutcome::step_outcome`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "outcome", rename_all = "snake_case")]
-pub enum StepOutcome {
+pub enum PourOutcome {
     WithinTolerance,
     OutOfTolerance,
     /// The time budget ran out before the controller stopped: the container was righted
@@ -177,13 +180,23 @@ pub enum StepOutcome {
     },
 }
 
-impl StepOutcome {
+impl PourOutcome {
+    /// How the step ended, without the details.
+    pub fn step_outcome(&self) -> StepOutcome {
+        match self {
+            PourOutcome::WithinTolerance => StepOutcome::WithinTolerance,
+            PourOutcome::OutOfTolerance => StepOutcome::OutOfTolerance,
+            PourOutcome::BudgetReached { .. } => StepOutcome::BudgetReached,
+            PourOutcome::Aborted { .. } => StepOutcome::Aborted,
+        }
+    }
+
     /// Whether the final quantity is within the tolerance (never for an aborted step).
     pub fn within_tolerance(&self) -> bool {
         match self {
-            StepOutcome::WithinTolerance => true,
-            StepOutcome::BudgetReached { within_tolerance } => *within_tolerance,
-            StepOutcome::OutOfTolerance | StepOutcome::Aborted { .. } => false,
+            PourOutcome::WithinTolerance => true,
+            PourOutcome::BudgetReached { within_tolerance } => *within_tolerance,
+            PourOutcome::OutOfTolerance | PourOutcome::Aborted { .. } => false,
         }
     }
 }
@@ -202,7 +215,7 @@ pub struct PourResult {
     pub pour_s: f64,
     pub controller: String,
     pub settled: bool,
-    pub outcome: StepOutcome,
+    pub outcome: PourOutcome,
     /// Pour ticks whose decision took longer than the control period (each is logged as it
     /// happens): on hardware such a tick's command goes out late.
     #[serde(default)]
@@ -264,9 +277,9 @@ impl<'a> Executor<'a> {
             Ok(done) => {
                 let within = (done.final_g - spec.target_g).abs() <= spec.tolerance_g;
                 let outcome = match (done.budget_reached, within) {
-                    (true, within_tolerance) => StepOutcome::BudgetReached { within_tolerance },
-                    (false, true) => StepOutcome::WithinTolerance,
-                    (false, false) => StepOutcome::OutOfTolerance,
+                    (true, within_tolerance) => PourOutcome::BudgetReached { within_tolerance },
+                    (false, true) => PourOutcome::WithinTolerance,
+                    (false, false) => PourOutcome::OutOfTolerance,
                 };
                 (done.final_g, done.settled, done.pour_s, outcome)
             }
@@ -274,7 +287,7 @@ impl<'a> Executor<'a> {
                 let pour_s = progress.pour_start_s.map_or(0.0, |t| self.now_s() - t);
                 self.right_after_fault(spec, observer, &mut progress).await;
                 let dispensed_g = spec.already_dispensed_g + progress.net_g().unwrap_or(0.0);
-                (dispensed_g, false, pour_s, StepOutcome::Aborted { reason })
+                (dispensed_g, false, pour_s, PourOutcome::Aborted { reason })
             }
         };
         let signed_error_g = final_g - spec.target_g;
@@ -869,7 +882,7 @@ mod tests {
         let mut controller = Scripted::new(pour_pose.with_roll_deg(80.0));
         controller.fail_at_tick = Some(40);
         let result = executor.pour(&spec, &mut controller, &mut NoObserver).await;
-        let StepOutcome::Aborted { reason: AbortReason::ControllerFault { message } } =
+        let PourOutcome::Aborted { reason: AbortReason::ControllerFault { message } } =
             &result.outcome
         else {
             panic!("{result:?}")
@@ -890,7 +903,7 @@ mod tests {
         assert!(
             matches!(
                 &result.outcome,
-                StepOutcome::Aborted { reason: AbortReason::ControllerFault { message } }
+                PourOutcome::Aborted { reason: AbortReason::ControllerFault { message } }
                     if message.contains("non-finite")
             ),
             "{result:?}"
@@ -923,7 +936,7 @@ mod tests {
         };
         let result = executor.pour(&spec, &mut controller, &mut keep).await;
         assert!(
-            matches!(result.outcome, StepOutcome::BudgetReached { within_tolerance: false }),
+            matches!(result.outcome, PourOutcome::BudgetReached { within_tolerance: false }),
             "{result:?}"
         );
         let pour_actions: Vec<Pose> =
@@ -973,7 +986,7 @@ mod tests {
         assert!(result.settled, "never settled: {result:?}");
         // The pour ended on the controller's stop or its budget and then settled (its
         // accuracy is not this test's business).
-        assert!(!matches!(result.outcome, StepOutcome::Aborted { .. }), "{result:?}");
+        assert!(!matches!(result.outcome, PourOutcome::Aborted { .. }), "{result:?}");
     }
 
     #[tokio::test]
@@ -986,7 +999,7 @@ mod tests {
         spec.time_budget_s = Some(15.0);
         let result = executor.pour(&spec, &mut PdController::default(), &mut NoObserver).await;
         assert!(
-            matches!(result.outcome, StepOutcome::WithinTolerance | StepOutcome::OutOfTolerance),
+            matches!(result.outcome, PourOutcome::WithinTolerance | PourOutcome::OutOfTolerance),
             "{result:?}"
         );
         assert!(result.final_g > 9.2 && result.pour_s < 15.0, "{result:?}");
@@ -1012,7 +1025,7 @@ mod tests {
         let budgets: Vec<f64> = tilted.contexts.iter().map(|c| c.time_budget_s).collect();
         assert_eq!(budgets, [3.0], "the controller was not told the budget");
         assert!(
-            matches!(result.outcome, StepOutcome::BudgetReached { within_tolerance: false }),
+            matches!(result.outcome, PourOutcome::BudgetReached { within_tolerance: false }),
             "{result:?}"
         );
         let poured_s = last_pour_tick_s - first_pour_tick_s.unwrap();
@@ -1068,7 +1081,7 @@ mod tests {
         assert!(
             matches!(
                 result.outcome,
-                StepOutcome::Aborted { reason: AbortReason::ScaleFault { .. } }
+                PourOutcome::Aborted { reason: AbortReason::ScaleFault { .. } }
             ),
             "{result:?}"
         );

@@ -117,7 +117,7 @@ impl StepReport {
 
     pub fn aborted(&self) -> Option<&AbortReason> {
         match &self.pour.as_ref()?.outcome {
-            crate::run::executor::StepOutcome::Aborted { reason } => Some(reason),
+            crate::run::executor::PourOutcome::Aborted { reason } => Some(reason),
             _ => None,
         }
     }

@@ -404,7 +404,7 @@ mod tests {
     use super::*;
     use crate::language::budget::default_time_limit_s;
     use crate::run::eval::{run_trial, Trial};
-    use crate::run::executor::{ExecutorConfig, Phase, StepOutcome, TickRecord};
+    use crate::run::executor::{ExecutorConfig, Phase, PourOutcome, TickRecord};
     use crate::ProfileLibrary;
 
     fn context(material: &str) -> PourContext {
@@ -435,7 +435,7 @@ mod tests {
     }
 
     /// One seeded pour of `target_g` from container A, with its pour ticks.
-    async fn pour(material: &str, target_g: f64, seed: u64) -> (Vec<TickRecord>, f64, StepOutcome) {
+    async fn pour(material: &str, target_g: f64, seed: u64) -> (Vec<TickRecord>, f64, PourOutcome) {
         let library = ProfileLibrary::builtin().unwrap();
         let trial = Trial {
             material: material.into(),
@@ -524,7 +524,7 @@ mod tests {
         for (target_g, seed) in [(10.0, 1), (20.0, 2)] {
             let (ticks, error_g, outcome) = pour("water", target_g, seed).await;
             assert!(error_g.abs() < 1.0, "{target_g} g: error {error_g} g");
-            assert!(!matches!(outcome, StepOutcome::Aborted { .. }), "{outcome:?}");
+            assert!(!matches!(outcome, PourOutcome::Aborted { .. }), "{outcome:?}");
             // Smooth: the commanded tilt never jumps by more than 4 degrees a tick.
             let rolls: Vec<f64> =
                 ticks.iter().filter_map(|t| t.action).map(|a| a.roll_deg).collect();

@@ -319,7 +319,7 @@ pub struct Metrics {
 
 /// Metrics of the runs that `keep` selects; `None` when it selects none.
 pub fn metrics<'a>(runs: impl IntoIterator<Item = &'a Run>) -> Option<Metrics> {
-    use crate::run::executor::StepOutcome;
+    use crate::run::executor::PourOutcome;
     let runs: Vec<&Run> = runs.into_iter().collect();
     let errors: Vec<f64> = runs.iter().map(|r| r.result.result.signed_error_g).collect();
     let summary = Summary::of_signed_errors(&errors)?;
@@ -330,11 +330,11 @@ pub fn metrics<'a>(runs: impl IntoIterator<Item = &'a Run>) -> Option<Metrics> {
         mean_spilled_g: runs.iter().map(|r| r.result.spilled_g).sum::<f64>() / n,
         budget_reached: runs
             .iter()
-            .filter(|r| matches!(r.result.result.outcome, StepOutcome::BudgetReached { .. }))
+            .filter(|r| matches!(r.result.result.outcome, PourOutcome::BudgetReached { .. }))
             .count(),
         aborted: runs
             .iter()
-            .filter(|r| matches!(r.result.result.outcome, StepOutcome::Aborted { .. }))
+            .filter(|r| matches!(r.result.result.outcome, PourOutcome::Aborted { .. }))
             .count(),
         late_ticks: runs.iter().map(|r| r.result.result.late_ticks).sum(),
         max_planning_ms: runs
