@@ -38,7 +38,7 @@ pub fn run_start(run_id: &str) -> RunStart {
 pub fn step(index: usize, target_g: f64) -> StepStart {
     StepStart {
         index,
-        kind: "pour".into(),
+        kind: quama_engine::records::audit::StepKind::Pour,
         target_g,
         tolerance_g: Some(0.5),
         material: Some("water".into()),

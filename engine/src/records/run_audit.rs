@@ -41,7 +41,7 @@ impl RunObserver for AuditRecorder {
     fn step_started(&mut self, step: &StepStarted) -> Result<(), ObserverError> {
         let start = StepStart {
             index: step.index,
-            kind: step.kind.as_str().to_string(),
+            kind: step.kind,
             target_g: step.target_g,
             tolerance_g: step.tolerance_g,
             material: step.material.clone(),

@@ -21,7 +21,8 @@ use crate::language::profile::ProfileLibrary;
 use crate::records::metrics::Summary;
 use crate::run::control::Controller;
 use crate::run::executor::{
-    Executor, ExecutorConfig, NoObserver, PourOutcome, PourResult, PourSpec, StepObserver,
+    Executor, ExecutorConfig, NoObserver, PourOutcome, PourResult, PourSpec, SetUpError,
+    StepObserver,
 };
 use crate::run::sim_station::{container_geometry, material_physics, single_source};
 
@@ -200,12 +201,7 @@ pub async fn run_trial_timed(
     let pour_pose = quama_sim::pour_pose(&config, &source);
     let (sim, mut station) = single_source(config, source)?;
     station.planning_clock = planning_clock;
-    station.sources.pick("A").await?;
     let mut executor = Executor::new(&mut station, executor);
-    let baseline_g = match executor.take_baseline(observer).await {
-        Ok(reading) => reading.grams,
-        Err(reason) => return Err(EvalError::Baseline(reason)),
-    };
     let spec = PourSpec {
         target_g: trial.target_g,
         tolerance_g: 1.0,
@@ -215,8 +211,12 @@ pub async fn run_trial_timed(
         fill_g,
         time_budget_s: Some(trial.time_limit_s),
         already_dispensed_g: 0.0,
-        baseline_g,
+        baseline_g: 0.0,
     };
+    let spec = executor.set_up_pour("A", spec, None, observer).await.map_err(|e| match e {
+        SetUpError::Pick(e) => EvalError::Pick(e),
+        SetUpError::Baseline(reason) => EvalError::Baseline(reason),
+    })?;
     let result = executor.pour(&spec, controller, observer).await;
     let truth = sim.sim.truth();
     Ok(TrialResult {

@@ -98,6 +98,24 @@ pub struct PourSpec {
     pub baseline_g: f64,
 }
 
+/// What a pour's mass is counted from: grams dispensed by earlier attempts, and the balance
+/// reading this attempt starts at.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PourBasis {
+    pub already_dispensed_g: f64,
+    pub baseline_g: f64,
+}
+
+/// Why a pour could not be set up.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SetUpError {
+    #[error("pick: {0}")]
+    Pick(crate::run::station::SourceError),
+    #[error("baseline: {0}")]
+    Baseline(AbortReason),
+}
+
 /// The phase a tick belongs to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -456,6 +474,33 @@ impl<'a> Executor<'a> {
             self.station.arm.command_pose(target).await.map_err(arm_fault)?;
             self.sleep_until(now_s + self.config.period_s).await?;
         }
+    }
+
+    /// Sets a pour up, the same way for a run's step and an evaluation trial: picks the
+    /// container in `slot`, then counts the pour from a stable baseline taken now, or, for a
+    /// resumed attempt, from the interrupted attempt's own (see
+    /// [`InterruptedPour`](crate::run::run_loop::InterruptedPour)). Returns `spec` with its
+    /// count filled in.
+    pub async fn set_up_pour(
+        &mut self,
+        slot: &str,
+        spec: PourSpec,
+        resumed: Option<PourBasis>,
+        observer: &mut dyn StepObserver,
+    ) -> Result<PourSpec, SetUpError> {
+        self.station.sources.pick(slot).await.map_err(SetUpError::Pick)?;
+        let basis = match resumed {
+            Some(basis) => basis,
+            None => PourBasis {
+                already_dispensed_g: 0.0,
+                baseline_g: self.take_baseline(observer).await.map_err(SetUpError::Baseline)?.grams,
+            },
+        };
+        Ok(PourSpec {
+            already_dispensed_g: basis.already_dispensed_g,
+            baseline_g: basis.baseline_g,
+            ..spec
+        })
     }
 
     /// Waits (up to the baseline timeout) for a stable reading to count a pour from. The

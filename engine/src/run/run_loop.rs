@@ -15,9 +15,12 @@ use std::sync::atomic::AtomicBool;
 use serde::{Deserialize, Serialize};
 
 use crate::language::plan::{Plan, PlanStep, PourStep};
+/// The kind of a plan step (the audit trail records it by name).
+pub use crate::records::audit::StepKind;
 use crate::run::control::Controller;
 use crate::run::executor::{
-    Executor, ExecutorConfig, ObserverError, PourResult, PourSpec, StepObserver, TickRecord,
+    Executor, ExecutorConfig, ObserverError, PourBasis, PourResult, PourSpec, SetUpError,
+    StepObserver, TickRecord,
 };
 use crate::run::safety::AbortReason;
 use crate::run::station::Station;
@@ -44,34 +47,6 @@ pub struct InterruptedPour {
     pub prior_dispensed_g: f64,
     /// The balance reading the interrupted attempt counted from, grams.
     pub baseline_g: f64,
-}
-
-/// The kind of a plan step; recorded by its name (`"pour"`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum StepKind {
-    Pour,
-    Wait,
-    Tare,
-}
-
-impl StepKind {
-    pub fn of(step: &PlanStep) -> StepKind {
-        match step {
-            PlanStep::Pour(_) => StepKind::Pour,
-            PlanStep::Wait { .. } => StepKind::Wait,
-            PlanStep::Tare => StepKind::Tare,
-        }
-    }
-
-    /// The name the audit trail's step records carry.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            StepKind::Pour => "pour",
-            StepKind::Wait => "wait",
-            StepKind::Tare => "tare",
-        }
-    }
 }
 
 /// What the observer learns when a step starts.
@@ -267,25 +242,27 @@ async fn run_step(
             None
         }
         PlanStep::Pour(p) => {
-            station.sources.pick(&p.source_slot).await.map_err(StepError::Pick)?;
             let mut ticks = TickForwarder { index, observer: &mut *observer };
             let mut executor = Executor::new(station, config).with_interrupt(interrupt);
-            let (prior_g, baseline_g) = match resumed {
-                Some(r) => (r.prior_dispensed_g, r.baseline_g),
-                None => match executor.take_baseline(&mut ticks).await {
-                    Ok(reading) => (0.0, reading.grams),
-                    Err(reason) => return Err(StepError::Baseline(reason)),
-                },
-            };
+            let resumed = resumed.map(|r| PourBasis {
+                already_dispensed_g: r.prior_dispensed_g,
+                baseline_g: r.baseline_g,
+            });
+            let spec = executor
+                .set_up_pour(&p.source_slot, pour_spec(p), resumed, &mut ticks)
+                .await
+                .map_err(|e| match e {
+                    SetUpError::Pick(e) => StepError::Pick(e),
+                    SetUpError::Baseline(reason) => StepError::Baseline(reason),
+                })?;
             started.target_g = p.target_g;
             started.tolerance_g = Some(p.tolerance_g);
             started.material = Some(p.material.id.clone());
             started.source = Some(p.source_slot.clone());
-            started.prior_dispensed_g = prior_g;
-            started.baseline_g = baseline_g;
+            started.prior_dispensed_g = spec.already_dispensed_g;
+            started.baseline_g = spec.baseline_g;
             started.time_s = executor.now_s();
             ticks.observer.step_started(&started)?;
-            let spec = pour_spec(p, prior_g, baseline_g);
             let result = executor.pour(&spec, controller, &mut ticks).await;
             station.sources.put_back().await.map_err(StepError::PutBack)?;
             Some(result)
@@ -302,7 +279,9 @@ async fn run_step(
     })
 }
 
-fn pour_spec(p: &PourStep, prior_g: f64, baseline_g: f64) -> PourSpec {
+/// The spec of a plan's pour, counted from nothing until [`Executor::set_up_pour`] sets its
+/// basis.
+fn pour_spec(p: &PourStep) -> PourSpec {
     PourSpec {
         target_g: p.target_g,
         tolerance_g: p.tolerance_g,
@@ -313,8 +292,8 @@ fn pour_spec(p: &PourStep, prior_g: f64, baseline_g: f64) -> PourSpec {
         // A resumed attempt gets the whole budget again: the interruption, not the pour,
         // spent the time in between.
         time_budget_s: Some(p.time_limit_s),
-        already_dispensed_g: prior_g,
-        baseline_g,
+        already_dispensed_g: 0.0,
+        baseline_g: 0.0,
     }
 }
 

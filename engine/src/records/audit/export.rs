@@ -46,7 +46,7 @@ pub fn steps_table(rows: &[StepRow]) -> String {
         }
         cells.push(vec![
             r.step.to_string(),
-            r.kind.clone(),
+            r.kind.to_string(),
             text(&r.material).to_string(),
             text(&r.source).to_string(),
             format!("{:.2}", r.target_g),
@@ -118,7 +118,7 @@ pub fn steps_csv(rows: &[StepRow], resolution_g: Option<f64>) -> String {
     for r in rows {
         let cells = [
             r.step.to_string(),
-            csv_field(&r.kind),
+            csv_field(r.kind.as_str()),
             csv_field(r.material.as_deref().unwrap_or("")),
             csv_field(r.source.as_deref().unwrap_or("")),
             mass(Some(r.target_g)),

@@ -10,7 +10,7 @@
 //! # use quama_engine::records::audit::*;
 //! # fn demo(run: RunStart, t: AuditTime, tick: Tick) -> Result<()> {
 //! let mut w = AuditWriter::create(std::path::Path::new("runs"), run, t)?;
-//! w.step_start(StepStart { index: 0, kind: "pour".into(), target_g: 15.0, tolerance_g: Some(0.5),
+//! w.step_start(StepStart { index: 0, kind: StepKind::Pour, target_g: 15.0, tolerance_g: Some(0.5),
 //!     material: Some("water".into()), source: Some("A".into()), prior_dispensed_g: 0.0,
 //!     scale_zero_g: 0.0, start_time_s: 0.0 }, t)?;
 //! w.tick(&tick)?;
@@ -56,7 +56,7 @@ pub mod writer;
 pub use error::{AuditError, Result};
 pub use record::{
     Abort, ControllerInfo, FileHash, Progress, Record, RecordBody, Resume, RunEnd, RunOutcome,
-    RunStart, StationInfo, StepEnd, StepOutcome, StepStart, TornTail, TraceCheckpoint,
+    RunStart, StationInfo, StepEnd, StepKind, StepOutcome, StepStart, TornTail, TraceCheckpoint,
     GENESIS_SHA256,
 };
 pub use recover::{

@@ -90,13 +90,48 @@ pub struct RunStart {
     pub host: String,
 }
 
+/// The kind of a plan step; recorded by its name (`"pour"`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StepKind {
+    Pour,
+    Wait,
+    Tare,
+}
+
+impl StepKind {
+    pub fn of(step: &crate::language::plan::PlanStep) -> StepKind {
+        use crate::language::plan::PlanStep;
+        match step {
+            PlanStep::Pour(_) => StepKind::Pour,
+            PlanStep::Wait { .. } => StepKind::Wait,
+            PlanStep::Tare => StepKind::Tare,
+        }
+    }
+
+    /// The name the audit trail's step records carry.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            StepKind::Pour => "pour",
+            StepKind::Wait => "wait",
+            StepKind::Tare => "tare",
+        }
+    }
+}
+
+impl std::fmt::Display for StepKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
 /// Opens a step.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StepStart {
     /// Index of the step in the recipe, from 0. A resumed step repeats its index.
     pub index: usize,
-    /// The recipe's step kind: "pour", "wait", ...
-    pub kind: String,
+    /// The recipe's step kind, recorded by its name: "pour", "wait", "tare".
+    pub kind: StepKind,
     /// The step's whole target mass (0 for steps that pour nothing).
     pub target_g: f64,
     pub tolerance_g: Option<f64>,

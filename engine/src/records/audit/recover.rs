@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use super::record::{Abort, RecordBody, RunStart, StepOutcome, StepStart};
+use super::record::{Abort, RecordBody, RunStart, StepKind, StepOutcome, StepStart};
 use super::verify::{AuditLog, Verdict};
 use super::{AuditError, Result};
 
@@ -18,7 +18,8 @@ use super::{AuditError, Result};
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct FinishedStep {
     pub index: usize,
-    pub kind: String,
+    /// `None` when the trail holds no start of the step.
+    pub kind: Option<StepKind>,
     pub target_g: f64,
     pub final_g: f64,
     pub outcome: StepOutcome,
@@ -42,7 +43,8 @@ pub enum DispensedEvidence {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct InterruptedStep {
     pub index: usize,
-    pub kind: String,
+    /// `None` when the trail holds no start of the step.
+    pub kind: Option<StepKind>,
     pub target_g: f64,
     pub tolerance_g: Option<f64>,
     pub material: Option<String>,
@@ -118,7 +120,7 @@ pub(crate) fn state_of(log: &AuditLog) -> Result<RunState> {
     for (_, rec) in &log.records {
         match &rec.body {
             RecordBody::StepStart(start) => {
-                kinds.insert(start.index, start.kind.clone());
+                kinds.insert(start.index, start.kind);
                 interrupted = None;
                 let best =
                     (f64::NEG_INFINITY, start.prior_dispensed_g, DispensedEvidence::StepStart);
@@ -138,7 +140,7 @@ pub(crate) fn state_of(log: &AuditLog) -> Result<RunState> {
                 finished.retain(|f| f.index != end.index);
                 finished.push(FinishedStep {
                     index: end.index,
-                    kind: kinds.get(&end.index).cloned().unwrap_or_default(),
+                    kind: kinds.get(&end.index).copied(),
                     target_g: end.target_g,
                     final_g: end.final_g,
                     outcome: end.outcome,
@@ -207,7 +209,7 @@ fn interrupted_from(
 ) -> InterruptedStep {
     InterruptedStep {
         index,
-        kind: start.map(|s| s.kind.clone()).unwrap_or_default(),
+        kind: start.map(|s| s.kind),
         target_g: start.map_or(0.0, |s| s.target_g),
         tolerance_g: start.and_then(|s| s.tolerance_g),
         material: start.and_then(|s| s.material.clone()),

@@ -4,7 +4,7 @@
 
 use serde::Serialize;
 
-use super::record::{RecordBody, StepOutcome};
+use super::record::{RecordBody, StepKind, StepOutcome};
 use super::time::AuditTime;
 use super::verify::AuditLog;
 
@@ -50,7 +50,7 @@ pub struct StepRow {
     pub step: usize,
     /// Its index in the plan, from 0 (as the records carry it).
     pub index: usize,
-    pub kind: String,
+    pub kind: StepKind,
     pub material: Option<String>,
     pub source: Option<String>,
     pub target_g: f64,
@@ -84,7 +84,7 @@ pub fn step_rows(log: &AuditLog) -> Vec<StepRow> {
                 rows.push(StepRow {
                     step: s.index + 1,
                     index: s.index,
-                    kind: s.kind.clone(),
+                    kind: s.kind,
                     material: s.material.clone(),
                     source: s.source.clone(),
                     target_g: s.target_g,

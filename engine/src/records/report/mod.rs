@@ -11,7 +11,9 @@ pub mod svg;
 
 use std::fmt::Write;
 
-use crate::records::audit::{step_rows, AuditLog, RecordBody, StepRow, StepStatus, Verdict};
+use crate::records::audit::{
+    step_rows, AuditLog, RecordBody, StepKind, StepRow, StepStatus, Verdict,
+};
 use svg::{escape, HLine, Plot, Series};
 
 /// The ticks of one step as plot points, time from the start of the step's first attempt.
@@ -141,7 +143,7 @@ fn summary_table(rows: &[StepRow]) -> String {
              <td>{}</td><td>{}</td><td class=\"text\">{}</td><td class=\"text outcome\">{}</td></tr>",
             r.status.as_str(),
             r.step,
-            escape(&r.kind),
+            escape(r.kind.as_str()),
             escape(r.material.as_deref().unwrap_or("")),
             escape(r.source.as_deref().unwrap_or("")),
             r.target_g,
@@ -161,7 +163,7 @@ fn summary_table(rows: &[StepRow]) -> String {
 
 fn step_plots(row: &StepRow, trace: &StepTrace) -> String {
     let mut hlines = Vec::new();
-    if row.target_g != 0.0 || row.kind == "pour" {
+    if row.target_g != 0.0 || row.kind == StepKind::Pour {
         hlines.push(HLine {
             label: format!("target {:.2} g", row.target_g),
             class: "target",
