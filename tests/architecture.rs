@@ -146,3 +146,87 @@ fn library_signatures_return_typed_errors() {
         }
     }
 }
+
+#[test]
+fn dependencies_point_one_way() {
+    // quama-dose -> engine -> {models, quama-station, quama-sim}
+    let engine = normal_dependencies("quama-engine");
+    for needed in ["quama-models", "quama-station", "quama-sim"] {
+        assert!(engine.iter().any(|d| d == needed), "quama-engine does not use {needed}");
+    }
+    assert!(!engine.iter().any(|d| d == "quama-dose"), "quama-engine depends on the binary");
+    // quama-dose -> quama-hardware -> {quama-station, quama-sim}, and never the engine.
+    let hardware = normal_dependencies("quama-hardware");
+    for needed in ["quama-station", "quama-sim"] {
+        assert!(hardware.iter().any(|d| d == needed), "quama-hardware does not use {needed}");
+    }
+    assert_free_of("quama-hardware", &["quama-engine", "quama-models", "quama-dose"]);
+    // The simulator sits on the station traits alone; the traits on nothing of ours.
+    assert_free_of("quama-sim", &["quama-models", "quama-dose"]);
+    assert_free_of("quama-station", &["quama-sim", "quama-models", "quama-dose"]);
+}
+
+#[test]
+fn crates_without_unsafe_forbid_it() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    for file in
+        ["engine/src/lib.rs", "drivers/station/src/lib.rs", "drivers/sim/src/lib.rs", "src/main.rs"]
+    {
+        let text = std::fs::read_to_string(root.join(file)).unwrap();
+        assert!(text.contains("#![forbid(unsafe_code)]"), "{file} does not forbid unsafe code");
+    }
+}
+
+#[test]
+fn protocol_codecs_do_no_io() {
+    // Pure bytes-to-frames codecs; the transports beside them do the I/O (candump's reader
+    // and writer take any `BufRead`/`Write`).
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("drivers/hardware/src");
+    let codecs = [
+        "xarm/frame.rs",
+        "xarm/params.rs",
+        "xarm/report.rs",
+        "mtsics/codec.rs",
+        "mtsics/reply.rs",
+        "can/frame.rs",
+        "can/slcan.rs",
+        "can/socketcand.rs",
+        "can/candump.rs",
+        "can/canopen.rs",
+        "can/cia404.rs",
+    ];
+    for codec in codecs {
+        let text = std::fs::read_to_string(root.join(codec)).unwrap();
+        for io in ["tokio::", "std::net", "std::fs", "serialport", "socketcan::", "libc::"] {
+            assert!(!text.contains(io), "{codec} does I/O ({io})");
+        }
+        assert!(text.contains("#[cfg(test)]"), "{codec} has no tests of its own");
+    }
+}
+
+#[test]
+fn no_test_is_skipped() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut files = library_sources();
+    for dir in [
+        "src",
+        "tests",
+        "engine/tests",
+        "drivers/hardware/tests",
+        "drivers/sim/tests",
+        "models/tests",
+    ] {
+        if root.join(dir).is_dir() {
+            sources(&root.join(dir), &mut files);
+        }
+    }
+    let ignore = ["#[", "ignore"].concat();
+    let mut ignoring: Vec<String> = files
+        .iter()
+        .filter(|f| std::fs::read_to_string(f).unwrap().contains(&ignore))
+        .map(|f| f.strip_prefix(root).unwrap().display().to_string())
+        .collect();
+    ignoring.sort();
+    // The one opt-in experiment ARCHITECTURE.md names: it trains two default-size policies.
+    assert_eq!(ignoring, ["models/tests/policy_ablation.rs"]);
+}
