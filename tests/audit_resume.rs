@@ -178,7 +178,7 @@ fn resume_twice_without_progress_keeps_the_interrupted_step() {
     let (_w, state) = AuditWriter::reopen_for_resume(&path, ctx(), at(40.0)).unwrap();
     let interrupted = state.interrupted.unwrap();
     assert_eq!(
-        (interrupted.index, interrupted.dispensed_g, interrupted.target_g),
+        (interrupted.index, interrupted.dispensed_g, interrupted.target_g()),
         (1, last_reading, 5.0)
     );
     assert_eq!(verify(&path).unwrap().resumes, 2);

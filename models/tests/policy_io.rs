@@ -5,10 +5,11 @@ mod policy_support;
 
 use candle_core::{Device, Tensor};
 use candle_nn::{Init, VarMap};
+use quama_models::dataset::dataset_hash;
 use quama_models::policy::{train_policy, PolicyConfig, PolicyError, PolicyHead, SkillPolicy};
 use quama_models::train::{
-    card_paths, dataset_sha256, load_into_varmap, read_weights, save_weights, seeded_var_builder,
-    FitConfig, ModelCard, TrainError, WeightsMeta,
+    card_paths, load_into_varmap, read_weights, save_weights, seeded_var_builder, FitConfig,
+    ModelCard, TrainError, WeightsMeta,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -84,7 +85,7 @@ fn weights_round_trip_bit_exactly_and_load_from_the_file_alone() {
             )
         );
         card.verify_weights(&path).unwrap();
-        assert_eq!(card.dataset.sha256, dataset_sha256(&episodes));
+        assert_eq!(card.dataset.sha256, dataset_hash(&episodes));
         assert_eq!(card.dataset.episodes, 4);
         assert_eq!(card.dataset.train_episodes + card.dataset.validation_episodes, 4);
         assert_eq!(card.seed, 42);
@@ -115,14 +116,14 @@ fn weights_round_trip_bit_exactly_and_load_from_the_file_alone() {
 fn the_dataset_hash_follows_the_content() {
     let episodes = policy_support::pour_episodes(3, 1);
     let same = episodes.clone();
-    assert_eq!(dataset_sha256(&episodes), dataset_sha256(&same));
+    assert_eq!(dataset_hash(&episodes), dataset_hash(&same));
     let mut changed = episodes.clone();
     changed[1].frames[7].action[3] += 1e-3;
-    assert_ne!(dataset_sha256(&episodes), dataset_sha256(&changed));
+    assert_ne!(dataset_hash(&episodes), dataset_hash(&changed));
     let mut swapped = episodes.clone();
     swapped.swap(0, 1);
-    assert_ne!(dataset_sha256(&episodes), dataset_sha256(&swapped));
-    assert_eq!(dataset_sha256(&episodes).len(), 64);
+    assert_ne!(dataset_hash(&episodes), dataset_hash(&swapped));
+    assert_eq!(dataset_hash(&episodes).len(), 64);
 }
 
 #[test]

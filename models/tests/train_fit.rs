@@ -17,6 +17,13 @@ fn value(w: &Tensor) -> f32 {
     w.to_vec1::<f32>().unwrap()[0]
 }
 
+/// The mean squared distance of `w` from the batch's values: its optimum is their mean.
+fn squared_distance(w: &Tensor, batch: &[&f32]) -> candle_core::Result<Tensor> {
+    let targets: Vec<f32> = batch.iter().map(|x| **x).collect();
+    let t = Tensor::from_vec(targets, batch.len(), &Device::Cpu)?;
+    w.broadcast_sub(&t)?.sqr()?.mean_all()
+}
+
 fn config() -> FitConfig {
     FitConfig {
         max_epochs: 200,
@@ -43,11 +50,7 @@ fn early_stopping_stops_and_restores_the_best_epoch() {
         &train,
         &validation,
         &config(),
-        |batch, _ctx| {
-            let targets: Vec<f32> = batch.iter().map(|x| **x).collect();
-            let t = Tensor::from_vec(targets, batch.len(), &Device::Cpu)?;
-            w.broadcast_sub(&t)?.sqr()?.mean_all()
-        },
+        |batch, _ctx| squared_distance(&w, batch),
         |p| epochs_seen.push((p.epoch, p.validation_loss.is_some())),
     )
     .unwrap();
@@ -68,22 +71,8 @@ fn without_validation_the_training_loss_is_monitored_and_converges() {
     let (varmap, w) = scalar_model();
     let train: Vec<f32> = vec![0.7; 8];
     let cfg = FitConfig { max_epochs: 400, learning_rate: 0.02, patience: 10, ..config() };
-    let report = fit(
-        &varmap,
-        &train,
-        &[],
-        &cfg,
-        |batch, _| {
-            let t = Tensor::from_vec(
-                batch.iter().map(|x| **x).collect::<Vec<f32>>(),
-                batch.len(),
-                &Device::Cpu,
-            )?;
-            w.broadcast_sub(&t)?.sqr()?.mean_all()
-        },
-        |_| {},
-    )
-    .unwrap();
+    let report =
+        fit(&varmap, &train, &[], &cfg, |batch, _| squared_distance(&w, batch), |_| {}).unwrap();
     assert_eq!(report.best_validation_loss, None);
     assert!((value(&w) - 0.7).abs() < 0.05, "w = {}", value(&w));
     assert!(report.best_loss < 1e-2);
@@ -101,12 +90,7 @@ fn the_wall_clock_budget_ends_the_fit() {
         &cfg,
         |batch, _| {
             std::thread::sleep(std::time::Duration::from_millis(5));
-            let t = Tensor::from_vec(
-                batch.iter().map(|x| **x).collect::<Vec<f32>>(),
-                batch.len(),
-                &Device::Cpu,
-            )?;
-            w.broadcast_sub(&t)?.sqr()?.mean_all()
+            squared_distance(&w, batch)
         },
         |_| {},
     )
@@ -132,12 +116,7 @@ fn shuffling_is_seeded_and_validation_batches_are_marked() {
                     Phase::Train => order.extend(batch.iter().map(|x| **x)),
                     Phase::Validation => validation_batches += 1,
                 }
-                let t = Tensor::from_vec(
-                    batch.iter().map(|x| **x).collect::<Vec<f32>>(),
-                    batch.len(),
-                    &Device::Cpu,
-                )?;
-                w.broadcast_sub(&t)?.sqr()?.mean_all()
+                squared_distance(&w, batch)
             },
             |_| {},
         )

@@ -163,7 +163,7 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
             audit.display(),
             i.index + 1,
             i.dispensed_g,
-            i.target_g
+            i.target_g()
         );
     }
 

@@ -98,11 +98,12 @@ pub struct PourSpec {
     pub baseline_g: f64,
 }
 
-/// What a pour's mass is counted from: grams dispensed by earlier attempts, and the balance
-/// reading this attempt starts at.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// What a pour's mass is counted from: `prior + reading - baseline`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PourBasis {
-    pub already_dispensed_g: f64,
+    /// Mass dispensed by earlier attempts, grams.
+    pub prior_dispensed_g: f64,
+    /// The balance reading this attempt counts from, grams.
     pub baseline_g: f64,
 }
 
@@ -492,12 +493,12 @@ impl<'a> Executor<'a> {
         let basis = match resumed {
             Some(basis) => basis,
             None => PourBasis {
-                already_dispensed_g: 0.0,
+                prior_dispensed_g: 0.0,
                 baseline_g: self.take_baseline(observer).await.map_err(SetUpError::Baseline)?.grams,
             },
         };
         Ok(PourSpec {
-            already_dispensed_g: basis.already_dispensed_g,
+            already_dispensed_g: basis.prior_dispensed_g,
             baseline_g: basis.baseline_g,
             ..spec
         })

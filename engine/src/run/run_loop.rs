@@ -43,10 +43,9 @@ pub struct ResumePoint {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct InterruptedPour {
     pub index: usize,
-    /// Mass dispensed before the interrupted attempt, grams.
-    pub prior_dispensed_g: f64,
-    /// The balance reading the interrupted attempt counted from, grams.
-    pub baseline_g: f64,
+    /// How the interrupted attempt counted its mass; the resumed one counts the same way.
+    #[serde(flatten)]
+    pub basis: PourBasis,
 }
 
 /// What the observer learns when a step starts.
@@ -244,12 +243,8 @@ async fn run_step(
         PlanStep::Pour(p) => {
             let mut ticks = TickForwarder { index, observer: &mut *observer };
             let mut executor = Executor::new(station, config).with_interrupt(interrupt);
-            let resumed = resumed.map(|r| PourBasis {
-                already_dispensed_g: r.prior_dispensed_g,
-                baseline_g: r.baseline_g,
-            });
             let spec = executor
-                .set_up_pour(&p.source_slot, pour_spec(p), resumed, &mut ticks)
+                .set_up_pour(&p.source_slot, pour_spec(p), resumed.map(|r| r.basis), &mut ticks)
                 .await
                 .map_err(|e| match e {
                     SetUpError::Pick(e) => StepError::Pick(e),

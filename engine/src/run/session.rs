@@ -31,7 +31,7 @@ use crate::records::audit::{
 };
 use crate::records::run_audit::AuditRecorder;
 use crate::run::control::{ControlError, Controller, ControllerSetup, ControllerSpec};
-use crate::run::executor::{ExecutorConfig, ObserverError, Phase, TickRecord};
+use crate::run::executor::{ExecutorConfig, ObserverError, Phase, PourBasis, TickRecord};
 use crate::run::paced::PacedClock;
 use crate::run::run_loop::{
     run_plan, InterruptedPour, ResumePoint, RunObserver, RunReport, StepReport, StepStarted,
@@ -240,11 +240,13 @@ impl Prepared {
                 }
                 let interrupted = match &state.interrupted {
                     Some(i) => {
-                        let basis = i.attempt.ok_or(SessionError::NoAttempt(i.index))?;
+                        let basis = i.attempt().ok_or(SessionError::NoAttempt(i.index))?;
                         Some(InterruptedPour {
                             index: i.index,
-                            prior_dispensed_g: basis.prior_dispensed_g,
-                            baseline_g: basis.scale_zero_g,
+                            basis: PourBasis {
+                                prior_dispensed_g: basis.prior_dispensed_g,
+                                baseline_g: basis.scale_zero_g,
+                            },
                         })
                     }
                     None => None,

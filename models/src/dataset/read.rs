@@ -13,7 +13,7 @@ use arrow_array::{
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde_json::Value;
 
-use super::schema::{self, FEATURES};
+use super::schema::{self, EpisodeEntry, FEATURES};
 use super::stats::seed_from_i64;
 use super::write::{io, parquet_err};
 use super::{DatasetError, DatasetInfo, DatasetSummary, CODEBASE_VERSION};
@@ -24,7 +24,7 @@ pub fn read_info(dir: impl AsRef<Path>) -> Result<DatasetSummary, DatasetError> 
     let dir = dir.as_ref();
     let mut summary = read_info_json(dir)?;
     let rows = read_episode_rows(dir, &summary)?;
-    let mut files: Vec<(u64, u64)> = rows.iter().map(|r| (r.chunk_index, r.file_index)).collect();
+    let mut files: Vec<(u64, u64)> = rows.iter().map(|r| r.entry.file()).collect();
     files.dedup();
     summary.data_files =
         files.into_iter().map(|(c, f)| PathBuf::from(schema::data_file_path(c, f))).collect();
@@ -43,13 +43,12 @@ pub fn read_dataset(dir: impl AsRef<Path>) -> Result<Vec<Episode>, DatasetError>
     let mut episodes = Vec::with_capacity(rows.len());
     let mut start = 0;
     while start < rows.len() {
-        let file = (rows[start].chunk_index, rows[start].file_index);
-        let end = start
-            + rows[start..].iter().take_while(|r| (r.chunk_index, r.file_index) == file).count();
+        let file = rows[start].entry.file();
+        let end = start + rows[start..].iter().take_while(|r| r.entry.file() == file).count();
         let path = dir.join(schema::data_file_path(file.0, file.1));
         let data = read_data_file(&path)?;
-        let first_index = rows[start].from_index;
-        let expected = rows[end - 1].to_index - first_index;
+        let first_index = rows[start].entry.from_index;
+        let expected = rows[end - 1].entry.to_index - first_index;
         if data.index.len() as i64 != expected {
             return Err(DatasetError::invalid(
                 &path,
@@ -69,12 +68,12 @@ pub fn read_dataset(dir: impl AsRef<Path>) -> Result<Vec<Episode>, DatasetError>
                     format!("episode {} task {:?} is not listed", row.episode_index, row.task),
                 )
             })?;
-            let offset = (row.from_index - first_index) as usize;
-            let length = (row.to_index - row.from_index) as usize;
+            let offset = (row.entry.from_index - first_index) as usize;
+            let length = (row.entry.to_index - row.entry.from_index) as usize;
             let mut frames = Vec::with_capacity(length);
             for k in 0..length {
                 let r = offset + k;
-                let consistent = data.index[r] == row.from_index + k as i64
+                let consistent = data.index[r] == row.entry.from_index + k as i64
                     && data.episode_index[r] == row.episode_index
                     && data.frame_index[r] == k as i64
                     && data.task_index[r] == task_index;
@@ -90,7 +89,7 @@ pub fn read_dataset(dir: impl AsRef<Path>) -> Result<Vec<Episode>, DatasetError>
                             data.frame_index[r],
                             data.task_index[r],
                             row.episode_index,
-                            row.from_index + k as i64
+                            row.entry.from_index + k as i64
                         ),
                     ));
                 }
@@ -103,12 +102,12 @@ pub fn read_dataset(dir: impl AsRef<Path>) -> Result<Vec<Episode>, DatasetError>
             }
             episodes.push(Episode {
                 task: row.task.clone(),
-                material: row.material.clone(),
-                container: row.container.clone(),
-                target_g: row.target_g,
-                final_g: row.final_g,
+                material: row.entry.material.clone(),
+                container: row.entry.container.clone(),
+                target_g: row.entry.target_g,
+                final_g: row.entry.final_g,
                 fps,
-                seed: row.seed,
+                seed: row.entry.seed,
                 frames,
             });
         }
@@ -213,15 +212,7 @@ fn check_stats_json(dir: &Path) -> Result<(), DatasetError> {
 struct EpisodeRow {
     episode_index: i64,
     task: String,
-    from_index: i64,
-    to_index: i64,
-    chunk_index: u64,
-    file_index: u64,
-    material: String,
-    container: String,
-    target_g: f64,
-    final_g: f64,
-    seed: u64,
+    entry: EpisodeEntry,
 }
 
 /// Every row of `meta/episodes`, checked to be episodes 0.. covering frames 0.. without gaps.
@@ -258,7 +249,7 @@ fn read_episode_rows(
                     .map(|t| t.value(0).to_string())
                     .ok_or_else(|| bad(format!("episode {ep}: tasks is not a list of strings")))?;
                 let expected_index = rows.len() as i64;
-                let expected_from = rows.last().map_or(0, |r: &EpisodeRow| r.to_index);
+                let expected_from = rows.last().map_or(0, |r: &EpisodeRow| r.entry.to_index);
                 if ep != expected_index {
                     return Err(bad(format!("episode_index {ep} where {expected_index} is due")));
                 }
@@ -275,7 +266,7 @@ fn read_episode_rows(
                     )));
                 }
                 let (c, f) = (chunk.value(i), file.value(i));
-                let previous = rows.last().map_or((0, 0), |r| (r.chunk_index, r.file_index));
+                let previous = rows.last().map_or((0, 0), |r| r.entry.file());
                 let (Ok(c), Ok(f)) = (u64::try_from(c), u64::try_from(f)) else {
                     return Err(bad(format!("episode {ep}: data file {c}/{f} is negative")));
                 };
@@ -285,21 +276,23 @@ fn read_episode_rows(
                 rows.push(EpisodeRow {
                     episode_index: ep,
                     task,
-                    from_index: from.value(i),
-                    to_index: to.value(i),
-                    chunk_index: c,
-                    file_index: f,
-                    material: material.value(i).to_string(),
-                    container: container.value(i).to_string(),
-                    target_g: target.value(i),
-                    final_g: final_g.value(i),
-                    seed: seed_from_i64(seed.value(i)),
+                    entry: EpisodeEntry {
+                        from_index: from.value(i),
+                        to_index: to.value(i),
+                        chunk_index: c,
+                        file_index: f,
+                        material: material.value(i).to_string(),
+                        container: container.value(i).to_string(),
+                        target_g: target.value(i),
+                        final_g: final_g.value(i),
+                        seed: seed_from_i64(seed.value(i)),
+                    },
                 });
             }
         }
     }
     let info_path = dir.join(schema::INFO_JSON);
-    let frames = rows.last().map_or(0, |r| r.to_index) as u64;
+    let frames = rows.last().map_or(0, |r| r.entry.to_index) as u64;
     if rows.len() as u64 != summary.total_episodes || frames != summary.total_frames {
         return Err(DatasetError::invalid(
             info_path,

@@ -214,3 +214,27 @@ pub(crate) fn data_file_path(chunk_index: u64, file_index: u64) -> String {
 pub(crate) fn episodes_file_path(chunk_index: u64, file_index: u64) -> String {
     format!("{EPISODES_DIR}/chunk-{chunk_index:03}/file-{file_index:03}.parquet")
 }
+
+/// The columns of a `meta/episodes` row that the reader and the writer both hold: where the
+/// episode's frames are, and what it poured.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct EpisodeEntry {
+    /// Its frames are the global indices `from_index..to_index`.
+    pub from_index: i64,
+    pub to_index: i64,
+    /// The data file they are in.
+    pub chunk_index: u64,
+    pub file_index: u64,
+    pub material: String,
+    pub container: String,
+    pub target_g: f64,
+    pub final_g: f64,
+    pub seed: u64,
+}
+
+impl EpisodeEntry {
+    /// The data file as `(chunk_index, file_index)`, in the order files are written.
+    pub fn file(&self) -> (u64, u64) {
+        (self.chunk_index, self.file_index)
+    }
+}

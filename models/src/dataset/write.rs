@@ -18,7 +18,7 @@ use parquet::file::metadata::KeyValue;
 use parquet::file::properties::WriterProperties;
 use serde_json::{json, Value};
 
-use super::schema::{self, item_field};
+use super::schema::{self, item_field, EpisodeEntry};
 use super::stats::{self, episode_columns, nominal_timestamp_s, FeatureStats, Placement};
 use super::{DatasetError, DatasetInfo, DatasetSummary, CODEBASE_VERSION};
 use crate::demo::Episode;
@@ -42,15 +42,7 @@ pub fn write_dataset(
 /// One episode's row of `meta/episodes`.
 struct EpisodeRow {
     task_index: usize,
-    from_index: i64,
-    to_index: i64,
-    chunk_index: u64,
-    file_index: u64,
-    material: String,
-    container: String,
-    target_g: f64,
-    final_g: f64,
-    seed: u64,
+    entry: EpisodeEntry,
     /// One per numeric feature, in [`schema::numeric_features`] order.
     stats: Vec<FeatureStats>,
 }
@@ -157,15 +149,17 @@ impl LeRobotWriter {
         let length = episode.frames.len() as i64;
         self.rows.push(EpisodeRow {
             task_index,
-            from_index: self.total_frames,
-            to_index: self.total_frames + length,
-            chunk_index,
-            file_index,
-            material: episode.material.clone(),
-            container: episode.container.clone(),
-            target_g: episode.target_g,
-            final_g: episode.final_g,
-            seed: episode.seed,
+            entry: EpisodeEntry {
+                from_index: self.total_frames,
+                to_index: self.total_frames + length,
+                chunk_index,
+                file_index,
+                material: episode.material.clone(),
+                container: episode.container.clone(),
+                target_g: episode.target_g,
+                final_g: episode.final_g,
+                seed: episode.seed,
+            },
             stats,
         });
         self.total_frames += length;
@@ -302,18 +296,18 @@ impl LeRobotWriter {
         let mut columns: Vec<ArrayRef> = vec![
             Arc::new(Int64Array::from_iter_values(0..rows.len() as i64)),
             Arc::new(tasks.finish()),
-            ints(&|r| r.to_index - r.from_index),
-            ints(&|r| r.from_index),
-            ints(&|r| r.to_index),
-            ints(&|r| r.chunk_index as i64),
-            ints(&|r| r.file_index as i64),
+            ints(&|r| r.entry.to_index - r.entry.from_index),
+            ints(&|r| r.entry.from_index),
+            ints(&|r| r.entry.to_index),
+            ints(&|r| r.entry.chunk_index as i64),
+            ints(&|r| r.entry.file_index as i64),
             ints(&|_| 0),
             ints(&|_| 0),
-            Arc::new(StringArray::from_iter_values(rows.iter().map(|r| &r.material))),
-            Arc::new(StringArray::from_iter_values(rows.iter().map(|r| &r.container))),
-            Arc::new(Float64Array::from_iter_values(rows.iter().map(|r| r.target_g))),
-            Arc::new(Float64Array::from_iter_values(rows.iter().map(|r| r.final_g))),
-            ints(&|r| stats::seed_to_i64(r.seed)),
+            Arc::new(StringArray::from_iter_values(rows.iter().map(|r| &r.entry.material))),
+            Arc::new(StringArray::from_iter_values(rows.iter().map(|r| &r.entry.container))),
+            Arc::new(Float64Array::from_iter_values(rows.iter().map(|r| r.entry.target_g))),
+            Arc::new(Float64Array::from_iter_values(rows.iter().map(|r| r.entry.final_g))),
+            ints(&|r| stats::seed_to_i64(r.entry.seed)),
         ];
         for feature in 0..self.all_values.len() {
             for stat in schema::STAT_NAMES {

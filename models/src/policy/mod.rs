@@ -30,8 +30,8 @@ pub use sample::{
 
 use crate::demo::Episode;
 use crate::train::{
-    self, fit, seeded_var_builder, split_episodes, DatasetSummary, EpochProgress, FitConfig,
-    FitReport, ModelCard, Phase, TrainError, WeightsMeta,
+    self, fit, held_out, seeded_var_builder, split_episodes, DatasetSummary, EpochProgress,
+    FitConfig, FitReport, ModelCard, Phase, TrainError, WeightsMeta,
 };
 use net::{timestep_embedding, ChunkNet};
 use sample::wrap_deg;
@@ -508,14 +508,9 @@ pub fn train_policy(
         },
         progress,
     )?;
-    let held_out = if validation_samples.is_empty() { &train_samples } else { &validation_samples };
-    let metrics = policy.evaluate(held_out, METRIC_SAMPLES, fit_config.seed)?;
-    let dataset = DatasetSummary::new(
-        episodes,
-        split.train.len(),
-        train_samples.len(),
-        validation_samples.len(),
-    );
+    let judged = held_out(&train_samples, &validation_samples);
+    let metrics = policy.evaluate(judged, METRIC_SAMPLES, fit_config.seed)?;
+    let dataset = DatasetSummary::of_split(episodes, &split, &train_samples, &validation_samples);
     Ok(TrainedPolicy {
         policy,
         varmap,

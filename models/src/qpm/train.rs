@@ -13,8 +13,8 @@ use serde::{Deserialize, Serialize};
 use super::{Qpm, QpmBatch, QpmConfig, QpmError, QpmNormalizer, QpmSample, QpmVariant};
 use crate::demo::Episode;
 use crate::train::{
-    self, fit, seeded_var_builder, split_episodes, DatasetSummary, EpochProgress, FitConfig,
-    FitReport, ModelCard, TrainError, WeightsMeta,
+    self, fit, held_out, seeded_var_builder, split_episodes, DatasetSummary, EpochProgress,
+    FitConfig, FitReport, ModelCard, TrainError, WeightsMeta,
 };
 
 /// The `kind` of QPM weight files and cards.
@@ -213,14 +213,9 @@ pub fn train_qpm(
         },
         progress,
     )?;
-    let held_out = if validation_samples.is_empty() { &train_samples } else { &validation_samples };
-    let metrics = evaluate_qpm(&qpm, held_out, &device)?;
-    let dataset = DatasetSummary::new(
-        episodes,
-        split.train.len(),
-        train_samples.len(),
-        validation_samples.len(),
-    );
+    let judged = held_out(&train_samples, &validation_samples);
+    let metrics = evaluate_qpm(&qpm, judged, &device)?;
+    let dataset = DatasetSummary::of_split(episodes, &split, &train_samples, &validation_samples);
     Ok(TrainedQpm {
         qpm,
         varmap,

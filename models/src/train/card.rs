@@ -8,13 +8,15 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use super::fit::{FitConfig, FitReport};
+use super::split::EpisodeSplit;
 use super::TrainError;
+use crate::dataset::dataset_hash;
 use crate::demo::Episode;
 
 /// The data a model was trained on.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DatasetSummary {
-    /// [`dataset_sha256`] of all episodes, training and validation, in their given order.
+    /// [`dataset_hash`] of all episodes, training and validation, in their given order.
     pub sha256: String,
     pub episodes: usize,
     pub train_episodes: usize,
@@ -26,6 +28,21 @@ pub struct DatasetSummary {
 }
 
 impl DatasetSummary {
+    /// Summarises `episodes` as `split` divided them, with the samples drawn from each side.
+    pub fn of_split<T>(
+        episodes: &[Episode],
+        split: &EpisodeSplit,
+        train_samples: &[T],
+        validation_samples: &[T],
+    ) -> Self {
+        DatasetSummary::new(
+            episodes,
+            split.train.len(),
+            train_samples.len(),
+            validation_samples.len(),
+        )
+    }
+
     /// Summarises `episodes` split into `train_episodes` and the rest.
     pub fn new(
         episodes: &[Episode],
@@ -37,7 +54,7 @@ impl DatasetSummary {
         materials.sort();
         materials.dedup();
         DatasetSummary {
-            sha256: dataset_sha256(episodes),
+            sha256: dataset_hash(episodes),
             episodes: episodes.len(),
             train_episodes,
             validation_episodes: episodes.len().saturating_sub(train_episodes),
@@ -167,14 +184,18 @@ impl ModelCard {
     }
 }
 
-/// The content hash of a set of episodes: [`crate::dataset::dataset_hash`], one definition
-/// for model cards and datasets alike.
-pub fn dataset_sha256(episodes: &[Episode]) -> String {
-    crate::dataset::dataset_hash(episodes)
-}
-
 /// SHA-256 (hex) of a file's bytes.
 pub fn file_sha256(path: &Path) -> Result<String, TrainError> {
     let bytes = std::fs::read(path).map_err(|e| TrainError::io(path, e))?;
     Ok(hex::encode(Sha256::digest(&bytes)))
+}
+
+/// The samples a trained model's card metrics are computed on: the held-out ones, or the
+/// training ones when the split kept none back.
+pub fn held_out<'a, T>(train_samples: &'a [T], validation_samples: &'a [T]) -> &'a [T] {
+    if validation_samples.is_empty() {
+        train_samples
+    } else {
+        validation_samples
+    }
 }

@@ -14,7 +14,7 @@ mod init;
 mod split;
 mod weights;
 
-pub use card::{card_paths, dataset_sha256, file_sha256, DatasetSummary, ModelCard};
+pub use card::{card_paths, file_sha256, held_out, DatasetSummary, ModelCard};
 pub use fit::{
     fit, BatchContext, EpochLosses, EpochProgress, FitConfig, FitReport, Phase, StopReason,
 };

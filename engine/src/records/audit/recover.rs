@@ -43,18 +43,12 @@ pub enum DispensedEvidence {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct InterruptedStep {
     pub index: usize,
-    /// `None` when the trail holds no start of the step.
-    pub kind: Option<StepKind>,
-    pub target_g: f64,
-    pub tolerance_g: Option<f64>,
-    pub material: Option<String>,
-    pub source: Option<String>,
+    /// The latest attempt's step_start (what the step is, how it counted its mass); `None`
+    /// when the trail holds none for it.
+    pub start: Option<StepStart>,
     /// Mass of the step dispensed in all its attempts so far.
     pub dispensed_g: f64,
     pub evidence: DispensedEvidence,
-    /// How the latest attempt counted its mass, from its step_start; `None` when the trail
-    /// holds none for it.
-    pub attempt: Option<AttemptBasis>,
 }
 
 /// Where an attempt of a pour counted its mass from: a resume continues from the same
@@ -69,9 +63,22 @@ pub struct AttemptBasis {
 }
 
 impl InterruptedStep {
+    /// The step's whole target mass (0 when the trail holds no start of it).
+    pub fn target_g(&self) -> f64 {
+        self.start.as_ref().map_or(0.0, |s| s.target_g)
+    }
+
+    /// How the latest attempt counted its mass.
+    pub fn attempt(&self) -> Option<AttemptBasis> {
+        self.start.as_ref().map(|s| AttemptBasis {
+            prior_dispensed_g: s.prior_dispensed_g,
+            scale_zero_g: s.scale_zero_g,
+        })
+    }
+
     /// What is left to pour (never negative).
     pub fn remaining_g(&self) -> f64 {
-        (self.target_g - self.dispensed_g).max(0.0)
+        (self.target_g() - self.dispensed_g).max(0.0)
     }
 }
 
@@ -207,18 +214,5 @@ fn interrupted_from(
     dispensed_g: f64,
     evidence: DispensedEvidence,
 ) -> InterruptedStep {
-    InterruptedStep {
-        index,
-        kind: start.map(|s| s.kind),
-        target_g: start.map_or(0.0, |s| s.target_g),
-        tolerance_g: start.and_then(|s| s.tolerance_g),
-        material: start.and_then(|s| s.material.clone()),
-        source: start.and_then(|s| s.source.clone()),
-        dispensed_g,
-        evidence,
-        attempt: start.map(|s| AttemptBasis {
-            prior_dispensed_g: s.prior_dispensed_g,
-            scale_zero_g: s.scale_zero_g,
-        }),
-    }
+    InterruptedStep { index, start: start.cloned(), dispensed_g, evidence }
 }

@@ -22,7 +22,7 @@ use quama_station::Pose;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use super::learned::{LearnedPolicies, PolicyVariant};
+use super::learned::{gate, Gate, LearnedPolicies, PolicyVariant};
 use super::{ControlError, Controller, Decision, PourContext, PourHistory, Provenance};
 
 /// Fraction of the tilt (from the start pose) the chunk's last pose must give back for the
@@ -67,18 +67,14 @@ impl Controller for BcController {
     }
 
     fn provenance(&self) -> Provenance {
-        Provenance {
-            name: self.name().into(),
-            version: env!("CARGO_PKG_VERSION").into(),
-            parameters: serde_json::json!({
-                "variant": self.policies.variant,
-                "weights_dir": self.weights_dir.display().to_string(),
-                "seed": self.seed,
-                "near_goal": NEAR_GOAL,
-                "righting_fraction": RIGHTING_FRACTION,
-            }),
-            weights: self.policies.weights(),
-        }
+        let parameters = serde_json::json!({
+            "variant": self.policies.variant,
+            "weights_dir": self.weights_dir.display().to_string(),
+            "seed": self.seed,
+            "near_goal": NEAR_GOAL,
+            "righting_fraction": RIGHTING_FRACTION,
+        });
+        Provenance::built_in(self.name(), parameters, self.policies.weights())
     }
 
     fn reset(&mut self, _context: &PourContext) -> Result<(), ControlError> {
@@ -92,16 +88,10 @@ impl Controller for BcController {
         history: &PourHistory,
         context: &PourContext,
     ) -> Result<Decision, ControlError> {
-        let Some(latest) = history.latest().copied() else {
-            return Ok(Decision::Move(context.start_pose));
+        let latest = match gate(history, context, &mut self.start_s) {
+            Gate::Ask(latest) => latest,
+            Gate::Decided(decision) => return Ok(decision),
         };
-        let start_s = *self.start_s.get_or_insert(latest.time_s);
-        if latest.time_s - start_s >= context.time_budget_s - context.period_s {
-            return Ok(Decision::Stop);
-        }
-        if latest.quantity_g >= context.target_g {
-            return Ok(Decision::Stop);
-        }
         let loaded = self.policies.for_pour(context);
         let obs = loaded.observation(history, context)?;
         let chunk = loaded

@@ -18,7 +18,9 @@ use candle_nn::VarMap;
 use quama_models::policy::{PolicyObservation, SkillPolicy, POSE_DIM};
 use quama_models::qpm::{load_qpm, Qpm, QpmVariant};
 
-use super::{ControlError, PourContext, PourHistory, WeightsHash};
+use super::{
+    elapsed_s, ControlError, Decision, Observation, PourContext, PourHistory, WeightsHash,
+};
 
 /// The repository's `models/weights`, resolved at build time so that `cargo run` on a fresh
 /// clone finds the shipped weights from any working directory.
@@ -183,4 +185,31 @@ pub fn policy_observation(
         history_deltas,
     )
     .map_err(|e| ControlError::Model(e.to_string()))
+}
+
+/// What a learned controller does before it asks its models.
+pub(crate) enum Gate {
+    /// Decided without them.
+    Decided(Decision),
+    /// Ask them, at this observation.
+    Ask(Observation),
+}
+
+/// The rule the learned controllers share: before the first observation, move to the start
+/// pose; stop a control period before the time budget ends (so the righting command goes
+/// out within it) or once the target is reached; otherwise ask the models.
+pub(crate) fn gate(
+    history: &PourHistory,
+    context: &PourContext,
+    start_s: &mut Option<f64>,
+) -> Gate {
+    let Some(latest) = history.latest().copied() else {
+        return Gate::Decided(Decision::Move(context.start_pose));
+    };
+    if elapsed_s(start_s, &latest) >= context.time_budget_s - context.period_s
+        || latest.quantity_g >= context.target_g
+    {
+        return Gate::Decided(Decision::Stop);
+    }
+    Gate::Ask(latest)
 }

@@ -156,6 +156,24 @@ pub struct Provenance {
     pub weights: Vec<WeightsHash>,
 }
 
+impl Provenance {
+    /// A built-in controller's provenance: the version of its code is this crate's.
+    pub fn built_in(name: &str, parameters: serde_json::Value, weights: Vec<WeightsHash>) -> Self {
+        Provenance {
+            name: name.into(),
+            version: env!("CARGO_PKG_VERSION").into(),
+            parameters,
+            weights,
+        }
+    }
+}
+
+/// Seconds since the pour's first observation, which `start_s` remembers (a controller
+/// clears it on reset): the time budget counts from there.
+pub fn elapsed_s(start_s: &mut Option<f64>, latest: &Observation) -> f64 {
+    latest.time_s - *start_s.get_or_insert(latest.time_s)
+}
+
 /// One weights file a controller loaded.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct WeightsHash {

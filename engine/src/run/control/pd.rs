@@ -102,12 +102,8 @@ impl Controller for PdController {
     }
 
     fn provenance(&self) -> Provenance {
-        Provenance {
-            name: self.name().into(),
-            version: env!("CARGO_PKG_VERSION").into(),
-            parameters: serde_json::to_value(self.gains).unwrap_or(serde_json::Value::Null),
-            weights: Vec::new(),
-        }
+        let parameters = serde_json::to_value(self.gains).unwrap_or(serde_json::Value::Null);
+        Provenance::built_in(self.name(), parameters, Vec::new())
     }
 
     fn reset(&mut self, context: &PourContext) -> Result<(), ControlError> {

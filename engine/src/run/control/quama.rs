@@ -28,7 +28,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::learned::{pose_f32, LearnedPolicies, LoadedQpm, PolicyVariant};
+use super::learned::{gate, pose_f32, Gate, LearnedPolicies, LoadedQpm, PolicyVariant};
 use super::{ControlError, Controller, Decision, PourContext, PourHistory, Provenance};
 
 /// The configuration file read from the weights folder, when present.
@@ -259,20 +259,16 @@ impl Controller for QuamaController {
         let m = &self.models;
         let mut weights = m.policies.weights();
         weights.push(m.qpm.hash.clone());
-        Provenance {
-            name: self.name().into(),
-            version: env!("CARGO_PKG_VERSION").into(),
-            parameters: serde_json::json!({
-                "policy_variant": m.policies.variant,
-                "qpm_variant": m.qpm_weights.config.variant,
-                "weights_dir": m.weights_dir.display().to_string(),
-                "config_file": m.config_file.as_ref().map(|p| p.display().to_string()),
-                "mpar": self.tree.config(),
-                "stop_margin_g": m.config.stop_margin_g,
-                "seed": self.seed,
-            }),
-            weights,
-        }
+        let parameters = serde_json::json!({
+            "policy_variant": m.policies.variant,
+            "qpm_variant": m.qpm_weights.config.variant,
+            "weights_dir": m.weights_dir.display().to_string(),
+            "config_file": m.config_file.as_ref().map(|p| p.display().to_string()),
+            "mpar": self.tree.config(),
+            "stop_margin_g": m.config.stop_margin_g,
+            "seed": self.seed,
+        });
+        Provenance::built_in(self.name(), parameters, weights)
     }
 
     fn reset(&mut self, _context: &PourContext) -> Result<(), ControlError> {
@@ -287,15 +283,8 @@ impl Controller for QuamaController {
         history: &PourHistory,
         context: &PourContext,
     ) -> Result<Decision, ControlError> {
-        let Some(latest) = history.latest().copied() else {
-            return Ok(Decision::Move(context.start_pose));
-        };
-        let start_s = *self.start_s.get_or_insert(latest.time_s);
-        if latest.time_s - start_s >= context.time_budget_s - context.period_s {
-            return Ok(Decision::Stop);
-        }
-        if latest.quantity_g >= context.target_g {
-            return Ok(Decision::Stop);
+        if let Gate::Decided(decision) = gate(history, context, &mut self.start_s) {
+            return Ok(decision);
         }
         let qpm_history = self.qpm_history(history)?;
         let righting_final_g = self.righting_prediction_g(&qpm_history, context)?;

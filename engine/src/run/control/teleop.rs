@@ -31,7 +31,8 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::{
-    ControlError, Controller, Decision, Observation, PourContext, PourHistory, Provenance,
+    elapsed_s, ControlError, Controller, Decision, Observation, PourContext, PourHistory,
+    Provenance,
 };
 use crate::language::profile::MaterialKind;
 use crate::run::sim_station::container_geometry;
@@ -259,12 +260,8 @@ impl Controller for TeleopController {
     }
 
     fn provenance(&self) -> Provenance {
-        Provenance {
-            name: self.name().into(),
-            version: env!("CARGO_PKG_VERSION").into(),
-            parameters: serde_json::json!({ "seed": self.seed, "settings": self.settings }),
-            weights: Vec::new(),
-        }
+        let parameters = serde_json::json!({ "seed": self.seed, "settings": self.settings });
+        Provenance::built_in(self.name(), parameters, Vec::new())
     }
 
     fn reset(&mut self, context: &PourContext) -> Result<(), ControlError> {
@@ -295,8 +292,7 @@ impl Controller for TeleopController {
             return Ok(Decision::Move(context.start_pose));
         };
         let s = self.settings;
-        let start_s = *self.start_s.get_or_insert(latest.time_s);
-        let time_left_s = context.time_budget_s - (latest.time_s - start_s);
+        let time_left_s = context.time_budget_s - elapsed_s(&mut self.start_s, &latest);
         let Some(seen) = self.perceive(history).copied() else {
             return Ok(Decision::Move(context.start_pose));
         };
