@@ -298,3 +298,46 @@ fn station_files_get_a_schema_of_the_can_config() {
         assert!(backend.contains(name), "{name} missing from {backend}");
     }
 }
+
+#[test]
+fn a_station_files_can_section_builds_the_cell_and_its_bus() {
+    let section = station::CanConfig {
+        backend: station::CanBackend::Slcan,
+        interface: None,
+        port: Some("/dev/ttyACM0".into()),
+        address: None,
+        channel: None,
+        bitrate: Some(500_000),
+        node_id: 5,
+        counts_per_gram: None,
+        scale_g_per_count: Some(0.5),
+        decimal_digits: None,
+        capacity_g: 1000.0,
+        resolution_g: None,
+    };
+    let config = CanLoadCellConfig::from_station(&section).unwrap();
+    assert_eq!(config.node_id.get(), 5);
+    assert_eq!(config.scaling, Scaling::CountsPerGram(2.0));
+    assert_eq!(
+        CanBackend::from(section.link().unwrap()),
+        CanBackend::Slcan {
+            port: "/dev/ttyACM0".into(),
+            bitrate_bps: 500_000,
+            tty_baud: 115_200,
+            listen_only: false
+        }
+    );
+    let digits =
+        station::CanConfig { scale_g_per_count: None, decimal_digits: Some(2), ..section.clone() };
+    assert_eq!(
+        CanLoadCellConfig::from_station(&digits).unwrap().scaling,
+        Scaling::DecimalDigits(2)
+    );
+    let neither = station::CanConfig { decimal_digits: None, ..digits };
+    assert!(matches!(
+        CanLoadCellConfig::from_station(&neither),
+        Err(CanError::BadConfig(ConfigError::NoScaling))
+    ));
+    let node_zero = station::CanConfig { node_id: 0, ..section };
+    assert!(matches!(CanLoadCellConfig::from_station(&node_zero), Err(CanError::Sdo(_))));
+}

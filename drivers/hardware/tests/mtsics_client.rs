@@ -227,3 +227,25 @@ async fn a_slow_reply_is_stamped_when_asked_not_when_it_arrives() {
     assert!((reading.time_s - 1.0).abs() < 0.01, "stamped at {} s", reading.time_s);
     assert!(age_s >= 2.0, "a reading that took 2 s to come looks {age_s} s old");
 }
+
+#[test]
+fn a_station_files_mtsics_section_names_its_endpoint() {
+    use quama_hardware::mtsics::station::{MtsicsConfig, SerialLink};
+    use quama_hardware::mtsics::{Endpoint, SerialSettings};
+    let serial = MtsicsConfig {
+        serial: Some(SerialLink { port: "/dev/ttyUSB0".into(), baud: 9600 }),
+        tcp: None,
+        resolution_g: 0.01,
+        capacity_g: 220.0,
+    };
+    assert_eq!(
+        Endpoint::from(serial.link().unwrap()),
+        Endpoint::Serial(SerialSettings { path: "/dev/ttyUSB0".into(), baud_rate: 9600 })
+    );
+    let info = serial.scale_info();
+    assert_eq!((info.resolution_g, info.capacity_g), (Some(0.01), Some(220.0)));
+    let tcp = MtsicsConfig { serial: None, tcp: Some("127.0.0.1:4001".into()), ..serial.clone() };
+    assert_eq!(Endpoint::from(tcp.link().unwrap()), Endpoint::Tcp("127.0.0.1:4001".into()));
+    let both = MtsicsConfig { tcp: Some("127.0.0.1:4001".into()), ..serial };
+    assert_eq!(both.link().unwrap_err().code, "invalid-link");
+}

@@ -22,7 +22,7 @@ use crate::language::profile::{
     normalize_name, ContainerProfile, MaterialKind, MaterialProfile, ProfileLibrary,
 };
 use crate::language::recipe::units::{Dimension, Quantity, Term};
-use crate::language::recipe::{read_recipe, Named, PourSpec, Recipe, SourceDecl, Step};
+use crate::language::recipe::{read_recipe, Named, PourDecl, Recipe, SourceDecl, Step};
 use crate::language::station_file::{
     default_tolerance_g, SimBalanceProfile, SlotConfig, StationFile, Vessel,
 };
@@ -570,7 +570,7 @@ impl<'a> Resolver<'a> {
     }
 
     /// `into` names the station's vessel: by its name, its container, or just `vessel`.
-    fn check_into(&mut self, p: &PourSpec, path: &str) {
+    fn check_into(&mut self, p: &PourDecl, path: &str) {
         let (Some(into), Some(station), Some(vessel)) = (&p.into, self.station, &self.vessel)
         else {
             return;
@@ -600,7 +600,7 @@ impl<'a> Resolver<'a> {
         }
     }
 
-    fn pour(&mut self, index: usize, p: &PourSpec, path: &str, d: Draft<'a>) -> Option<PourStep> {
+    fn pour(&mut self, index: usize, p: &PourDecl, path: &str, d: Draft<'a>) -> Option<PourStep> {
         let errors_before = self.out.len();
         let amount = quantity_value(&p.amount, self.parameters, path, "pour", &mut self.out);
         let tolerance = p
@@ -659,7 +659,7 @@ impl<'a> Resolver<'a> {
         &mut self,
         site: &Site<'_>,
         material: &MaterialProfile,
-        p: &PourSpec,
+        p: &PourDecl,
         path: &str,
     ) {
         let Some(bound) = self.sources.get(&site.key) else { return };
@@ -708,7 +708,7 @@ impl<'a> Resolver<'a> {
         &mut self,
         site: &Site<'_>,
         material: &MaterialProfile,
-        p: &PourSpec,
+        p: &PourDecl,
         path: &str,
         target_g: f64,
         fill_g: f64,
@@ -780,7 +780,7 @@ impl<'a> Resolver<'a> {
     fn check_minimum(
         &mut self,
         material: &MaterialProfile,
-        p: &PourSpec,
+        p: &PourDecl,
         path: &str,
         target_g: f64,
     ) {
@@ -809,7 +809,7 @@ impl<'a> Resolver<'a> {
         &mut self,
         site: &Site<'_>,
         material: &MaterialProfile,
-        p: &PourSpec,
+        p: &PourDecl,
         path: &str,
     ) {
         let Some(size) = material.particle_size_mm() else { return };
@@ -844,14 +844,14 @@ fn poured_from(drafts: &[Draft<'_>], key: &str) -> f64 {
 }
 
 /// The recipe's pours with their list positions.
-fn pours(recipe: &Recipe) -> impl Iterator<Item = (usize, &PourSpec)> {
+fn pours(recipe: &Recipe) -> impl Iterator<Item = (usize, &PourDecl)> {
     recipe.steps.iter().filter_map(|(i, s)| match s {
         Step::Pour(p) => Some((*i, p)),
         _ => None,
     })
 }
 
-fn step_path(recipe: &Recipe, p: &PourSpec) -> String {
+fn step_path(recipe: &Recipe, p: &PourDecl) -> String {
     let index = pours(recipe).find(|(_, q)| std::ptr::eq(*q, p)).map_or(0, |(i, _)| i);
     format!("steps[{index}]")
 }

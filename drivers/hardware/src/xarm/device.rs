@@ -329,6 +329,26 @@ mod tests {
         assert!("  ".parse::<XArmAddress>().is_err());
     }
 
+    #[test]
+    fn a_station_files_section_gives_the_address_and_limits() {
+        let section = XarmSection {
+            address: "192.168.1.200".into(),
+            speed_mm_s: 150.0,
+            accel_mm_s2: 800.0,
+            tool_offset_mm: [0.0, 0.0, 120.0],
+            held: Some("A".into()),
+        };
+        let config = XArmConfig::from_station(&section).unwrap();
+        assert_eq!(config.address, XArmAddress::Tcp("192.168.1.200:502".into()));
+        assert_eq!((config.speed_mm_s, config.acc_mm_s2), (150.0, 800.0));
+        let defaults = XArmConfig::new(config.address.clone());
+        assert_eq!(
+            (config.max_step_mm, config.max_step_deg),
+            (defaults.max_step_mm, defaults.max_step_deg)
+        );
+        assert!(XArmConfig::from_station(&XarmSection { address: " ".into(), ..section }).is_err());
+    }
+
     #[tokio::test]
     async fn a_peer_that_is_not_an_xarm_is_named_in_one_sentence() {
         use tokio::io::{AsyncReadExt, AsyncWriteExt};

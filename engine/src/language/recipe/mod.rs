@@ -17,7 +17,7 @@
 //!   - tare
 //! ```
 //!
-//! Both spellings of a step produce the same [`PourSpec`]. Keywords are read in any case, and
+//! Both spellings of a step produce the same [`PourDecl`]. Keywords are read in any case, and
 //! the natural words are accepted around names: `from container C`, `from the jug` (a
 //! container's alias), `into vessel V`, `into the vessel`. A recipe may declare what its
 //! sources hold, as a protocol loads its labware:
@@ -83,7 +83,7 @@ pub struct SourceDecl {
 
 /// A pour as written: amount and tolerance are unevaluated quantities.
 #[derive(Debug, Clone, PartialEq)]
-pub struct PourSpec {
+pub struct PourDecl {
     /// The step as a whole (its list item).
     pub span: Span,
     pub amount: Quantity,
@@ -100,7 +100,7 @@ pub struct PourSpec {
 #[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum Step {
-    Pour(PourSpec),
+    Pour(PourDecl),
     Wait { span: Span, duration: Quantity },
     Tare { span: Span },
 }
@@ -542,7 +542,7 @@ impl StepContext<'_> {
         node: &Node,
         tokens: &[Token<'_>],
         loc: &Locator,
-    ) -> Result<PourSpec, Issue> {
+    ) -> Result<PourDecl, Issue> {
         let mut pos = 1;
         let amount = self.quantity(tokens, &mut pos, loc, "the amount")?;
         let words_start = pos;
@@ -609,7 +609,7 @@ impl StepContext<'_> {
                 }
             }
         }
-        Ok(PourSpec { span: node.span, amount, material, from, into, tolerance, time_limit })
+        Ok(PourDecl { span: node.span, amount, material, from, into, tolerance, time_limit })
     }
 
     fn structured(
@@ -652,7 +652,7 @@ impl StepContext<'_> {
                     .get("time_limit")
                     .map(|n| self.quantity_field(n, &join(path, "time_limit"), "the time limit"))
                     .transpose()?;
-                Ok(Step::Pour(PourSpec {
+                Ok(Step::Pour(PourDecl {
                     span: node.span,
                     amount,
                     material,
