@@ -21,7 +21,8 @@ use crate::language::profile::{ContainerProfile, MaterialProfile, ProfileLibrary
 use crate::records::metrics::Summary;
 use crate::run::control::Controller;
 use crate::run::executor::{
-    Executor, ExecutorConfig, NoObserver, PourResult, PourSpec, StepObserver, StepOutcome,
+    Executor, ExecutorConfig, NoObserver, PourOutcome, PourResult, PourSpec, SetUpError,
+    StepObserver,
 };
 use crate::run::sim_station::{container_geometry, material_physics, single_source};
 
@@ -170,11 +171,11 @@ pub fn cells(results: &[TrialResult]) -> Vec<Cell> {
                 mean_spilled_g: cell.iter().map(|r| r.spilled_g).sum::<f64>() / n,
                 budget_reached: cell
                     .iter()
-                    .filter(|r| matches!(r.result.outcome, StepOutcome::BudgetReached { .. }))
+                    .filter(|r| matches!(r.result.outcome, PourOutcome::BudgetReached { .. }))
                     .count(),
                 aborted: cell
                     .iter()
-                    .filter(|r| matches!(r.result.outcome, StepOutcome::Aborted { .. }))
+                    .filter(|r| matches!(r.result.outcome, PourOutcome::Aborted { .. }))
                     .count(),
                 material,
                 target_g,
@@ -217,12 +218,7 @@ pub async fn run_trial_timed(
     let pour_pose = quama_sim::pour_pose(&config, &source);
     let (sim, mut station) = single_source(config, source)?;
     station.planning_clock = planning_clock;
-    station.sources.pick("A").await?;
     let mut executor = Executor::new(&mut station, executor);
-    let baseline_g = match executor.take_baseline(observer).await {
-        Ok(reading) => reading.grams,
-        Err(reason) => return Err(EvalError::Baseline(reason)),
-    };
     let spec = PourSpec {
         target_g: trial.target_g,
         tolerance_g: 1.0,
@@ -232,8 +228,12 @@ pub async fn run_trial_timed(
         fill_g,
         time_budget_s: Some(trial.time_limit_s),
         already_dispensed_g: 0.0,
-        baseline_g,
+        baseline_g: 0.0,
     };
+    let spec = executor.set_up_pour("A", spec, None, observer).await.map_err(|e| match e {
+        SetUpError::Pick(e) => EvalError::Pick(e),
+        SetUpError::Baseline(reason) => EvalError::Baseline(reason),
+    })?;
     let result = executor.pour(&spec, controller, observer).await;
     let truth = sim.sim.truth();
     Ok(TrialResult {
@@ -316,7 +316,7 @@ mod tests {
                 assert!(
                     matches!(
                         r.result.outcome,
-                        StepOutcome::WithinTolerance | StepOutcome::OutOfTolerance
+                        PourOutcome::WithinTolerance | PourOutcome::OutOfTolerance
                     ),
                     "{name} {target_g} g: {:?}",
                     r.result

@@ -28,6 +28,7 @@ use super::error::XArmError;
 use super::frame::FrameError;
 use super::params::{MoveLine, ServoCartesian, VersionInfo, WirePose};
 use quama_station::arm::{Arm, ArmError};
+use quama_station::config::XarmConfig as XarmSection;
 use quama_station::pose::Pose;
 
 /// A byte stream to a controller.
@@ -98,6 +99,16 @@ pub struct XArmConfig {
 }
 
 impl XArmConfig {
+    /// The driver's configuration of a station file's xArm section: its address and
+    /// motion limits, the driver's defaults for the rest.
+    pub fn from_station(section: &XarmSection) -> Result<Self, XArmError> {
+        Ok(XArmConfig {
+            speed_mm_s: section.speed_mm_s,
+            acc_mm_s2: section.accel_mm_s2,
+            ..XArmConfig::new(section.address.parse()?)
+        })
+    }
+
     pub fn new(address: XArmAddress) -> Self {
         XArmConfig {
             address,
@@ -316,6 +327,26 @@ mod tests {
             XArmAddress::Unix("rel/sock".into())
         );
         assert!("  ".parse::<XArmAddress>().is_err());
+    }
+
+    #[test]
+    fn a_station_files_section_gives_the_address_and_limits() {
+        let section = XarmSection {
+            address: "192.168.1.200".into(),
+            speed_mm_s: 150.0,
+            accel_mm_s2: 800.0,
+            tool_offset_mm: [0.0, 0.0, 120.0],
+            held: Some("A".into()),
+        };
+        let config = XArmConfig::from_station(&section).unwrap();
+        assert_eq!(config.address, XArmAddress::Tcp("192.168.1.200:502".into()));
+        assert_eq!((config.speed_mm_s, config.acc_mm_s2), (150.0, 800.0));
+        let defaults = XArmConfig::new(config.address.clone());
+        assert_eq!(
+            (config.max_step_mm, config.max_step_deg),
+            (defaults.max_step_mm, defaults.max_step_deg)
+        );
+        assert!(XArmConfig::from_station(&XarmSection { address: " ".into(), ..section }).is_err());
     }
 
     #[tokio::test]

@@ -29,7 +29,9 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::learned::{at_station, in_pour_frame, LearnedPolicies, LoadedQpm, PolicyVariant};
+use super::learned::{
+    at_station, gate, in_pour_frame, Gate, LearnedPolicies, LoadedQpm, PolicyVariant,
+};
 use super::{ControlError, Controller, Decision, PourContext, PourHistory, Provenance};
 
 /// The configuration file read from the weights folder, when present.
@@ -293,21 +295,17 @@ impl Controller for QuamaController {
         let m = &self.models;
         let mut weights = m.policies.weights();
         weights.push(m.qpm.hash.clone());
-        Provenance {
-            name: self.name().into(),
-            version: env!("CARGO_PKG_VERSION").into(),
-            parameters: serde_json::json!({
-                "policy_variant": m.policies.variant,
-                "qpm_variant": m.qpm_weights.config.variant,
-                "weights_dir": m.weights_dir.display().to_string(),
-                "config_file": m.config_file.as_ref().map(|p| p.display().to_string()),
-                "mpar": self.tree.config(),
-                "stop_margin_g": m.config.stop_margin_g,
-                "righting_horizons": m.config.righting_horizons,
-                "seed": self.seed,
-            }),
-            weights,
-        }
+        let parameters = serde_json::json!({
+            "policy_variant": m.policies.variant,
+            "qpm_variant": m.qpm_weights.config.variant,
+            "weights_dir": m.weights_dir.display().to_string(),
+            "config_file": m.config_file.as_ref().map(|p| p.display().to_string()),
+            "mpar": self.tree.config(),
+            "stop_margin_g": m.config.stop_margin_g,
+            "righting_horizons": m.config.righting_horizons,
+            "seed": self.seed,
+        });
+        Provenance::built_in(self.name(), parameters, weights)
     }
 
     fn reset(&mut self, _context: &PourContext) -> Result<(), ControlError> {
@@ -322,15 +320,8 @@ impl Controller for QuamaController {
         history: &PourHistory,
         context: &PourContext,
     ) -> Result<Decision, ControlError> {
-        let Some(latest) = history.latest().copied() else {
-            return Ok(Decision::Move(context.start_pose));
-        };
-        let start_s = *self.start_s.get_or_insert(latest.time_s);
-        if latest.time_s - start_s >= context.time_budget_s - context.period_s {
-            return Ok(Decision::Stop);
-        }
-        if latest.quantity_g >= context.target_g {
-            return Ok(Decision::Stop);
+        if let Gate::Decided(decision) = gate(history, context, &mut self.start_s) {
+            return Ok(decision);
         }
         let qpm_history = self.qpm_history(history, context)?;
         let righting_final_g = self.righting_prediction_g(&qpm_history, context)?;

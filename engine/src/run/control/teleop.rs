@@ -32,7 +32,8 @@ use serde::{Deserialize, Serialize};
 
 use super::onset::flow_onset_tilt_deg;
 use super::{
-    ControlError, Controller, Decision, Observation, PourContext, PourHistory, Provenance,
+    elapsed_s, ControlError, Controller, Decision, Observation, PourContext, PourHistory,
+    Provenance,
 };
 use crate::language::profile::MaterialKind;
 
@@ -252,12 +253,8 @@ impl Controller for TeleopController {
     }
 
     fn provenance(&self) -> Provenance {
-        Provenance {
-            name: self.name().into(),
-            version: env!("CARGO_PKG_VERSION").into(),
-            parameters: serde_json::json!({ "seed": self.seed, "settings": self.settings }),
-            weights: Vec::new(),
-        }
+        let parameters = serde_json::json!({ "seed": self.seed, "settings": self.settings });
+        Provenance::built_in(self.name(), parameters, Vec::new())
     }
 
     fn reset(&mut self, context: &PourContext) -> Result<(), ControlError> {
@@ -288,8 +285,7 @@ impl Controller for TeleopController {
             return Ok(Decision::Move(context.start_pose));
         };
         let s = self.settings;
-        let start_s = *self.start_s.get_or_insert(latest.time_s);
-        let time_left_s = context.time_budget_s - (latest.time_s - start_s);
+        let time_left_s = context.time_budget_s - elapsed_s(&mut self.start_s, &latest);
         let Some(seen) = self.perceive(history).copied() else {
             return Ok(Decision::Move(context.start_pose));
         };
@@ -397,7 +393,7 @@ mod tests {
     use super::*;
     use crate::language::budget::default_time_limit_s;
     use crate::run::eval::{run_trial, Trial};
-    use crate::run::executor::{ExecutorConfig, Phase, StepOutcome, TickRecord};
+    use crate::run::executor::{ExecutorConfig, Phase, PourOutcome, TickRecord};
     use crate::ProfileLibrary;
 
     fn context(material: &str) -> PourContext {
@@ -428,7 +424,7 @@ mod tests {
     }
 
     /// One seeded pour of `target_g` from container A, with its pour ticks.
-    async fn pour(material: &str, target_g: f64, seed: u64) -> (Vec<TickRecord>, f64, StepOutcome) {
+    async fn pour(material: &str, target_g: f64, seed: u64) -> (Vec<TickRecord>, f64, PourOutcome) {
         let library = ProfileLibrary::builtin().unwrap();
         let trial = Trial {
             material: material.into(),
@@ -517,7 +513,7 @@ mod tests {
         for (target_g, seed) in [(10.0, 1), (20.0, 2)] {
             let (ticks, error_g, outcome) = pour("water", target_g, seed).await;
             assert!(error_g.abs() < 1.0, "{target_g} g: error {error_g} g");
-            assert!(!matches!(outcome, StepOutcome::Aborted { .. }), "{outcome:?}");
+            assert!(!matches!(outcome, PourOutcome::Aborted { .. }), "{outcome:?}");
             // Smooth: the commanded tilt never jumps by more than 4 degrees a tick.
             let rolls: Vec<f64> =
                 ticks.iter().filter_map(|t| t.action).map(|a| a.roll_deg).collect();
