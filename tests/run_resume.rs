@@ -99,10 +99,12 @@ fn killed_mid_pour_resumes_without_pouring_twice() {
     assert_eq!(steps[0]["skipped"], true, "the finished first pour ran again");
     assert_eq!(steps[3]["skipped"], false);
     let second = &steps[3]["pour"];
+    // A pour run twice would read about twice its target; PD itself overshoots water by up
+    // to a few grams on the simulator's lip (drops, the balance's lag).
     let final_g = second["final_g"].as_f64().unwrap();
-    assert!((final_g - 20.0).abs() < 1.0, "the interrupted 20 g pour ended at {final_g} g");
+    assert!((final_g - 20.0).abs() < 6.0, "the interrupted 20 g pour ended at {final_g} g");
     let third = steps[6]["pour"]["final_g"].as_f64().unwrap();
-    assert!((third - 30.0).abs() < 1.0, "the last pour ended at {third} g");
+    assert!((third - 30.0).abs() < 6.0, "the last pour ended at {third} g");
 
     assert_eq!(step_starts(&audit, 0), 1, "step 1 was started twice");
     assert_eq!(step_starts(&audit, 3), 2, "the interrupted step: its first attempt and the resume");
