@@ -17,6 +17,12 @@ pub trait Arm: Send {
     async fn command_pose(&mut self, target: Pose) -> Result<(), ArmError>;
     /// Stops motion where it is (decelerating within the arm's limits).
     async fn stop(&mut self) -> Result<(), ArmError>;
+    /// Clears a controller error or warning so that the arm can move again: the executor
+    /// calls it once when righting the container after a trip fails. Arms without error
+    /// states have nothing to clear.
+    async fn recover(&mut self) -> Result<(), ArmError> {
+        Ok(())
+    }
 }
 
 /// Why an arm could not do what was asked.

@@ -32,8 +32,9 @@ use crate::language::profile::{ContainerProfile, MaterialProfile};
 use crate::run::control::{
     ControlError, Controller, Decision, Observation, PourContext, PourHistory,
 };
-use crate::run::safety::{AbortReason, SafetyLimits, SafetyMonitor};
+use crate::run::safety::{AbortReason, PourBounds, SafetyLimits, SafetyMonitor, TickView};
 use crate::run::station::Station;
+use crate::run::stop::StopRequest;
 
 /// Timing and tolerances of the executor.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -210,6 +211,35 @@ pub struct PourResult {
     /// The longest decision of the pour, seconds (`None` without a planning clock).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_planning_s: Option<f64>,
+    /// How an aborted pour was stopped and righted.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trip: Option<Trip>,
+}
+
+/// What happened when a fault, the safety monitor or a signal stopped a pour.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Trip {
+    /// The phase the trip happened in.
+    pub phase: Phase,
+    /// Station time of the detection, seconds.
+    pub time_s: f64,
+    /// The step's mass as the engine knew it at the trip, grams.
+    pub dispensed_at_trip_g: f64,
+    pub righting: Righting,
+}
+
+/// How righting the container after a trip went.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Righting {
+    /// The arm reported the container upright.
+    pub righted: bool,
+    /// Seconds from the trip to the arm reporting upright (`None`: not righted).
+    pub upright_after_s: Option<f64>,
+    /// The last tilt the arm reported, degrees (`None`: it never answered).
+    pub last_tilt_deg: Option<f64>,
+    /// What went wrong while righting, if anything.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub problem: Option<String>,
 }
 
 impl PourResult {
@@ -222,7 +252,7 @@ impl PourResult {
 pub struct Executor<'a> {
     station: &'a mut Station,
     config: ExecutorConfig,
-    interrupt: Option<&'a std::sync::atomic::AtomicBool>,
+    interrupt: Option<&'a StopRequest>,
 }
 
 /// Internal: the step failed; carries why.
@@ -238,8 +268,8 @@ impl<'a> Executor<'a> {
         self.station.clock.now_s()
     }
 
-    /// A flag that, once set (Ctrl-C), aborts the running step at its next tick.
-    pub fn with_interrupt(mut self, flag: &'a std::sync::atomic::AtomicBool) -> Self {
+    /// A stop request that, once made (a signal), aborts the running step at its next tick.
+    pub fn with_interrupt(mut self, flag: &'a StopRequest) -> Self {
         self.interrupt = Some(flag);
         self
     }
@@ -252,14 +282,35 @@ impl<'a> Executor<'a> {
         observer: &mut dyn StepObserver,
     ) -> PourResult {
         let start_s = self.station.clock.now_s();
+        let bounds = PourBounds::from_profiles(
+            &spec.material,
+            &spec.container,
+            (spec.fill_g - spec.already_dispensed_g).max(0.0),
+            spec.target_g - spec.already_dispensed_g,
+            spec.tolerance_g,
+            self.station.scale.info(),
+            &self.config.safety,
+        );
+        let monitor = SafetyMonitor::new(
+            self.config.safety,
+            bounds,
+            spec.pour_pose.with_roll_deg(0.0),
+            self.config.envelope_mm,
+            self.config.period_s,
+        );
         let mut progress = Progress {
             baseline_g: Some(spec.baseline_g),
             last_reading: None,
             pour_start_s: None,
             late_ticks: 0,
             max_planning_s: None,
+            monitor: Some(monitor),
+            phase: Phase::Approach,
+            command: None,
+            last_pose: None,
         };
         let run = self.pour_phases(spec, controller, observer, &mut progress).await;
+        let mut trip = None;
         let (final_g, settled, pour_s, outcome) = match run {
             Ok(done) => {
                 let within = (done.final_g - spec.target_g).abs() <= spec.tolerance_g;
@@ -271,10 +322,22 @@ impl<'a> Executor<'a> {
                 (done.final_g, done.settled, done.pour_s, outcome)
             }
             Err(reason) => {
-                let pour_s = progress.pour_start_s.map_or(0.0, |t| self.now_s() - t);
-                self.right_after_fault(spec, observer, &mut progress).await;
+                let trip_s = self.now_s();
+                let pour_s = progress.pour_start_s.map_or(0.0, |t| trip_s - t);
+                let phase = progress.phase;
+                let dispensed_at_trip_g =
+                    spec.already_dispensed_g + progress.net_g().unwrap_or(0.0);
+                tracing::warn!(%reason, ?phase, time_s = trip_s, "safety trip: righting the container");
+                let righting = self.right_after_fault(spec, observer, &mut progress, trip_s).await;
+                let mut settled = false;
+                if righting.righted && !reason.balance_suspect() {
+                    // The balance is sound: let what is in flight land, so the recorded mass
+                    // is final (a second Ctrl-C skips this wait; the container is upright).
+                    settled = self.settle_after_fault(spec, observer, &mut progress).await;
+                }
                 let dispensed_g = spec.already_dispensed_g + progress.net_g().unwrap_or(0.0);
-                (dispensed_g, false, pour_s, StepOutcome::Aborted { reason })
+                trip = Some(Trip { phase, time_s: trip_s, dispensed_at_trip_g, righting });
+                (dispensed_g, settled, pour_s, StepOutcome::Aborted { reason })
             }
         };
         let signed_error_g = final_g - spec.target_g;
@@ -291,6 +354,7 @@ impl<'a> Executor<'a> {
             outcome,
             late_ticks: progress.late_ticks,
             max_planning_s: progress.max_planning_s,
+            trip,
         }
     }
 
@@ -305,10 +369,17 @@ impl<'a> Executor<'a> {
         self.move_to(upright, Phase::Approach, spec, observer, progress).await?;
         let pour_start_s = self.station.clock.now_s();
         progress.pour_start_s = Some(pour_start_s);
+        progress.phase = Phase::Pour;
         let budget_reached = self.pour_loop(spec, controller, observer, progress).await?;
         let pour_s = self.station.clock.now_s() - pour_start_s;
+        progress.phase = Phase::Right;
         self.move_to(upright, Phase::Right, spec, observer, progress).await?;
+        progress.phase = Phase::Settle;
         let settled = self.settle(spec, observer, progress).await?;
+        if !settled {
+            // An unsettled final reading is no measurement: never within tolerance.
+            return Err(AbortReason::Unsettled { waited_s: self.config.settle_timeout_s });
+        }
         let final_g = spec.already_dispensed_g + progress.net_g().unwrap_or(0.0);
         Ok(Done { final_g, settled, pour_s, budget_reached })
     }
@@ -338,18 +409,15 @@ impl<'a> Executor<'a> {
         controller.reset(&context).map_err(controller_fault)?;
         let now_s = self.station.clock.now_s();
         let start_s = now_s;
-        let limits = SafetyLimits {
-            max_pour_s: budget::hard_time_limit_s(time_budget_s, self.config.safety.max_pour_s),
-            ..self.config.safety
-        };
-        let mut monitor = SafetyMonitor::new(limits, now_s);
+        let hard_limit_s = budget::hard_time_limit_s(time_budget_s, self.config.safety.max_pour_s);
+        if let Some(monitor) = progress.monitor.as_mut() {
+            monitor.start_pour(now_s, hard_limit_s);
+        }
         let mut history = PourHistory::default();
         let mut next_tick_s = now_s;
         loop {
-            self.check_interrupt()?;
-            let (reading, pose) = self.observe(progress).await?;
+            let (reading, pose) = self.observe_checked(Phase::Pour, spec, progress).await?;
             let now_s = self.station.clock.now_s();
-            monitor.check(&reading, now_s)?;
             let quantity_g = spec.already_dispensed_g + progress.net_g().unwrap_or(0.0);
             history.observations.push(Observation {
                 time_s: now_s,
@@ -400,6 +468,7 @@ impl<'a> Executor<'a> {
                     planning_s,
                 })
                 .map_err(record_fault)?;
+            progress.command = Some(action);
             self.station.arm.command_pose(action).await.map_err(arm_fault)?;
             history.actions.push(action);
             next_tick_s += self.config.period_s;
@@ -421,7 +490,7 @@ impl<'a> Executor<'a> {
     ) -> Result<(), Fault> {
         let deadline_s = self.station.clock.now_s() + self.config.move_timeout_s;
         loop {
-            let (reading, pose) = self.observe(progress).await?;
+            let (reading, pose) = self.observe_checked(phase, spec, progress).await?;
             let now_s = self.station.clock.now_s();
             let (distance_mm, distance_deg) = pose.distance(&target);
             let arrived =
@@ -440,6 +509,7 @@ impl<'a> Executor<'a> {
                     ),
                 });
             }
+            progress.command = Some(target);
             self.station.arm.command_pose(target).await.map_err(arm_fault)?;
             self.sleep_until(now_s + self.config.period_s).await?;
         }
@@ -457,6 +527,10 @@ impl<'a> Executor<'a> {
             pour_start_s: None,
             late_ticks: 0,
             max_planning_s: None,
+            monitor: None,
+            phase: Phase::Baseline,
+            command: None,
+            last_pose: None,
         };
         let deadline_s = self.station.clock.now_s() + self.config.baseline_timeout_s;
         loop {
@@ -498,7 +572,7 @@ impl<'a> Executor<'a> {
         let start_s = self.station.clock.now_s();
         let mut window: std::collections::VecDeque<(f64, f64)> = Default::default();
         loop {
-            let (reading, pose) = self.observe(progress).await?;
+            let (reading, pose) = self.observe_checked(Phase::Settle, spec, progress).await?;
             let now_s = self.station.clock.now_s();
             self.record(Phase::Settle, spec, progress, &reading, pose, None, observer)?;
             if !reading.has_weight() {
@@ -531,62 +605,178 @@ impl<'a> Executor<'a> {
         }
     }
 
-    /// After a fault: rights the container using the arm alone (the fault may be the
-    /// scale's), bounded by the move timeout, and notes the last readable weight.
+    /// After a trip: rights the container using the arm alone (the fault may be the
+    /// balance's, so it is never read here: a dead balance would hold each command back by
+    /// its timeout), at the arm's own safe speed, retrying a failed arm until the move
+    /// timeout; an arm error or warning is cleared once so that it can move. Ticks are
+    /// recorded with the last reading known. Returns how it went.
     async fn right_after_fault(
         &mut self,
         spec: &PourSpec,
         observer: &mut dyn StepObserver,
         progress: &mut Progress,
-    ) {
+        trip_s: f64,
+    ) -> Righting {
         let upright = spec.pour_pose.with_roll_deg(0.0);
-        let deadline_s = self.now_s() + self.config.move_timeout_s;
+        let deadline_s = trip_s + self.config.move_timeout_s;
+        let mut last_tilt_deg = progress.last_pose.map(|p| p.tilt_deg());
+        let mut problem: Option<String> = None;
+        let mut recovered = false;
         loop {
-            let pose = match self.station.arm.pose().await {
-                Ok(pose) => pose,
+            let now_s = self.now_s();
+            match self.station.arm.pose().await {
+                Ok(pose) => {
+                    last_tilt_deg = Some(pose.tilt_deg());
+                    let reading = ScaleReading {
+                        time_s: now_s,
+                        grams: progress.last_reading.unwrap_or(spec.baseline_g),
+                        status: quama_station::WeightStatus::Dynamic,
+                    };
+                    // Righting goes on whatever the observer says: the fault may be its own.
+                    let recorded = self.record(
+                        Phase::Right,
+                        spec,
+                        progress,
+                        &reading,
+                        pose,
+                        Some(upright),
+                        observer,
+                    );
+                    if let Err(err) = recorded {
+                        tracing::error!("while righting the container: {err}");
+                    }
+                    let (distance_mm, distance_deg) = pose.distance(&upright);
+                    if distance_mm <= self.config.arrive_mm
+                        && distance_deg <= self.config.arrive_deg
+                    {
+                        return Righting {
+                            righted: true,
+                            upright_after_s: Some(now_s - trip_s),
+                            last_tilt_deg,
+                            problem,
+                        };
+                    }
+                    if let Err(err) = self.station.arm.command_pose(upright).await {
+                        tracing::error!("cannot right the container: {err}");
+                        problem = Some(format!("cannot command upright: {err}"));
+                        if !recovered {
+                            recovered = true;
+                            if let Err(err) = self.station.arm.recover().await {
+                                tracing::error!("cannot clear the arm's error: {err}");
+                            }
+                        }
+                    }
+                }
                 Err(err) => {
                     tracing::error!("cannot read the arm to right the container: {err}");
-                    let _ = self.station.arm.stop().await;
-                    return;
-                }
-            };
-            if let Ok(reading) = self.station.scale.read().await {
-                if reading.has_weight() {
-                    progress.last_reading = Some(reading.grams);
-                }
-                // Righting goes on whatever the observer says: the fault may be its own.
-                let recorded = self.record(
-                    Phase::Right,
-                    spec,
-                    progress,
-                    &reading,
-                    pose,
-                    Some(upright),
-                    observer,
-                );
-                if let Err(err) = recorded {
-                    tracing::error!("while righting the container: {err}");
+                    problem = Some(format!("cannot read the arm: {err}"));
+                    if !recovered {
+                        recovered = true;
+                        if let Err(err) = self.station.arm.recover().await {
+                            tracing::error!("cannot clear the arm's error: {err}");
+                        }
+                    }
                 }
             }
-            let (distance_mm, distance_deg) = pose.distance(&upright);
-            if distance_mm <= self.config.arrive_mm && distance_deg <= self.config.arrive_deg {
-                return;
-            }
-            let now_s = self.now_s();
             if now_s > deadline_s {
                 tracing::error!("the container did not reach upright after a fault");
                 let _ = self.station.arm.stop().await;
-                return;
+                let message = format!(
+                    "not upright within {:.0} s{}",
+                    self.config.move_timeout_s,
+                    problem.map(|p| format!(" ({p})")).unwrap_or_default()
+                );
+                return Righting {
+                    righted: false,
+                    upright_after_s: None,
+                    last_tilt_deg,
+                    problem: Some(message),
+                };
             }
-            if let Err(err) = self.station.arm.command_pose(upright).await {
-                tracing::error!("cannot right the container: {err}");
+            if let Err(err) = self.sleep_until(now_s + self.config.period_s).await {
                 let _ = self.station.arm.stop().await;
-                return;
-            }
-            if self.sleep_until(now_s + self.config.period_s).await.is_err() {
-                return;
+                return Righting {
+                    righted: false,
+                    upright_after_s: None,
+                    last_tilt_deg,
+                    problem: Some(err.to_string()),
+                };
             }
         }
+    }
+
+    /// After a trip, with the container upright and the balance sound: waits (up to the
+    /// settle timeout, or until a second stop request) for the balance to settle, so that
+    /// the abort records what landed. Any failure ends the wait; nothing is commanded.
+    async fn settle_after_fault(
+        &mut self,
+        spec: &PourSpec,
+        observer: &mut dyn StepObserver,
+        progress: &mut Progress,
+    ) -> bool {
+        let start_s = self.now_s();
+        let mut window: std::collections::VecDeque<(f64, f64)> = Default::default();
+        loop {
+            if self.interrupt.is_some_and(|stop| stop.urgent()) {
+                return false;
+            }
+            let Ok(reading) = self.station.scale.read().await else { return false };
+            let Ok(pose) = self.station.arm.pose().await else { return false };
+            let now_s = self.now_s();
+            if !reading.has_weight() || now_s - reading.time_s > self.config.safety.max_reading_age_s
+            {
+                return false;
+            }
+            progress.last_reading = Some(reading.grams);
+            if let Err(err) = self.record(Phase::Settle, spec, progress, &reading, pose, None, observer) {
+                tracing::error!("while settling after a trip: {err}");
+            }
+            window.push_back((now_s, reading.grams));
+            while window.get(1).is_some_and(|(t, _)| now_s - t >= self.config.settle_window_s - 1e-9) {
+                window.pop_front();
+            }
+            let spans = window.front().is_some_and(|(t, _)| now_s - t >= self.config.settle_window_s - 1e-9);
+            let (low, high) = window
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), (_, g)| (lo.min(*g), hi.max(*g)));
+            if spans && reading.is_stable() && high - low <= self.config.settle_band_g {
+                return true;
+            }
+            if now_s - start_s > self.config.settle_timeout_s {
+                return false;
+            }
+            if self.sleep_until(now_s + self.config.period_s).await.is_err() {
+                return false;
+            }
+        }
+    }
+
+    /// Observes one tick of `phase` and has the safety monitor judge it; a stop request
+    /// trips here too, so every tick of every phase can be stopped.
+    async fn observe_checked(
+        &mut self,
+        phase: Phase,
+        spec: &PourSpec,
+        progress: &mut Progress,
+    ) -> Result<(ScaleReading, Pose), Fault> {
+        progress.phase = phase;
+        self.check_interrupt()?;
+        let (reading, pose) = self.observe(progress).await?;
+        let now_s = self.now_s();
+        let net_g = progress.net_g().unwrap_or(0.0);
+        let view = TickView {
+            phase,
+            now_s,
+            reading: &reading,
+            net_g,
+            dispensed_g: spec.already_dispensed_g + net_g,
+            pose,
+            command: progress.command,
+        };
+        if let Some(monitor) = progress.monitor.as_mut() {
+            monitor.check(&view)?;
+        }
+        Ok((reading, pose))
     }
 
     async fn observe(&mut self, progress: &mut Progress) -> Result<(ScaleReading, Pose), Fault> {
@@ -597,6 +787,7 @@ impl<'a> Executor<'a> {
             .await
             .map_err(|e| AbortReason::ScaleFault { message: e.to_string() })?;
         let pose = self.station.arm.pose().await.map_err(arm_fault)?;
+        progress.last_pose = Some(pose);
         if reading.has_weight() {
             progress.last_reading = Some(reading.grams);
         }
@@ -637,11 +828,9 @@ impl<'a> Executor<'a> {
     }
 
     fn check_interrupt(&self) -> Result<(), Fault> {
-        match self.interrupt {
-            Some(flag) if flag.load(std::sync::atomic::Ordering::SeqCst) => {
-                Err(AbortReason::Interrupted)
-            }
-            _ => Ok(()),
+        match self.interrupt.and_then(|stop| stop.signal()) {
+            Some(signal) => Err(signal.reason()),
+            None => Ok(()),
         }
     }
 }
@@ -662,6 +851,13 @@ struct Progress {
     pour_start_s: Option<f64>,
     late_ticks: usize,
     max_planning_s: Option<f64>,
+    /// The pour's safety monitor (none while taking a baseline).
+    monitor: Option<SafetyMonitor>,
+    /// The phase of the latest tick.
+    phase: Phase,
+    /// The pose last commanded, and the pose the arm last reported.
+    command: Option<Pose>,
+    last_pose: Option<Pose>,
 }
 
 impl Progress {
@@ -865,7 +1061,8 @@ mod tests {
         let (sim, mut station, pour_pose) = water_cup().await;
         let mut executor = Executor::new(&mut station, ExecutorConfig::default());
         let baseline_g = executor.take_baseline(&mut NoObserver).await.unwrap().grams;
-        let spec = water_pour(20.0, 0.5, pour_pose, baseline_g);
+        // A target the 4 s at 80 deg cannot pass, so the monitor's mass limit stays quiet.
+        let spec = water_pour(150.0, 0.5, pour_pose, baseline_g);
         let mut controller = Scripted::new(pour_pose.with_roll_deg(80.0));
         controller.fail_at_tick = Some(40);
         let result = executor.pour(&spec, &mut controller, &mut NoObserver).await;

@@ -11,3 +11,4 @@ pub mod safety;
 pub mod session;
 pub mod sim_station;
 pub mod station;
+pub mod stop;

@@ -10,7 +10,6 @@
 //! pours only the remainder of an interrupted one, counted from the balance as it is now.
 
 use std::collections::BTreeSet;
-use std::sync::atomic::AtomicBool;
 
 use serde::{Deserialize, Serialize};
 
@@ -176,7 +175,7 @@ pub async fn run_plan(
     config: ExecutorConfig,
     resume: &ResumePoint,
     observer: &mut dyn RunObserver,
-    interrupt: &AtomicBool,
+    interrupt: &crate::run::stop::StopRequest,
 ) -> RunReport {
     let mut report = RunReport {
         recipe: plan.recipe_name.clone(),
@@ -199,8 +198,8 @@ pub async fn run_plan(
             });
             continue;
         }
-        if interrupt.load(std::sync::atomic::Ordering::SeqCst) {
-            report.stopped = Some(AbortReason::Interrupted.to_string());
+        if let Some(signal) = interrupt.signal() {
+            report.stopped = Some(signal.reason().to_string());
             break;
         }
         let resumed = resume.interrupted.filter(|i| i.index == index);
@@ -240,7 +239,7 @@ async fn run_step(
     controller: &mut dyn Controller,
     config: ExecutorConfig,
     observer: &mut dyn RunObserver,
-    interrupt: &AtomicBool,
+    interrupt: &crate::run::stop::StopRequest,
 ) -> Result<StepReport, StepError> {
     let start_s = station.clock.now_s();
     let mut started = StepStarted {
@@ -460,7 +459,7 @@ mod tests {
             ExecutorConfig::default(),
             &ResumePoint::default(),
             &mut observer,
-            &AtomicBool::new(false),
+            &crate::run::stop::StopRequest::new(),
         )
         .await;
 

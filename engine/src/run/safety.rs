@@ -1,27 +1,82 @@
-//! The safety monitor: independent of the controller, it judges every balance reading of a
-//! pour and says when the step must be aborted. The executor then rights the container and
-//! records why.
+//! The safety monitor: independent of the controller, it judges every tick of every phase
+//! of a pour (approach, pour, righting, settle) and says when the step must be aborted. The
+//! executor then rights the container with the arm alone and records why.
 //!
-//! It catches a stale scale (no new reading for too long), a jumping one (a change no pour
-//! can make in one period), an overloaded one, and a pour running past its time limit.
+//! What it catches, by [`AbortReason`]:
+//!
+//! - balance: a stale reading (no new sample for too long), a frozen one (the same value
+//!   while the container is tilted well past the tilt at which its contents must flow), a
+//!   jump no flow from this container and material can make between two readings (the bound
+//!   comes from the profiles, [`PourBounds::max_flow_g_per_s`]), a net reading below zero
+//!   or falling well below what it has shown (the pan only gains), an overload;
+//! - arm: a reported tilt beyond the container's safe tilt, a reported pose that jumps
+//!   further in one period than an arm can move, a position off the sphere the executor
+//!   keeps commands in, an arm that stops following its command (stall);
+//! - step: the pouring phase's hard time limit, and a dispensed mass past the target plus
+//!   a margin.
+//!
+//! Errors the devices themselves return (arm error and warning codes, a lost connection, a
+//! balance that stops answering) are the executor's, as [`AbortReason::ArmFault`] and
+//! [`AbortReason::ScaleFault`]; a balance that does not settle after righting is
+//! [`AbortReason::Unsettled`].
+//!
+//! The monitor keeps no clock of its own: every check is given the station time.
 
-use quama_station::{ScaleReading, WeightStatus};
+use std::sync::Arc;
+
+use quama_sim::LipTable;
+use quama_station::{Pose, ScaleInfo, ScaleReading, WeightStatus};
 use serde::{Deserialize, Serialize};
 
-/// Limits the monitor enforces.
+use crate::language::profile::{ContainerProfile, MaterialKind, MaterialProfile};
+use crate::run::executor::Phase;
+
+/// Limits the monitor enforces (the profile-derived ones are in [`PourBounds`]).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SafetyLimits {
     /// A reading older than this (station time minus reading time) is stale, seconds.
     pub max_reading_age_s: f64,
-    /// Largest plausible change of the reading between two ticks, grams.
-    pub max_jump_g: f64,
     /// Largest time the pouring phase may take, seconds.
     pub max_pour_s: f64,
+    /// A reading that has not changed for this long while flow is certain is frozen, s.
+    pub frozen_after_s: f64,
+    /// Flow is certain this far past the tilt at which the contents reach the lip, deg.
+    pub flow_certain_past_onset_deg: f64,
+    /// A net reading below minus this is impossible (the pan only gains), grams.
+    pub negative_margin_g: f64,
+    /// A net reading this far below the largest it has shown is impossible, grams (above
+    /// the impact force a stream adds while it falls).
+    pub fall_margin_g: f64,
+    /// A reported tilt this far past the container's safe tilt trips, degrees.
+    pub tilt_margin_deg: f64,
+    /// Largest change of the reported pose in one period, mm and degrees.
+    pub pose_jump_mm: f64,
+    pub pose_jump_deg: f64,
+    /// An arm whose reported pose stays exactly the same this long while its command is
+    /// elsewhere has stalled, seconds.
+    pub stall_after_s: f64,
+    /// Dispensed mass may pass the target by at most the larger of this and
+    /// `overdispense_fraction` of the target (and three tolerances), grams.
+    pub overdispense_margin_g: f64,
+    pub overdispense_fraction: f64,
 }
 
 impl Default for SafetyLimits {
     fn default() -> Self {
-        SafetyLimits { max_reading_age_s: 1.0, max_jump_g: 100.0, max_pour_s: 60.0 }
+        SafetyLimits {
+            max_reading_age_s: 1.0,
+            max_pour_s: 60.0,
+            frozen_after_s: 3.0,
+            flow_certain_past_onset_deg: 15.0,
+            negative_margin_g: 1.0,
+            fall_margin_g: 5.0,
+            tilt_margin_deg: 3.0,
+            pose_jump_mm: 40.0,
+            pose_jump_deg: 25.0,
+            stall_after_s: 1.5,
+            overdispense_margin_g: 10.0,
+            overdispense_fraction: 0.5,
+        }
     }
 }
 
@@ -32,10 +87,35 @@ impl Default for SafetyLimits {
 pub enum AbortReason {
     #[error("scale reading is stale: {age_s:.2} s old")]
     StaleScale { age_s: f64 },
-    #[error("scale reading jumped by {jump_g:.2} g in one period")]
-    ScaleJump { jump_g: f64 },
+    #[error(
+        "scale reading frozen at {grams:.2} g for {frozen_s:.1} s while the container is \
+         tilted {tilt_deg:.0} deg (its contents flow from {onset_deg:.0} deg)"
+    )]
+    FrozenScale { grams: f64, frozen_s: f64, tilt_deg: f64, onset_deg: f64 },
+    #[error(
+        "scale reading jumped by {jump_g:.2} g in one period (no pour from this container \
+         can exceed {bound_g:.2} g)"
+    )]
+    ScaleJump { jump_g: f64, bound_g: f64 },
+    #[error("scale reading impossible: net {net_g:.2} g, {why}")]
+    ScaleImpossible { net_g: f64, why: String },
     #[error("scale overload or underload")]
     ScaleRange,
+    #[error("scale did not settle within {waited_s:.0} s after righting")]
+    Unsettled { waited_s: f64 },
+    #[error("arm reports a tilt of {tilt_deg:.1} deg, past the container's safe {limit_deg:.0} deg")]
+    ArmTilt { tilt_deg: f64, limit_deg: f64 },
+    #[error(
+        "arm reported pose moved {distance_mm:.1} mm / {distance_deg:.1} deg in one period \
+         (far from where it was commanded)"
+    )]
+    ArmPoseJump { distance_mm: f64, distance_deg: f64 },
+    #[error("arm reported {distance_mm:.0} mm from the pour pose, outside its {limit_mm:.0} mm")]
+    ArmWorkspace { distance_mm: f64, limit_mm: f64 },
+    #[error("arm stalled: no motion for {stalled_s:.1} s while commanded {distance_deg:.1} deg away")]
+    ArmStall { stalled_s: f64, distance_deg: f64 },
+    #[error("dispensed {dispensed_g:.2} g, past the target's limit of {limit_g:.2} g")]
+    Overdispensed { dispensed_g: f64, limit_g: f64 },
     #[error("pour exceeded its time limit of {limit_s:.0} s")]
     TimeLimit { limit_s: f64 },
     #[error("scale failed: {message}")]
@@ -50,41 +130,350 @@ pub enum AbortReason {
     /// go on unrecorded.
     #[error("recording failed: {message}")]
     RecordFault { message: String },
+    /// SIGINT (Ctrl-C).
     #[error("interrupted by the operator")]
     Interrupted,
+    /// SIGTERM or SIGHUP: the service manager or a closed terminal stopped the run.
+    #[error("stopped by {signal}")]
+    Stopped { signal: String },
 }
 
-/// Judges the readings of one pour.
+impl AbortReason {
+    /// The reason's stable name (the `kind` of its JSON form), for the audit trail.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            AbortReason::StaleScale { .. } => "stale_scale",
+            AbortReason::FrozenScale { .. } => "frozen_scale",
+            AbortReason::ScaleJump { .. } => "scale_jump",
+            AbortReason::ScaleImpossible { .. } => "scale_impossible",
+            AbortReason::ScaleRange => "scale_range",
+            AbortReason::Unsettled { .. } => "unsettled",
+            AbortReason::ArmTilt { .. } => "arm_tilt",
+            AbortReason::ArmPoseJump { .. } => "arm_pose_jump",
+            AbortReason::ArmWorkspace { .. } => "arm_workspace",
+            AbortReason::ArmStall { .. } => "arm_stall",
+            AbortReason::Overdispensed { .. } => "overdispensed",
+            AbortReason::TimeLimit { .. } => "time_limit",
+            AbortReason::ScaleFault { .. } => "scale_fault",
+            AbortReason::ArmFault { .. } => "arm_fault",
+            AbortReason::ClockFault { .. } => "clock_fault",
+            AbortReason::ControllerFault { .. } => "controller_fault",
+            AbortReason::RecordFault { .. } => "record_fault",
+            AbortReason::Interrupted => "interrupted",
+            AbortReason::Stopped { .. } => "stopped",
+        }
+    }
+
+    /// Whether the balance is the suspect: righting then never waits on it.
+    pub fn balance_suspect(&self) -> bool {
+        matches!(
+            self,
+            AbortReason::StaleScale { .. }
+                | AbortReason::FrozenScale { .. }
+                | AbortReason::ScaleJump { .. }
+                | AbortReason::ScaleImpossible { .. }
+                | AbortReason::ScaleRange
+                | AbortReason::ScaleFault { .. }
+                | AbortReason::Unsettled { .. }
+        )
+    }
+}
+
+/// Beverloo's constants (granular discharge through an opening).
+const BEVERLOO_C: f64 = 0.58;
+const BEVERLOO_K: f64 = 1.4;
+/// Standard gravity, m/s^2.
+const G: f64 = 9.81;
+/// Reading changes also carry the falling stream's impact and the balance's overshoot.
+const JUMP_SAFETY_FACTOR: f64 = 2.0;
+
+/// The profile-derived bounds of one pour.
+#[derive(Debug, Clone)]
+pub struct PourBounds {
+    /// Largest outflow the container and material can make, g/s: for a liquid the steady
+    /// weir/film flow over the lip at its largest over every tilt up to the safe one, at
+    /// the fill; for a granule Beverloo's law through half the opening (the part under a
+    /// tilted surface).
+    pub max_flow_g_per_s: f64,
+    /// The container's safe tilt, degrees.
+    pub safe_tilt_deg: f64,
+    /// Dispensed mass that trips the monitor, grams.
+    pub dispensed_limit_g: f64,
+    /// Fill of the container before this attempt and the material's density, for the tilt
+    /// at which flow must start.
+    fill_g: f64,
+    density_g_per_ml: f64,
+    /// Granules stand at their repose angle: flow starts that much later.
+    repose_deg: f64,
+    lip: Arc<LipTable>,
+    /// The balance's readability, grams (0.01 undeclared).
+    resolution_g: f64,
+    /// The balance's capacity, grams, if declared.
+    capacity_g: Option<f64>,
+}
+
+impl PourBounds {
+    /// Bounds for pouring `target_g` (of which `already_g` was dispensed before) from a
+    /// container holding `fill_g`.
+    pub fn from_profiles(
+        material: &MaterialProfile,
+        container: &ContainerProfile,
+        fill_g: f64,
+        target_g: f64,
+        tolerance_g: f64,
+        scale: ScaleInfo,
+        limits: &SafetyLimits,
+    ) -> Self {
+        let geometry = crate::run::sim_station::container_geometry(container);
+        let lip = geometry.lip_table();
+        let (max_flow_g_per_s, density_g_per_ml, repose_deg) = match &material.kind {
+            MaterialKind::Liquid(l) => {
+                // The weir/film law over this lip (the simulator's, from the same profiles)
+                // at its largest over every tilt up to the safe one, at this fill.
+                let state = quama_sim::liquid::LiquidState::new(quama_sim::LiquidPhysics {
+                    density_g_per_ml: l.density_g_per_ml.value,
+                    viscosity_mpa_s: l.viscosity_mpa_s.value,
+                    surface_tension_mn_per_m: l.surface_tension_mn_per_m.value,
+                    contact_angle_deg: l.contact_angle_deg.value,
+                });
+                let top_deg = container.max_safe_tilt_deg.clamp(1.0, 179.0);
+                let steady = (0..=180)
+                    .map(|i| f64::from(i) * top_deg / 180.0)
+                    .map(|tilt| state.steady_flow_g_per_s(&geometry, &lip, tilt, fill_g.max(0.0)))
+                    .filter(|q| q.is_finite())
+                    .fold(0.0_f64, f64::max);
+                (steady.max(1.0), l.density_g_per_ml.value.max(0.1), 0.0)
+            }
+            MaterialKind::Granular(g) => {
+                // Beverloo's law through half the opening: the part under a tilted surface.
+                let opening_m = container.opening_diameter_mm.max(1.0) / 1000.0;
+                let d_m = g.particle_size_mm.value.max(0.0) / 1000.0;
+                let free_m = (opening_m / 2.0 - BEVERLOO_K * d_m).max(d_m.max(1e-3));
+                let bulk = g.bulk_density_g_per_ml.value.max(0.05);
+                let w_kg_s = BEVERLOO_C * bulk * 1000.0 * G.sqrt() * free_m.powf(2.5);
+                // At least a few particles a period: granules leave in whole particles.
+                let floor = 3.0 * g.particle_mass_mean_g.value * 10.0;
+                ((w_kg_s * 1000.0).max(floor), bulk, g.static_repose_deg.value.max(0.0))
+            }
+        };
+        let margin_g = limits
+            .overdispense_margin_g
+            .max(limits.overdispense_fraction * target_g)
+            .max(3.0 * tolerance_g);
+        PourBounds {
+            max_flow_g_per_s,
+            safe_tilt_deg: container.max_safe_tilt_deg,
+            dispensed_limit_g: target_g + margin_g,
+            fill_g,
+            density_g_per_ml,
+            repose_deg,
+            lip,
+            resolution_g: scale.resolution_g.filter(|r| *r > 0.0).unwrap_or(0.01),
+            capacity_g: scale.capacity_g,
+        }
+    }
+
+    /// Largest plausible change of the reading over `dt_s`, grams.
+    pub fn jump_bound_g(&self, dt_s: f64) -> f64 {
+        self.max_flow_g_per_s * dt_s * JUMP_SAFETY_FACTOR + 10.0 * self.resolution_g + 1.0
+    }
+
+    /// The tilt at which the contents, `dispensed_g` of them gone, reach the lip, degrees.
+    pub fn onset_tilt_deg(&self, dispensed_g: f64) -> f64 {
+        let volume_ml = (self.fill_g - dispensed_g).max(0.0) / self.density_g_per_ml;
+        self.lip.onset_tilt_deg(volume_ml) + self.repose_deg
+    }
+}
+
+/// One observation of a tick, as the monitor judges it.
+#[derive(Debug, Clone, Copy)]
+pub struct TickView<'a> {
+    pub phase: Phase,
+    pub now_s: f64,
+    pub reading: &'a ScaleReading,
+    /// Net mass of this attempt (reading minus baseline), grams.
+    pub net_g: f64,
+    /// Mass of the whole step (an earlier attempt's included), grams.
+    pub dispensed_g: f64,
+    pub pose: Pose,
+    /// The pose last commanded, if any.
+    pub command: Option<Pose>,
+}
+
+/// Judges the ticks of one pour.
 #[derive(Debug, Clone)]
 pub struct SafetyMonitor {
     limits: SafetyLimits,
-    pour_start_s: f64,
-    previous_grams: Option<f64>,
+    bounds: PourBounds,
+    /// Upright pose over the vessel, and the radius commands are kept within, mm.
+    pour_pose: Pose,
+    envelope_mm: f64,
+    period_s: f64,
+    pour_start_s: Option<f64>,
+    hard_limit_s: f64,
+    previous: Option<(f64, f64)>,
+    max_net_g: f64,
+    /// Since when the reading has held its value (and the value).
+    unchanged_since: Option<(f64, f64)>,
+    previous_pose: Option<Pose>,
+    pose_unchanged_since: Option<f64>,
 }
 
 impl SafetyMonitor {
-    pub fn new(limits: SafetyLimits, pour_start_s: f64) -> Self {
-        SafetyMonitor { limits, pour_start_s, previous_grams: None }
+    pub fn new(
+        limits: SafetyLimits,
+        bounds: PourBounds,
+        pour_pose: Pose,
+        envelope_mm: f64,
+        period_s: f64,
+    ) -> Self {
+        SafetyMonitor {
+            hard_limit_s: limits.max_pour_s,
+            limits,
+            bounds,
+            pour_pose,
+            envelope_mm,
+            period_s,
+            pour_start_s: None,
+            previous: None,
+            max_net_g: 0.0,
+            unchanged_since: None,
+            previous_pose: None,
+            pose_unchanged_since: None,
+        }
     }
 
-    /// Checks one reading taken at station time `now_s`.
-    pub fn check(&mut self, reading: &ScaleReading, now_s: f64) -> Result<(), AbortReason> {
+    pub fn bounds(&self) -> &PourBounds {
+        &self.bounds
+    }
+
+    /// The pouring phase starts now, with this hard time limit.
+    pub fn start_pour(&mut self, now_s: f64, hard_limit_s: f64) {
+        self.pour_start_s = Some(now_s);
+        self.hard_limit_s = hard_limit_s;
+    }
+
+    /// Checks one tick: the balance's reading, then the arm's report, then the step.
+    pub fn check(&mut self, tick: &TickView) -> Result<(), AbortReason> {
+        self.check_scale(tick)?;
+        self.check_arm(tick)?;
+        self.check_step(tick)
+    }
+
+    /// The balance alone (also for the baseline's ticks, before a pour has a net mass).
+    pub fn check_scale(&mut self, tick: &TickView) -> Result<(), AbortReason> {
+        let reading = tick.reading;
         if matches!(reading.status, WeightStatus::Overload | WeightStatus::Underload) {
             return Err(AbortReason::ScaleRange);
         }
-        let age_s = now_s - reading.time_s;
+        if self.bounds.capacity_g.is_some_and(|c| reading.grams > c) {
+            return Err(AbortReason::ScaleRange);
+        }
+        let age_s = tick.now_s - reading.time_s;
         if age_s > self.limits.max_reading_age_s {
             return Err(AbortReason::StaleScale { age_s });
         }
-        if let Some(previous) = self.previous_grams {
-            let jump_g = (reading.grams - previous).abs();
-            if jump_g > self.limits.max_jump_g {
-                return Err(AbortReason::ScaleJump { jump_g });
+        if let Some((previous_t, previous_g)) = self.previous {
+            let dt_s = (reading.time_s - previous_t).max(self.period_s);
+            let jump_g = (reading.grams - previous_g).abs();
+            let bound_g = self.bounds.jump_bound_g(dt_s);
+            if jump_g > bound_g {
+                return Err(AbortReason::ScaleJump { jump_g, bound_g });
             }
         }
-        self.previous_grams = Some(reading.grams);
-        if now_s - self.pour_start_s > self.limits.max_pour_s {
-            return Err(AbortReason::TimeLimit { limit_s: self.limits.max_pour_s });
+        self.previous = Some((reading.time_s, reading.grams));
+        if tick.phase != Phase::Baseline {
+            if tick.net_g < -self.limits.negative_margin_g {
+                return Err(AbortReason::ScaleImpossible {
+                    net_g: tick.net_g,
+                    why: "below zero (the pan only gains)".into(),
+                });
+            }
+            if tick.net_g < self.max_net_g - self.limits.fall_margin_g {
+                return Err(AbortReason::ScaleImpossible {
+                    net_g: tick.net_g,
+                    why: format!("{:.2} g below the {:.2} g it showed", self.max_net_g - tick.net_g, self.max_net_g),
+                });
+            }
+            self.max_net_g = self.max_net_g.max(tick.net_g);
+        }
+        // Frozen: the same value, to the balance's readability, while flow is certain.
+        let same = self
+            .unchanged_since
+            .is_some_and(|(_, g)| (reading.grams - g).abs() < self.bounds.resolution_g / 2.0);
+        if !same {
+            self.unchanged_since = Some((tick.now_s, reading.grams));
+        }
+        let onset_deg = self.bounds.onset_tilt_deg(tick.dispensed_g.max(0.0));
+        let tilt_deg = tick.pose.tilt_deg();
+        let flow_certain = tilt_deg >= onset_deg + self.limits.flow_certain_past_onset_deg;
+        if !flow_certain {
+            // The clock starts when flow becomes certain, not when the value last changed.
+            self.unchanged_since = Some((tick.now_s, reading.grams));
+        } else if let Some((since_s, grams)) = self.unchanged_since {
+            let frozen_s = tick.now_s - since_s;
+            if frozen_s >= self.limits.frozen_after_s {
+                return Err(AbortReason::FrozenScale { grams, frozen_s, tilt_deg, onset_deg });
+            }
+        }
+        Ok(())
+    }
+
+    /// The arm's report against the container's safe tilt, the envelope and its command.
+    pub fn check_arm(&mut self, tick: &TickView) -> Result<(), AbortReason> {
+        let pose = tick.pose;
+        if pose.to_array().iter().any(|v| !v.is_finite()) {
+            return Err(AbortReason::ArmFault { message: format!("reported pose {pose:?}") });
+        }
+        let limit_deg = self.bounds.safe_tilt_deg;
+        let tilt_deg = pose.tilt_deg();
+        if tilt_deg > limit_deg + self.limits.tilt_margin_deg {
+            return Err(AbortReason::ArmTilt { tilt_deg, limit_deg });
+        }
+        if let Some(previous) = self.previous_pose {
+            let (distance_mm, distance_deg) = pose.distance(&previous);
+            if distance_mm > self.limits.pose_jump_mm || distance_deg > self.limits.pose_jump_deg {
+                return Err(AbortReason::ArmPoseJump { distance_mm, distance_deg });
+            }
+            let still = pose == previous;
+            if !still {
+                self.pose_unchanged_since = Some(tick.now_s);
+            }
+            if let (Some(command), Some(since_s)) = (tick.command, self.pose_unchanged_since) {
+                let (away_mm, away_deg) = pose.distance(&command);
+                let stalled_s = tick.now_s - since_s;
+                if still && (away_mm > 2.0 || away_deg > 2.0) && stalled_s >= self.limits.stall_after_s {
+                    return Err(AbortReason::ArmStall { stalled_s, distance_deg: away_deg });
+                }
+            }
+        } else {
+            self.pose_unchanged_since = Some(tick.now_s);
+        }
+        self.previous_pose = Some(pose);
+        if matches!(tick.phase, Phase::Pour) {
+            let (distance_mm, _) = pose.distance(&self.pour_pose);
+            let limit_mm = self.envelope_mm + 2.0 * self.limits.tilt_margin_deg + 5.0;
+            if distance_mm > limit_mm {
+                return Err(AbortReason::ArmWorkspace { distance_mm, limit_mm });
+            }
+        }
+        Ok(())
+    }
+
+    /// The step's time and mass.
+    pub fn check_step(&mut self, tick: &TickView) -> Result<(), AbortReason> {
+        if tick.phase == Phase::Pour {
+            if let Some(start_s) = self.pour_start_s {
+                if tick.now_s - start_s > self.hard_limit_s {
+                    return Err(AbortReason::TimeLimit { limit_s: self.hard_limit_s });
+                }
+            }
+            if tick.dispensed_g > self.bounds.dispensed_limit_g {
+                return Err(AbortReason::Overdispensed {
+                    dispensed_g: tick.dispensed_g,
+                    limit_g: self.bounds.dispensed_limit_g,
+                });
+            }
         }
         Ok(())
     }
@@ -93,43 +482,164 @@ impl SafetyMonitor {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::ProfileLibrary;
 
     fn reading(time_s: f64, grams: f64, status: WeightStatus) -> ScaleReading {
         ScaleReading { time_s, grams, status }
     }
 
-    #[test]
-    fn accepts_a_normal_pour() {
-        let mut monitor = SafetyMonitor::new(SafetyLimits::default(), 0.0);
-        for i in 0..100 {
-            let t = i as f64 * 0.1;
-            assert_eq!(monitor.check(&reading(t, t * 2.0, WeightStatus::Dynamic), t), Ok(()));
+    fn bounds(material: &str, container: &str, limits: &SafetyLimits) -> PourBounds {
+        let library = ProfileLibrary::builtin().unwrap();
+        let scale = ScaleInfo { resolution_g: Some(0.01), capacity_g: Some(2000.0), ..ScaleInfo::UNDECLARED };
+        PourBounds::from_profiles(
+            library.material(material).unwrap(),
+            library.container(container).unwrap(),
+            200.0,
+            20.0,
+            0.5,
+            scale,
+            limits,
+        )
+    }
+
+    fn monitor(material: &str) -> SafetyMonitor {
+        let limits = SafetyLimits::default();
+        let mut m = SafetyMonitor::new(limits, bounds(material, "A", &limits), Pose::default(), 50.0, 0.1);
+        m.start_pour(0.0, 60.0);
+        m
+    }
+
+    fn tick(phase: Phase, t: f64, r: &ScaleReading, tilt_deg: f64) -> TickView<'_> {
+        TickView {
+            phase,
+            now_s: t,
+            reading: r,
+            net_g: r.grams,
+            dispensed_g: r.grams,
+            pose: Pose::default().with_roll_deg(tilt_deg),
+            command: Some(Pose::default().with_roll_deg(tilt_deg)),
         }
     }
 
     #[test]
-    fn flags_stale_jumping_overloaded_and_slow_pours() {
+    fn accepts_a_normal_pour() {
+        let mut monitor = monitor("water");
+        for i in 0..100 {
+            let t = i as f64 * 0.1;
+            let r = reading(t, t * 2.0, WeightStatus::Dynamic);
+            assert_eq!(monitor.check(&tick(Phase::Pour, t, &r, t * 3.0)), Ok(()));
+        }
+    }
+
+    #[test]
+    fn the_jump_bound_comes_from_the_profiles_and_catches_a_filtered_500_g_spike() {
         let limits = SafetyLimits::default();
-        let mut monitor = SafetyMonitor::new(limits, 0.0);
+        let water = bounds("water", "A", &limits);
+        let honey = bounds("honey", "A", &limits);
+        let coix = bounds("coix", "A", &limits);
+        // The issue's spike: +92.6 g in one tick, under the old fixed 100 g.
+        for b in [&water, &honey, &coix] {
+            eprintln!("max flow {:.1} g/s, jump bound {:.2} g", b.max_flow_g_per_s, b.jump_bound_g(0.1));
+            assert!(b.jump_bound_g(0.1) < 92.6, "{b:?}");
+            assert!(b.jump_bound_g(0.1) > 1.0, "{b:?}");
+        }
+        // Honey, far thicker, flows far less than water.
+        assert!(honey.max_flow_g_per_s < water.max_flow_g_per_s / 2.0);
+        // A narrower opening bounds the flow lower.
+        let bottle = bounds("water", "F", &limits);
+        assert!(bottle.max_flow_g_per_s < water.max_flow_g_per_s, "{bottle:?} {water:?}");
+        let mut m = monitor("water");
+        let r = reading(0.0, 1.0, WeightStatus::Dynamic);
+        m.check(&tick(Phase::Pour, 0.0, &r, 30.0)).unwrap();
+        let r = reading(0.1, 93.6, WeightStatus::Dynamic);
         assert!(matches!(
-            monitor.check(&reading(0.0, 0.0, WeightStatus::Dynamic), 2.0),
-            Err(AbortReason::StaleScale { .. })
-        ));
-        let mut monitor = SafetyMonitor::new(limits, 0.0);
-        monitor.check(&reading(0.0, 0.0, WeightStatus::Dynamic), 0.0).unwrap();
-        assert!(matches!(
-            monitor.check(&reading(0.1, 500.0, WeightStatus::Dynamic), 0.1),
+            m.check(&tick(Phase::Pour, 0.1, &r, 30.0)),
             Err(AbortReason::ScaleJump { .. })
         ));
-        let mut monitor = SafetyMonitor::new(limits, 0.0);
-        assert_eq!(
-            monitor.check(&reading(0.0, 0.0, WeightStatus::Overload), 0.0),
-            Err(AbortReason::ScaleRange)
-        );
-        let mut monitor = SafetyMonitor::new(limits, 0.0);
+    }
+
+    #[test]
+    fn flags_stale_overloaded_negative_falling_and_slow_pours() {
+        let mut m = monitor("water");
+        let r = reading(0.0, 0.0, WeightStatus::Dynamic);
+        assert!(matches!(m.check(&tick(Phase::Pour, 2.0, &r, 0.0)), Err(AbortReason::StaleScale { .. })));
+        let mut m = monitor("water");
+        let r = reading(0.0, 0.0, WeightStatus::Overload);
+        assert_eq!(m.check(&tick(Phase::Right, 0.0, &r, 0.0)), Err(AbortReason::ScaleRange));
+        let mut m = monitor("water");
+        let r = reading(0.0, -3.0, WeightStatus::Dynamic);
+        assert!(matches!(m.check(&tick(Phase::Settle, 0.0, &r, 0.0)), Err(AbortReason::ScaleImpossible { .. })));
+        let mut m = monitor("water");
+        for (i, g) in [10.0, 12.0, 14.0, 13.0, 11.0, 8.5].iter().enumerate() {
+            let t = i as f64 * 0.1;
+            let r = reading(t, *g, WeightStatus::Dynamic);
+            let out = m.check(&tick(Phase::Pour, t, &r, 40.0));
+            assert_eq!(out.is_err(), i == 5, "{i}: {out:?}");
+        }
+        let mut m = monitor("water");
+        let r = reading(61.0, 0.0, WeightStatus::Dynamic);
+        assert!(matches!(m.check(&tick(Phase::Pour, 61.0, &r, 0.0)), Err(AbortReason::TimeLimit { .. })));
+        let mut m = monitor("water");
+        let r = reading(1.0, 31.0, WeightStatus::Dynamic);
+        assert!(matches!(m.check(&tick(Phase::Pour, 1.0, &r, 40.0)), Err(AbortReason::Overdispensed { .. })));
+    }
+
+    #[test]
+    fn a_frozen_reading_trips_only_while_flow_is_certain() {
+        let mut m = monitor("water");
+        // Upright, the same value for long: nothing flows, nothing is wrong.
+        for i in 0..60 {
+            let t = i as f64 * 0.1;
+            let r = reading(t, 5.0, WeightStatus::Stable);
+            m.check(&tick(Phase::Settle, t, &r, 0.0)).unwrap();
+        }
+        // Tilted far past the onset from the first tick: frozen after 3 s.
+        let mut m = monitor("water");
+        let onset = m.bounds().onset_tilt_deg(5.0);
+        let tilt = (onset + 20.0).min(85.0);
+        let mut tripped = None;
+        for i in 60..120 {
+            let t = i as f64 * 0.1;
+            let r = reading(t, 5.0, WeightStatus::Stable);
+            if let Err(e) = m.check(&tick(Phase::Pour, t, &r, tilt)) {
+                tripped = Some((t, e));
+                break;
+            }
+        }
+        let (t, e) = tripped.expect("never tripped");
+        assert!(matches!(e, AbortReason::FrozenScale { .. }), "{e:?}");
+        assert!((t - 9.0).abs() < 0.15, "tripped at {t}");
+    }
+
+    #[test]
+    fn flags_tilt_past_safe_pose_jumps_and_stalls() {
+        let mut m = monitor("water");
+        let r = reading(0.0, 0.0, WeightStatus::Dynamic);
+        let safe = m.bounds().safe_tilt_deg;
         assert!(matches!(
-            monitor.check(&reading(61.0, 0.0, WeightStatus::Dynamic), 61.0),
-            Err(AbortReason::TimeLimit { .. })
+            m.check(&tick(Phase::Pour, 0.0, &r, safe + 5.0)),
+            Err(AbortReason::ArmTilt { .. })
         ));
+        let mut m = monitor("water");
+        m.check(&tick(Phase::Pour, 0.0, &r, 10.0)).unwrap();
+        let r1 = reading(0.1, 0.0, WeightStatus::Dynamic);
+        assert!(matches!(
+            m.check(&tick(Phase::Pour, 0.1, &r1, 50.0)),
+            Err(AbortReason::ArmPoseJump { .. })
+        ));
+        let mut m = monitor("water");
+        let mut stalled = None;
+        for i in 0..40 {
+            let t = i as f64 * 0.1;
+            let r = reading(t, 0.0, WeightStatus::Dynamic);
+            let mut view = tick(Phase::Approach, t, &r, 10.0);
+            view.command = Some(Pose::default());
+            if let Err(e) = m.check(&view) {
+                stalled = Some((t, e));
+                break;
+            }
+        }
+        let (t, e) = stalled.expect("a stall was not caught");
+        assert!(matches!(e, AbortReason::ArmStall { .. }) && (t - 1.5).abs() < 0.15, "{t} {e:?}");
     }
 }

@@ -16,7 +16,6 @@
 //! the binary passes in, and real-time pacing from a clock it passes in ([`Pacing`]).
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::AtomicBool;
 
 use quama_station::StationClock;
 use serde::{Deserialize, Serialize};
@@ -386,7 +385,7 @@ impl Session {
     pub async fn run(
         mut self,
         display: &mut dyn RunObserver,
-        interrupt: &AtomicBool,
+        interrupt: &crate::run::stop::StopRequest,
     ) -> Result<SessionEnd, SessionError> {
         let mut observer = SessionObserver {
             recorder: &mut self.recorder,
@@ -517,7 +516,7 @@ mod tests {
         let session = prepared.open(None, dir.path(), identity(), clock(), None).unwrap();
         let audit = session.audit_path().to_path_buf();
         let mut display = Display { audit: audit.clone(), records_at_step_end: Vec::new() };
-        let end = session.run(&mut display, &AtomicBool::new(false)).await.unwrap();
+        let end = session.run(&mut display, &crate::run::stop::StopRequest::new()).await.unwrap();
         // Every step ran to its end (PD's accuracy is judged by eval, not here).
         assert!(end.report.stopped.is_none(), "{:?}", end.report);
         assert!(end.report.steps.iter().all(|s| !s.skipped), "{:?}", end.report);

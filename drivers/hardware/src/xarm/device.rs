@@ -291,6 +291,14 @@ impl Arm for XArm {
         self.needs_restart = true;
         Ok(self.client.emergency_stop().await?)
     }
+
+    async fn recover(&mut self) -> Result<(), ArmError> {
+        // An error state refuses motion until cleaned, then enable, mode and start again.
+        self.client.clean_error().await?;
+        self.client.clean_warning().await?;
+        self.needs_restart = true;
+        Ok(())
+    }
 }
 
 #[cfg(test)]
