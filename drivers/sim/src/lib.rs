@@ -40,6 +40,7 @@
 
 pub mod arm;
 pub mod balance;
+pub mod fault;
 pub mod geometry;
 pub mod granular;
 pub mod liquid;
@@ -52,6 +53,7 @@ use serde::{Deserialize, Serialize};
 
 pub use arm::{ArmModel, ArmSim};
 pub use balance::{BalanceModel, BalancePreset, BalanceSim};
+pub use fault::{FaultKind, FaultParseError, FaultSpec, Injector, When, WorldView};
 pub use geometry::{ContainerGeometry, LipTable, Spout, WallPoint};
 pub use material::{GranularPhysics, LiquidPhysics, MaterialPhysics, SourceContainer};
 pub use station::{SimArm, SimClock, SimScale, SimStation};

@@ -89,10 +89,24 @@ impl RunObserver for AuditRecorder {
             return Ok(self.writer.step_end(end, time)?);
         };
         if let PourOutcome::Aborted { reason } = &pour.outcome {
+            let trip = pour.trip.as_ref().map(|t| crate::records::audit::AbortTrip {
+                phase: serde_json::to_value(t.phase)
+                    .ok()
+                    .and_then(|v| v.as_str().map(str::to_string))
+                    .unwrap_or_default(),
+                time_s: t.time_s,
+                dispensed_at_trip_g: t.dispensed_at_trip_g,
+                righted: t.righting.righted,
+                upright_after_s: t.righting.upright_after_s,
+                last_tilt_deg: t.righting.last_tilt_deg,
+                righting_problem: t.righting.problem.clone(),
+            });
             let abort = Abort {
                 step_index: Some(step.index),
                 reason: reason.to_string(),
                 dispensed_g: pour.final_g,
+                kind: Some(reason.kind().to_string()),
+                trip,
             };
             return Ok(self.writer.abort(abort, time)?);
         }

@@ -1061,9 +1061,9 @@ mod tests {
         let (sim, mut station, pour_pose) = water_cup().await;
         let mut executor = Executor::new(&mut station, ExecutorConfig::default());
         let baseline_g = executor.take_baseline(&mut NoObserver).await.unwrap().grams;
-        // A target the 4 s at 80 deg cannot pass, so the monitor's mass limit stays quiet.
+        // A pour, not a dump, towards a target 4 s cannot pass: the monitor stays quiet.
         let spec = water_pour(150.0, 0.5, pour_pose, baseline_g);
-        let mut controller = Scripted::new(pour_pose.with_roll_deg(80.0));
+        let mut controller = Scripted::new(pour_pose.with_roll_deg(45.0));
         controller.fail_at_tick = Some(40);
         let result = executor.pour(&spec, &mut controller, &mut NoObserver).await;
         let StepOutcome::Aborted { reason: AbortReason::ControllerFault { message } } =

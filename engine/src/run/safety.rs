@@ -186,14 +186,18 @@ const BEVERLOO_K: f64 = 1.4;
 const G: f64 = 9.81;
 /// Reading changes also carry the falling stream's impact and the balance's overshoot.
 const JUMP_SAFETY_FACTOR: f64 = 2.0;
+/// Discharge coefficient of a sharp-crested weir (the lip), dimensionless.
+const WEIR_DISCHARGE: f64 = 0.62;
+/// The largest head of a pour above the lip, mm: higher, the container is dumping its
+/// contents, which no controller asks for (and the mass limit catches).
+const POUR_HEAD_MM: f64 = 12.0;
 
 /// The profile-derived bounds of one pour.
 #[derive(Debug, Clone)]
 pub struct PourBounds {
-    /// Largest outflow the container and material can make, g/s: for a liquid the steady
-    /// weir/film flow over the lip at its largest over every tilt up to the safe one, at
-    /// the fill; for a granule Beverloo's law through half the opening (the part under a
-    /// tilted surface).
+    /// Largest outflow of a pour from this container and material, g/s: for a liquid a
+    /// weir over the whole opening with a 12 mm head (film flow only lowers it); for a
+    /// granule Beverloo's law through half the opening (the part under a tilted surface).
     pub max_flow_g_per_s: f64,
     /// The container's safe tilt, degrees.
     pub safe_tilt_deg: f64,
@@ -224,25 +228,19 @@ impl PourBounds {
         scale: ScaleInfo,
         limits: &SafetyLimits,
     ) -> Self {
-        let geometry = crate::run::sim_station::container_geometry(container);
-        let lip = geometry.lip_table();
+        let lip = crate::run::sim_station::container_geometry(container).lip_table();
         let (max_flow_g_per_s, density_g_per_ml, repose_deg) = match &material.kind {
             MaterialKind::Liquid(l) => {
-                // The weir/film law over this lip (the simulator's, from the same profiles)
-                // at its largest over every tilt up to the safe one, at this fill.
-                let state = quama_sim::liquid::LiquidState::new(quama_sim::LiquidPhysics {
-                    density_g_per_ml: l.density_g_per_ml.value,
-                    viscosity_mpa_s: l.viscosity_mpa_s.value,
-                    surface_tension_mn_per_m: l.surface_tension_mn_per_m.value,
-                    contact_angle_deg: l.contact_angle_deg.value,
-                });
-                let top_deg = container.max_safe_tilt_deg.clamp(1.0, 179.0);
-                let steady = (0..=180)
-                    .map(|i| f64::from(i) * top_deg / 180.0)
-                    .map(|tilt| state.steady_flow_g_per_s(&geometry, &lip, tilt, fill_g.max(0.0)))
-                    .filter(|q| q.is_finite())
-                    .fold(0.0_f64, f64::max);
-                (steady.max(1.0), l.density_g_per_ml.value.max(0.1), 0.0)
+                // A weir over the whole opening with a pour's largest head above the lip:
+                // viscous liquids flow less (film flow), so the bound holds for every one.
+                let crest_m = container.opening_diameter_mm.max(1.0) / 1000.0;
+                let q_m3_s = 2.0 / 3.0
+                    * WEIR_DISCHARGE
+                    * (2.0 * G).sqrt()
+                    * crest_m
+                    * (POUR_HEAD_MM / 1000.0).powf(1.5);
+                let density = l.density_g_per_ml.value.max(0.1);
+                (q_m3_s * 1e6 * density, density, 0.0)
             }
             MaterialKind::Granular(g) => {
                 // Beverloo's law through half the opening: the part under a tilted surface.
@@ -540,14 +538,15 @@ mod tests {
         // The spike: +92.6 g in one tick, under the old fixed 100 g.
         for b in [&water, &honey, &coix] {
             eprintln!("max flow {:.1} g/s, jump bound {:.2} g", b.max_flow_g_per_s, b.jump_bound_g(0.1));
-            assert!(b.jump_bound_g(0.1) < 92.6, "{b:?}");
-            assert!(b.jump_bound_g(0.1) > 1.0, "{b:?}");
+            assert!(b.jump_bound_g(0.1) < 92.6, "{}", b.max_flow_g_per_s);
+            assert!(b.jump_bound_g(0.1) > 1.0, "{}", b.max_flow_g_per_s);
         }
-        // Honey, far thicker, flows far less than water.
-        assert!(honey.max_flow_g_per_s < water.max_flow_g_per_s / 2.0);
+        // A denser liquid carries more mass over the same weir.
+        assert!(honey.max_flow_g_per_s > water.max_flow_g_per_s);
         // A narrower opening bounds the flow lower.
         let bottle = bounds("water", "F", &limits);
-        assert!(bottle.max_flow_g_per_s < water.max_flow_g_per_s, "{bottle:?} {water:?}");
+        eprintln!("bottle water {:.1} g/s", bottle.max_flow_g_per_s);
+        assert!(bottle.max_flow_g_per_s < water.max_flow_g_per_s);
         let mut m = monitor("water");
         let r = reading(0.0, 1.0, WeightStatus::Dynamic);
         m.check(&tick(Phase::Pour, 0.0, &r, 30.0)).unwrap();

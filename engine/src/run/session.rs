@@ -131,6 +131,11 @@ pub enum SessionError {
     Close(AuditError),
     #[error("cannot encode the run start: {0}")]
     Encode(serde_json::Error),
+    #[error(
+        "--inject works on the built-in simulated station only; on the wire, give \
+         `sim-balance --inject` or `sim-xarm --inject` instead"
+    )]
+    InjectOnHardware,
 }
 
 /// A run resolved and checked, before anything is created or moved.
@@ -139,6 +144,8 @@ pub struct Prepared {
     pub library: ProfileLibrary,
     pub station_file: StationFile,
     pub plan: Plan,
+    /// Faults to inject into the built-in simulated station (`run --inject`).
+    pub inject: Vec<quama_sim::FaultSpec>,
     /// The audit trail a resume continues.
     resume: Option<PathBuf>,
 }
@@ -174,7 +181,7 @@ pub fn prepare(request: SessionRequest) -> Result<Prepared, SessionError> {
     if recorded_sha256.is_some_and(|sha256| sha256 != plan.content_sha256) {
         return Err(SessionError::RecipeChanged { path: params.recipe.clone() });
     }
-    Ok(Prepared { params, library, station_file, plan, resume })
+    Ok(Prepared { params, library, station_file, plan, inject: Vec::new(), resume })
 }
 
 impl Prepared {
@@ -196,6 +203,7 @@ impl Prepared {
         pacing: Option<Pacing>,
     ) -> Result<Session, SessionError> {
         let (sim, station) = match hardware {
+            Some(_) if !self.inject.is_empty() => return Err(SessionError::InjectOnHardware),
             Some(station) => (None, station),
             None => {
                 let (sim, station) = sim_station::build_for_plan(
@@ -212,6 +220,9 @@ impl Prepared {
                     }
                     _ => station,
                 };
+                for spec in &self.inject {
+                    sim.sim.inject(*spec);
+                }
                 (Some(sim), station)
             }
         };
@@ -237,7 +248,9 @@ impl Prepared {
                 if let Some(sim) = &sim {
                     sim.restore(&sim_state_path(audit)).map_err(SessionError::Restore)?;
                 }
-                let interrupted = match &state.interrupted {
+                // An aborted pour continues as an interrupted one does.
+                let continued = state.interrupted.as_ref().or(state.aborted.as_ref());
+                let interrupted = match continued {
                     Some(i) => {
                         let basis = i.attempt.ok_or(SessionError::NoAttempt(i.index))?;
                         Some(InterruptedPour {
@@ -252,7 +265,8 @@ impl Prepared {
                     finished: state.finished.iter().map(|s| s.index).collect(),
                     interrupted,
                 };
-                (writer, resume, state.interrupted)
+                let resumed = state.interrupted.clone().or_else(|| state.aborted.clone());
+                (writer, resume, resumed)
             }
         };
         let audit_path = writer.audit_path().to_path_buf();

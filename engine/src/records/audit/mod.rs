@@ -55,6 +55,7 @@ pub mod writer;
 
 pub use error::{AuditError, Result};
 pub use record::{
+    AbortTrip,
     Abort, ControllerInfo, FileHash, Progress, Record, RecordBody, Resume, RunEnd, RunOutcome,
     RunStart, StationInfo, StepEnd, StepOutcome, StepStart, TornTail, TraceCheckpoint,
     GENESIS_SHA256,

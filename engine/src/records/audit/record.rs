@@ -199,13 +199,41 @@ pub struct Progress {
 }
 
 /// The run stopped early: the safety monitor, an error or the operator.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct Abort {
     /// The step that was running, if any; that step is closed as aborted.
     pub step_index: Option<usize>,
     pub reason: String,
     /// Mass dispensed by that step so far.
     pub dispensed_g: f64,
+    /// The reason's stable name (`frozen_scale`, `arm_fault`, `interrupted`, ...).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kind: Option<String>,
+    /// When and where the trip happened, and whether the container was righted.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trip: Option<AbortTrip>,
+}
+
+/// A pour's trip: when it was detected and how righting the container went.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AbortTrip {
+    /// The phase it happened in (`approach`, `pour`, `right`, `settle`).
+    pub phase: String,
+    /// Station time of the detection, seconds.
+    pub time_s: f64,
+    /// The step's mass as the engine knew it at the detection, grams.
+    pub dispensed_at_trip_g: f64,
+    /// The arm reported the container upright afterwards.
+    pub righted: bool,
+    /// Seconds from the detection to upright (absent: not righted).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub upright_after_s: Option<f64>,
+    /// The last tilt the arm reported, degrees (absent: it never answered).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub last_tilt_deg: Option<f64>,
+    /// What went wrong while righting.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub righting_problem: Option<String>,
 }
 
 /// Bytes of a line that a crash left incomplete; kept where they are in the file, and

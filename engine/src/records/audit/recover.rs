@@ -34,6 +34,8 @@ pub enum DispensedEvidence {
     Progress { seq: u64, time_s: f64 },
     /// A resume record that closed the step (seq `seq`).
     Resume { seq: u64 },
+    /// The abort record that closed the step (seq `seq`).
+    Abort { seq: u64 },
     /// No tick yet: what the step started with.
     StepStart,
 }
@@ -81,6 +83,9 @@ pub struct RunState {
     pub finished: Vec<FinishedStep>,
     pub interrupted: Option<InterruptedStep>,
     pub abort: Option<Abort>,
+    /// The pour the last abort closed, with how its attempt counted: a resume continues
+    /// it as it continues an interrupted one (the balance kept what landed).
+    pub aborted: Option<InterruptedStep>,
     pub closed: bool,
     pub verdict: Verdict,
     /// The first recipe step neither finished nor interrupted (resume continues with the
@@ -114,12 +119,14 @@ pub(crate) fn state_of(log: &AuditLog) -> Result<RunState> {
     let mut attempt: Option<Attempt> = None;
     let mut interrupted = None;
     let mut abort = None;
+    let mut aborted: Option<InterruptedStep> = None;
     let mut kinds = std::collections::HashMap::new();
     for (_, rec) in &log.records {
         match &rec.body {
             RecordBody::StepStart(start) => {
                 kinds.insert(start.index, start.kind.clone());
                 interrupted = None;
+                aborted = None;
                 let best =
                     (f64::NEG_INFINITY, start.prior_dispensed_g, DispensedEvidence::StepStart);
                 attempt = Some(Attempt { start, trace_from: rec.trace.bytes, best });
@@ -135,6 +142,7 @@ pub(crate) fn state_of(log: &AuditLog) -> Result<RunState> {
             }
             RecordBody::StepEnd(end) => {
                 attempt = None;
+                aborted = None;
                 finished.retain(|f| f.index != end.index);
                 finished.push(FinishedStep {
                     index: end.index,
@@ -145,8 +153,17 @@ pub(crate) fn state_of(log: &AuditLog) -> Result<RunState> {
                 });
             }
             RecordBody::Abort(a) => {
-                attempt = None;
+                let closed = attempt.take();
                 abort = Some(a.clone());
+                aborted = match (a.step_index, closed) {
+                    (Some(index), Some(open)) if open.start.index == index => Some(interrupted_from(
+                        index,
+                        Some(open.start),
+                        a.dispensed_g,
+                        DispensedEvidence::Abort { seq: rec.seq },
+                    )),
+                    _ => None,
+                };
             }
             RecordBody::Resume(r) => {
                 // The resume closed the open step; it stays interrupted until restarted.
@@ -160,6 +177,10 @@ pub(crate) fn state_of(log: &AuditLog) -> Result<RunState> {
                         // Resumed twice without restarting the step: keep what is known of it.
                         (None, Some(prev)) if prev.index == index => {
                             Some(InterruptedStep { dispensed_g, evidence, ..prev })
+                        }
+                        // Resumed after an abort: the aborted attempt's basis goes on.
+                        (None, None) if aborted.as_ref().is_some_and(|a| a.index == index) => {
+                            aborted.take().map(|prev| InterruptedStep { dispensed_g, evidence, ..prev })
                         }
                         (None, _) => Some(interrupted_from(index, None, dispensed_g, evidence)),
                     };
@@ -193,6 +214,7 @@ pub(crate) fn state_of(log: &AuditLog) -> Result<RunState> {
         finished,
         interrupted,
         abort,
+        aborted,
         closed: log.report.closed,
         verdict: log.report.verdict,
         next_step_index,

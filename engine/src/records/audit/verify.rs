@@ -341,6 +341,7 @@ impl AuditLog {
         // A line that is not a record, waiting to see whether a resume describes it.
         let mut pending: Option<(TornLine, String)> = None;
         let mut prev_hash = GENESIS_SHA256.to_string();
+        let mut ended_aborted = false;
         let mut max_seq: Option<u64> = None;
         for line in &lines {
             let parsed = match unseal(line.bytes) {
@@ -397,9 +398,15 @@ impl AuditLog {
             } else if !records.is_empty() && is_run_start {
                 report.problems.push(Problem::ExtraRunStart { line: n, seq: rec.seq });
             }
-            if report.closed {
+            // A resume may reopen a run that ended on an abort; nothing else follows a run_end.
+            let reopens = matches!(rec.body, RecordBody::Resume(_)) && ended_aborted;
+            if report.closed && !reopens {
                 report.problems.push(Problem::AfterRunEnd { line: n, seq: rec.seq });
             }
+            if reopens {
+                report.closed = false;
+            }
+            ended_aborted = matches!(&rec.body, RecordBody::RunEnd(end) if end.outcome == super::record::RunOutcome::Aborted);
             match &rec.body {
                 RecordBody::RunEnd(_) => report.closed = true,
                 RecordBody::Resume(_) => report.resumes += 1,

@@ -193,12 +193,15 @@ impl AuditWriter {
                     summary: report.summary(),
                 })
             }
-            Verdict::Intact => {
+            // A run that ended on an abort (a trip, a signal) resumes like a crashed one;
+            // one that completed has nothing left to do.
+            Verdict::Intact if !ended_on_abort(&log) => {
                 return Err(AuditError::AlreadyClosed { path: audit_path.to_path_buf() })
             }
-            Verdict::Open | Verdict::TornTail => {}
+            Verdict::Intact | Verdict::Open | Verdict::TornTail => {}
         }
         let state = state_of(&log)?;
+        let continued = state.interrupted.as_ref().or(state.aborted.as_ref());
         let torn = match &report.torn_tail {
             Some(torn) => {
                 let bytes = std::fs::read(audit_path).map_err(|e| AuditError::io(audit_path, e))?;
@@ -266,8 +269,8 @@ impl AuditWriter {
         };
         let resume = Resume {
             torn_tail: torn.map(|(t, _)| t),
-            interrupted_step: state.interrupted.as_ref().map(|i| i.index),
-            dispensed_g: state.interrupted.as_ref().map(|i| i.dispensed_g),
+            interrupted_step: continued.map(|i| i.index),
+            dispensed_g: continued.map(|i| i.dispensed_g),
             trace_torn_bytes,
             operator: ctx.operator,
             host: ctx.host,
@@ -447,4 +450,12 @@ impl AuditWriter {
         self.prev_sha256 = hash;
         Ok(())
     }
+}
+
+/// Whether the trail's last record is a run_end of an aborted run.
+fn ended_on_abort(log: &AuditLog) -> bool {
+    matches!(
+        log.records.last().map(|(_, r)| &r.body),
+        Some(RecordBody::RunEnd(end)) if end.outcome == super::record::RunOutcome::Aborted
+    )
 }
