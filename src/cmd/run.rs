@@ -3,12 +3,17 @@
 //!
 //! Exit status ([`EXIT_STATUSES`], also in `--help` and the README): 0 every step within
 //! tolerance, 1 a step out of tolerance, 2 a usage or input error, 3 a step aborted by a
-//! fault or safety trip, 130 interrupted.
+//! fault or safety trip, 130 interrupted (SIGINT), 143 stopped by SIGTERM, 129 by SIGHUP.
+//!
+//! Signals: a thread of its own listens for SIGINT, SIGTERM and SIGHUP and sets the engine's
+//! [`StopRequest`], which the executor reads at every tick of every phase (the simulated
+//! station's clock never yields to the async runtime, so a stop cannot be a task that
+//! waits for its turn). The running pour is righted and recorded as aborted; a second
+//! SIGINT skips the settle wait after righting.
 
 use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 use anyhow::Context;
@@ -20,6 +25,9 @@ use quama_engine::run::run_loop::{RunObserver, RunReport, StepKind, StepReport, 
 use quama_engine::run::session::{
     self, Identity, Pacing, RunParameters, SessionError, SessionRequest,
 };
+use quama_engine::run::stop::{StopRequest, StopSignal};
+use quama_engine::StationFile;
+use quama_sim::FaultSpec;
 use quama_station::WallClock;
 
 use super::audit::context;
@@ -30,8 +38,10 @@ pub const EXIT_STATUSES: &str = "Exit status:
   1    a step out of tolerance
   2    usage or input error (missing or bad recipe or station file, bad --set), or the
        station could not be opened
-  3    a step aborted by a fault or a safety trip (the container was righted)
-  130  interrupted (Ctrl-C); resume with --resume AUDIT";
+  3    a step aborted by a fault or a safety trip (the container was righted first)
+  129  stopped by SIGHUP, 130 by SIGINT (Ctrl-C), 143 by SIGTERM: the running pour was
+       righted and recorded as aborted; resume with --resume AUDIT (an aborted run
+       resumes the same way)";
 
 #[derive(Debug, clap::Args)]
 #[command(after_help = EXIT_STATUSES)]
@@ -54,13 +64,23 @@ pub struct Args {
     /// A directory of extra material and container profiles.
     #[arg(long)]
     profiles: Option<PathBuf>,
-    /// Seed of the simulated station.
-    #[arg(long, default_value_t = 0)]
+    /// Seed of the simulated station (0 to 2^53 - 1, so that it survives JSON).
+    #[arg(long, default_value_t = 0, value_parser = parse_seed)]
     seed: u64,
     /// Pace the simulated station at this multiple of real time (default: as fast as the
-    /// physics runs), e.g. 1 to watch a pour as it would happen.
-    #[arg(long, value_name = "FACTOR")]
+    /// physics runs), e.g. 1 to watch a pour as it would happen; 0.01 to 1000.
+    #[arg(long, value_name = "FACTOR", value_parser = parse_sim_speed)]
     sim_speed: Option<f64>,
+    /// Inject a fault into the built-in simulated station: FAULT[=VALUE]@WHEN, e.g.
+    /// freeze@3s, spike=500@pour, error=31@5g, stall@righting (repeatable). Faults:
+    /// freeze, dropout, spike, drift, negative, overload (balance); error, stall,
+    /// disconnect, pose (arm). WHEN: seconds after the first tilt (3s), grams landed (5g),
+    /// or a phase (pour, righting, settle).
+    #[arg(long, value_name = "FAULT@WHEN", value_parser = parse_fault, conflicts_with = "resume")]
+    inject: Vec<FaultSpec>,
+    /// On hardware, move the arm without asking first (unattended use).
+    #[arg(long)]
+    yes: bool,
     /// Where audit trails go.
     #[arg(long, env = "QUAMA_AUDIT_DIR", default_value = "audit")]
     audit_dir: PathBuf,
@@ -77,6 +97,45 @@ pub struct Args {
     /// No live progress.
     #[arg(long, short)]
     quiet: bool,
+}
+
+/// Largest seed: the largest integer a JSON reader that uses doubles keeps exactly.
+const MAX_SEED: u64 = (1 << 53) - 1;
+
+fn parse_seed(s: &str) -> Result<u64, String> {
+    let seed: u64 =
+        s.trim().parse().map_err(|_| format!("'{s}' is not a whole number from 0 to {MAX_SEED}"))?;
+    if seed > MAX_SEED {
+        return Err(format!("{seed} is above {MAX_SEED}; pick a smaller seed"));
+    }
+    Ok(seed)
+}
+
+/// `--sim-speed` range: slower than a hundredth of real time or faster than a thousand
+/// times it is no pacing (and 1e-300 overflowed the pacing clock).
+const SIM_SPEED_RANGE: std::ops::RangeInclusive<f64> = 0.01..=1000.0;
+
+fn parse_sim_speed(s: &str) -> Result<f64, String> {
+    let factor: f64 = s.trim().parse().map_err(|_| format!("'{s}' is not a number"))?;
+    if !factor.is_finite() || !SIM_SPEED_RANGE.contains(&factor) {
+        return Err(format!(
+            "{s} is outside {} to {} (1 is real time; leave --sim-speed out to run as fast \
+             as the physics allows)",
+            SIM_SPEED_RANGE.start(),
+            SIM_SPEED_RANGE.end()
+        ));
+    }
+    Ok(factor)
+}
+
+fn parse_fault(s: &str) -> Result<FaultSpec, String> {
+    let spec = s.parse::<FaultSpec>().map_err(|e| e.to_string())?;
+    if spec.kind.is_wire_only() {
+        return Err(format!(
+            "'{s}' is a wire fault: give it to `sim-balance --inject` or `sim-xarm --inject`"
+        ));
+    }
+    Ok(spec)
 }
 
 /// `--controller`'s values: the engine's registry, with each one's help.
@@ -116,11 +175,18 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
             weights: args.weights.clone(),
         }),
     };
-    let prepared = match session::prepare(request) {
+    let mut prepared = match session::prepare(request) {
         Ok(prepared) => prepared,
         Err(SessionError::Invalid(d)) => return Ok(print_diagnostics(&d)),
         Err(e) => return Err(e.into()),
     };
+    if !args.inject.is_empty() && prepared.is_hardware() {
+        return Err(SessionError::InjectOnHardware.into());
+    }
+    prepared.inject = args.inject.clone();
+    // Signals from here on: before anything can move.
+    let stop = Arc::new(StopRequest::new());
+    listen_for_signals(stop.clone())?;
     // The recipe did not say what these hold: say what the simulator filled them with.
     if !prepared.is_hardware() && args.format == Format::Human {
         for source in prepared.plan.sources.iter().filter(|s| s.origin == FillOrigin::Default) {
@@ -129,6 +195,7 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
     }
     let hardware = if prepared.is_hardware() {
         let file = &prepared.station_file;
+        confirm_first_motion(file, &prepared.plan, args.yes)?;
         let connecting = crate::station::connect(file);
         let station = tokio::time::timeout(crate::station::CONNECT_TIMEOUT, connecting)
             .await
@@ -167,22 +234,13 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
         );
     }
 
-    let interrupt = Arc::new(AtomicBool::new(false));
-    {
-        let flag = interrupt.clone();
-        tokio::spawn(async move {
-            if tokio::signal::ctrl_c().await.is_ok() {
-                flag.store(true, Ordering::SeqCst);
-            }
-        });
-    }
     let live = !args.quiet && args.format == Format::Human;
     let mut display = Display::new(live, session.plan.steps.len());
     let (recipe, recipe_path) =
         (session.plan.recipe_name.clone(), session.plan.source_path.clone());
     let station_name = session.station_file.station.clone();
     let simulated = session.simulated();
-    let end = session.run(&mut display, &interrupt).await?;
+    let end = session.run(&mut display, &stop).await?;
     display.finish();
     let (report, head) = (&end.report, &end.audit_head_sha256);
 
@@ -209,18 +267,124 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
             println!("audit: {} (head {})", end.audit_path.display(), &head[..16.min(head.len())]);
         }
     }
-    Ok(exit_status(report, interrupt.load(Ordering::SeqCst)))
+    Ok(exit_status(report, stop.signal()))
 }
 
 /// The exit status of a finished run (see [`EXIT_STATUSES`]).
-fn exit_status(report: &RunReport, interrupted: bool) -> ExitCode {
+fn exit_status(report: &RunReport, signal: Option<StopSignal>) -> ExitCode {
     let aborted = report.stopped.is_some() || report.steps.iter().any(|s| s.aborted().is_some());
-    ExitCode::from(match () {
-        _ if interrupted => 130,
-        _ if aborted => 3,
-        _ if report.all_within_tolerance() => 0,
-        _ => 1,
+    ExitCode::from(match signal {
+        Some(signal) => signal.exit_status(),
+        None if aborted => 3,
+        None if report.all_within_tolerance() => 0,
+        None => 1,
     })
+}
+
+/// Listens for SIGINT, SIGTERM and SIGHUP on a thread of its own (with its own runtime, so
+/// that it is polled whatever the run loop does) and records each in `stop`. Once
+/// listening, none of them kills the process: the run loop rights the container first.
+fn listen_for_signals(stop: Arc<StopRequest>) -> anyhow::Result<()> {
+    use tokio::signal::unix::{signal, SignalKind};
+    let (ready, installed) = std::sync::mpsc::channel::<std::io::Result<()>>();
+    std::thread::Builder::new()
+        .name("signals".into())
+        .spawn(move || {
+            let runtime = match tokio::runtime::Builder::new_current_thread().enable_all().build()
+            {
+                Ok(runtime) => runtime,
+                Err(e) => {
+                    let _ = ready.send(Err(e));
+                    return;
+                }
+            };
+            runtime.block_on(async move {
+                let handlers = (|| {
+                    Ok::<_, std::io::Error>((
+                        signal(SignalKind::interrupt())?,
+                        signal(SignalKind::terminate())?,
+                        signal(SignalKind::hangup())?,
+                    ))
+                })();
+                let (mut int, mut term, mut hup) = match handlers {
+                    Ok(h) => {
+                        let _ = ready.send(Ok(()));
+                        h
+                    }
+                    Err(e) => {
+                        let _ = ready.send(Err(e));
+                        return;
+                    }
+                };
+                loop {
+                    let signal = tokio::select! {
+                        Some(()) = int.recv() => StopSignal::Interrupt,
+                        Some(()) = term.recv() => StopSignal::Terminate,
+                        Some(()) = hup.recv() => StopSignal::Hangup,
+                        else => return,
+                    };
+                    eprintln!(
+                        "{}: stopping: righting the container and recording the abort{}",
+                        signal.name(),
+                        if stop.signal().is_some() { " (not waiting for the balance)" } else { "" }
+                    );
+                    stop.request(signal);
+                }
+            })
+        })
+        .context("starting the signal listener")?;
+    // Wait until the handlers are in: no signal may slip through once the run starts.
+    installed
+        .recv()
+        .context("the signal listener stopped")?
+        .context("installing the signal handlers")?;
+    Ok(())
+}
+
+/// Before a hardware arm first moves: names the arm's address and its first motion and
+/// asks; `--yes` answers for an unattended run, and without a terminal to ask on the run
+/// refuses.
+fn confirm_first_motion(
+    file: &StationFile,
+    plan: &quama_engine::language::plan::Plan,
+    yes: bool,
+) -> anyhow::Result<()> {
+    use std::io::{BufRead, Write};
+    let address = match &file.arm {
+        quama_engine::language::station_file::ArmConfig::Xarm(x) => x.address.clone(),
+        #[allow(unreachable_patterns)]
+        _ => return Ok(()),
+    };
+    let first = plan.steps.iter().find_map(|s| match s {
+        quama_engine::language::plan::PlanStep::Pour(p) => Some(p),
+        _ => None,
+    });
+    let Some(first) = first else { return Ok(()) };
+    let p = first.vessel.pose;
+    let motion = format!(
+        "upright to the pour pose above the vessel at x {:.0} y {:.0} z {:.0} mm, holding \
+         container {}",
+        p.x_mm, p.y_mm, p.z_mm, first.source_slot
+    );
+    if yes {
+        eprintln!("--yes: moving the xArm at {address}: first {motion}");
+        return Ok(());
+    }
+    if !std::io::stdin().is_terminal() {
+        anyhow::bail!(
+            "refusing to move the xArm at {address} without a confirmation: there is no \
+             terminal to ask on; pass --yes for an unattended run"
+        );
+    }
+    eprint!("The xArm at {address} will move: first {motion}.\nClear the workspace and type 'yes' to start: ");
+    std::io::stderr().flush()?;
+    let mut answer = String::new();
+    std::io::stdin().lock().read_line(&mut answer)?;
+    if answer.trim().eq_ignore_ascii_case("yes") {
+        Ok(())
+    } else {
+        anyhow::bail!("not confirmed: nothing moved")
+    }
 }
 
 fn print_diagnostics(d: &quama_engine::Diagnostics) -> ExitCode {

@@ -69,6 +69,22 @@ pub struct Args {
     /// How long S, T and Z wait for stability, milliseconds.
     #[arg(long, default_value_t = 5000)]
     stable_timeout_ms: u64,
+    /// Inject a fault: FAULT[=VALUE]@WHEN (repeatable), e.g. freeze@3s, spike=500@pour,
+    /// negative@5g, drift=-2@righting, overload@pour, dropout@settle, and on the wire
+    /// drop@pour (close the connection), garbage@pour, silence@pour. WHEN follows the
+    /// --feed (whose lines carry the arm's tilt): seconds after the first tilt (3s), grams
+    /// on the pan (5g), pour, righting, settle.
+    #[arg(long, value_name = "FAULT@WHEN", value_parser = parse_balance_fault, requires = "feed")]
+    inject: Vec<quama_sim::FaultSpec>,
+}
+
+/// A balance or wire fault (an arm fault belongs to `sim-xarm --inject`).
+fn parse_balance_fault(s: &str) -> Result<quama_sim::FaultSpec, String> {
+    let spec = s.parse::<quama_sim::FaultSpec>().map_err(|e| e.to_string())?;
+    if !spec.kind.is_balance() && !spec.kind.is_wire_only() {
+        return Err(format!("'{s}' is an arm fault: give it to `sim-xarm --inject`"));
+    }
+    Ok(spec)
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
@@ -110,6 +126,9 @@ fn backend(args: &Args) -> Box<dyn BalanceBackend> {
 async fn serve(args: Args) -> anyhow::Result<ExitCode> {
     let balance = SharedBalance::new(backend(&args));
     balance.set_pan_load_g(args.load_g);
+    for spec in &args.inject {
+        balance.inject(*spec);
+    }
     let config = ServerConfig {
         stable_timeout: Duration::from_millis(args.stable_timeout_ms),
         stream_interval: Duration::from_millis(args.stream_interval_ms.max(1)),

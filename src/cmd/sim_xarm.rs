@@ -80,10 +80,24 @@ pub struct Args {
     /// Seed of the world.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Publish the pan load, `<time_s> <pan_load_g>` lines at about 100 Hz, to every client
-    /// of this TCP address (port 0 picks a free one).
+    /// Publish the pan load, `<time_s> <pan_load_g> <tilt_deg> <target_tilt_deg>` lines at
+    /// about 100 Hz, to every client of this TCP address (port 0 picks a free one).
     #[arg(long, value_name = "ADDR")]
     feed_listen: Option<SocketAddr>,
+    /// Inject a fault (world mode): FAULT[=VALUE]@WHEN, e.g. error=31@pour, stall@righting,
+    /// disconnect=2@5g, pose=40@3s, drop@pour, garbage@pour, silence@pour (repeatable).
+    /// WHEN: seconds after the first tilt (3s), grams landed (5g), pour, righting, settle.
+    #[arg(long, value_name = "FAULT@WHEN", value_parser = parse_arm_fault, requires = "feed_listen")]
+    inject: Vec<quama_sim::FaultSpec>,
+}
+
+/// An arm or wire fault (a balance fault belongs to `sim-balance --inject`).
+fn parse_arm_fault(s: &str) -> Result<quama_sim::FaultSpec, String> {
+    let spec = s.parse::<quama_sim::FaultSpec>().map_err(|e| e.to_string())?;
+    if spec.kind.is_balance() {
+        return Err(format!("'{s}' is a balance fault: give it to `sim-balance --inject`"));
+    }
+    Ok(spec)
 }
 
 impl Args {
@@ -128,6 +142,7 @@ async fn serve(args: Args) -> anyhow::Result<ExitCode> {
     if !args.no_uds {
         config.uds_dir = Some(args.uds_dir.clone());
     }
+    let mut stall_flag = None;
     let (controller, world) = if args.wants_world() {
         let station = world(&args)?;
         let arm = station.config().arm;
@@ -139,6 +154,7 @@ async fn serve(args: Args) -> anyhow::Result<ExitCode> {
             ..Default::default()
         };
         let backend = WorldArm::new(station.clone());
+        stall_flag = Some(backend.stall_flag());
         (SimController::new(controller_config, Box::new(backend)), Some(station))
     } else {
         let controller_config =
@@ -149,6 +165,17 @@ async fn serve(args: Args) -> anyhow::Result<ExitCode> {
     let server = SimXArmServer::start(config, controller)
         .await
         .context("starting the simulated xArm controller")?;
+    let server = std::sync::Arc::new(server);
+    if let (Some(station), Some(stall)) = (&world, &stall_flag) {
+        if !args.inject.is_empty() {
+            tokio::spawn(inject_faults(
+                args.inject.clone(),
+                station.clone(),
+                server.clone(),
+                stall.clone(),
+            ));
+        }
+    }
     let feed = match (&args.feed_listen, world) {
         (Some(address), Some(station)) => {
             let listener = tokio::net::TcpListener::bind(address)
@@ -162,8 +189,70 @@ async fn serve(args: Args) -> anyhow::Result<ExitCode> {
     };
     announce(&server, feed)?;
     wait_for_exit(args.exit_on_stdin_eof).await?;
-    server.shutdown();
+    match std::sync::Arc::try_unwrap(server) {
+        Ok(server) => server.shutdown(),
+        // The fault task still holds it: dropping the last handle stops it the same way.
+        Err(shared) => drop(shared),
+    }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Watches the world for each fault's trigger and plays the fault on the controller or the
+/// command channel: an error code until cleaned, a stall or a disconnection for its
+/// duration, a reported roll error for a second, a wire fault from then on.
+async fn inject_faults(
+    specs: Vec<quama_sim::FaultSpec>,
+    station: SimStation,
+    server: std::sync::Arc<SimXArmServer>,
+    stall: std::sync::Arc<std::sync::atomic::AtomicBool>,
+) {
+    use quama_sim::{FaultKind, Injector, WorldView};
+    use std::sync::atomic::Ordering;
+    let mut injectors: Vec<Injector> = specs.into_iter().map(Injector::new).collect();
+    let mut fired = vec![false; injectors.len()];
+    let mut ticks = tokio::time::interval(std::time::Duration::from_millis(10));
+    loop {
+        ticks.tick().await;
+        let truth = station.truth();
+        let view = WorldView {
+            time_s: truth.time_s,
+            tilt_deg: truth.tilt_deg,
+            target_tilt_deg: station.with_world(|w| w.arm().target().tilt_deg()),
+            landed_g: truth.landed_g,
+        };
+        let mut wire = None;
+        let (mut stalled, mut offset_deg) = (false, 0.0);
+        for (injector, fired) in injectors.iter_mut().zip(fired.iter_mut()) {
+            if injector.update(&view).is_none() {
+                continue;
+            }
+            let first = !*fired;
+            *fired = true;
+            if first {
+                eprintln!("sim-xarm: injected fault {} strikes at {:.2} s", injector.spec, view.time_s);
+            }
+            let active = injector.active_at(view.time_s);
+            let since_s = injector.fired_at_s().map_or(0.0, |t| view.time_s - t);
+            match injector.spec.kind {
+                FaultKind::ArmError { code } if first => {
+                    server.with_controller(|c| c.inject_error(code));
+                }
+                FaultKind::Stall { .. } if active => stalled = true,
+                FaultKind::PoseError { roll_offset_deg } if active => offset_deg += roll_offset_deg,
+                kind @ FaultKind::Disconnect { .. } if active => wire = Some(kind),
+                // A drop closes the connections it finds; the client may connect again.
+                FaultKind::Drop if since_s < 0.2 => wire = Some(FaultKind::Drop),
+                kind @ (FaultKind::Garbage | FaultKind::Silence) => wire = Some(kind),
+                _ => {}
+            }
+        }
+        if stalled && !stall.load(Ordering::SeqCst) {
+            station.with_world(|w| w.arm_mut().stop());
+        }
+        stall.store(stalled, Ordering::SeqCst);
+        server.with_controller(|c| c.set_reported_roll_offset_deg(offset_deg));
+        server.set_wire_fault(wire);
+    }
 }
 
 /// The simulated world of the options, with its container in the gripper.
@@ -229,7 +318,13 @@ async fn publish_pan_load(listener: tokio::net::TcpListener, station: SimStation
             loop {
                 ticks.tick().await;
                 let truth = station.truth();
-                let line = feed_line(truth.time_s, truth.pan_load_g);
+                let target_deg = station.with_world(|w| w.arm().target().tilt_deg());
+                let line = feed_line_with_arm(
+                    truth.time_s,
+                    truth.pan_load_g,
+                    truth.tilt_deg,
+                    target_deg,
+                );
                 if stream.write_all(line.as_bytes()).await.is_err() {
                     tracing::debug!(%peer, "pan-load feed client left");
                     return;
@@ -240,8 +335,14 @@ async fn publish_pan_load(listener: tokio::net::TcpListener, station: SimStation
 }
 
 /// One feed line, as `sim-balance --feed` parses it.
+#[cfg(test)]
 fn feed_line(time_s: f64, pan_load_g: f64) -> String {
     format!("{time_s:.4} {pan_load_g:.5}\n")
+}
+
+/// One feed line with the arm's tilt and commanded tilt (what fault triggers follow).
+fn feed_line_with_arm(time_s: f64, pan_load_g: f64, tilt_deg: f64, target_deg: f64) -> String {
+    format!("{time_s:.4} {pan_load_g:.5} {tilt_deg:.3} {target_deg:.3}\n")
 }
 
 fn announce(server: &SimXArmServer, feed: Option<SocketAddr>) -> anyhow::Result<()> {

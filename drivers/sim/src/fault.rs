@@ -12,7 +12,9 @@
 //! `overload`; `error[=CODE]` (an arm controller error, 31 by default, until cleared),
 //! `stall[=S]` (the arm ignores commands for S s, 3 by default), `disconnect[=S]` (the arm
 //! does not answer for S s, 1 by default), `pose[=DEG]` (the arm reports its roll DEG off,
-//! 40 by default, for a second).
+//! 40 by default, for a second); on the wire only, `drop` (the server closes the
+//! connection), `garbage` (it answers with bytes that are no protocol), `silence` (it stops
+//! answering).
 //!
 //! When: `3s` (seconds after the container first tilts), `5g` (grams landed on the pan),
 //! `pour` (the container first tilts past 10 degrees), `righting` (commanded upright while
@@ -38,6 +40,12 @@ pub enum FaultKind {
     Stall { duration_s: f64 },
     Disconnect { duration_s: f64 },
     PoseError { roll_offset_deg: f64 },
+    /// On the wire only: the server closes the connection.
+    Drop,
+    /// On the wire only: the server answers with bytes that are no protocol.
+    Garbage,
+    /// On the wire only: the server stops answering.
+    Silence,
 }
 
 /// When it starts.
@@ -71,7 +79,7 @@ pub const SPIKE_LAG_S: f64 = 0.5;
 
 /// Why a fault specification is not one.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("--inject '{given}': {why}; expected FAULT[=VALUE]@WHEN, e.g. freeze@3s, spike=500@pour, error=31@5g, stall@righting (faults: freeze, dropout, spike, drift, negative, overload, error, stall, disconnect, pose; WHEN: 3s, 5g, pour, righting, settle)")]
+#[error("--inject '{given}': {why}; expected FAULT[=VALUE]@WHEN, e.g. freeze@3s, spike=500@pour, error=31@5g, stall@righting (faults: freeze, dropout, spike, drift, negative, overload, error, stall, disconnect, pose, and on the wire drop, garbage, silence; WHEN: 3s, 5g, pour, righting, settle)")]
 pub struct FaultParseError {
     pub given: String,
     pub why: String,
@@ -119,6 +127,9 @@ impl FromStr for FaultSpec {
                 duration_s: positive(value.unwrap_or(1.0), "a disconnection")?,
             },
             "pose" => FaultKind::PoseError { roll_offset_deg: value.unwrap_or(40.0) },
+            "drop" => FaultKind::Drop,
+            "garbage" => FaultKind::Garbage,
+            "silence" => FaultKind::Silence,
             _ => return Err(err(&format!("unknown fault '{name}'"))),
         };
         let when = when.trim().to_ascii_lowercase();
@@ -155,6 +166,9 @@ impl fmt::Display for FaultSpec {
             FaultKind::Stall { duration_s } => write!(f, "stall={duration_s}")?,
             FaultKind::Disconnect { duration_s } => write!(f, "disconnect={duration_s}")?,
             FaultKind::PoseError { roll_offset_deg } => write!(f, "pose={roll_offset_deg}")?,
+            FaultKind::Drop => write!(f, "drop")?,
+            FaultKind::Garbage => write!(f, "garbage")?,
+            FaultKind::Silence => write!(f, "silence")?,
         }
         match self.when {
             When::AfterS { seconds } => write!(f, "@{seconds}s"),
@@ -167,6 +181,11 @@ impl fmt::Display for FaultSpec {
 }
 
 impl FaultKind {
+    /// Whether only a protocol server can play it (`drop`, `garbage`, `silence`).
+    pub fn is_wire_only(&self) -> bool {
+        matches!(self, FaultKind::Drop | FaultKind::Garbage | FaultKind::Silence)
+    }
+
     /// Whether the balance is the faulty device (else the arm).
     pub fn is_balance(&self) -> bool {
         matches!(

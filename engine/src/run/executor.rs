@@ -286,7 +286,7 @@ impl<'a> Executor<'a> {
             &spec.material,
             &spec.container,
             (spec.fill_g - spec.already_dispensed_g).max(0.0),
-            spec.target_g - spec.already_dispensed_g,
+            spec.target_g,
             spec.tolerance_g,
             self.station.scale.info(),
             &self.config.safety,
@@ -621,7 +621,9 @@ impl<'a> Executor<'a> {
         let deadline_s = trip_s + self.config.move_timeout_s;
         let mut last_tilt_deg = progress.last_pose.map(|p| p.tilt_deg());
         let mut problem: Option<String> = None;
-        let mut recovered = false;
+        // An arm that fails is asked to recover (clear its error, reconnect) at most twice
+        // a second until the deadline.
+        let mut next_recover_s = f64::NEG_INFINITY;
         loop {
             let now_s = self.now_s();
             match self.station.arm.pose().await {
@@ -659,8 +661,8 @@ impl<'a> Executor<'a> {
                     if let Err(err) = self.station.arm.command_pose(upright).await {
                         tracing::error!("cannot right the container: {err}");
                         problem = Some(format!("cannot command upright: {err}"));
-                        if !recovered {
-                            recovered = true;
+                        if now_s >= next_recover_s {
+                            next_recover_s = now_s + 0.5;
                             if let Err(err) = self.station.arm.recover().await {
                                 tracing::error!("cannot clear the arm's error: {err}");
                             }
@@ -670,8 +672,8 @@ impl<'a> Executor<'a> {
                 Err(err) => {
                     tracing::error!("cannot read the arm to right the container: {err}");
                     problem = Some(format!("cannot read the arm: {err}"));
-                    if !recovered {
-                        recovered = true;
+                    if now_s >= next_recover_s {
+                        next_recover_s = now_s + 0.5;
                         if let Err(err) = self.station.arm.recover().await {
                             tracing::error!("cannot clear the arm's error: {err}");
                         }
@@ -761,6 +763,7 @@ impl<'a> Executor<'a> {
     ) -> Result<(ScaleReading, Pose), Fault> {
         progress.phase = phase;
         self.check_interrupt()?;
+        let trusted_g = progress.last_reading;
         let (reading, pose) = self.observe(progress).await?;
         let now_s = self.now_s();
         let net_g = progress.net_g().unwrap_or(0.0);
@@ -774,7 +777,13 @@ impl<'a> Executor<'a> {
             command: progress.command,
         };
         if let Some(monitor) = progress.monitor.as_mut() {
-            monitor.check(&view)?;
+            if let Err(reason) = monitor.check(&view) {
+                if reason.balance_suspect() {
+                    // The tripping reading is no evidence of the mass: keep the last good one.
+                    progress.last_reading = trusted_g;
+                }
+                return Err(reason);
+            }
         }
         Ok((reading, pose))
     }

@@ -38,7 +38,10 @@ pub struct SafetyLimits {
     pub max_reading_age_s: f64,
     /// Largest time the pouring phase may take, seconds.
     pub max_pour_s: f64,
-    /// A reading that has not changed for this long while flow is certain is frozen, s.
+    /// A reading that has not changed for this long while flow is certain is frozen, s
+    /// (for water; a viscous liquid levels slower and gets longer, see
+    /// [`PourBounds::frozen_after_s`]). A frozen balance under a controller that waits for
+    /// progress is a container emptying, so this is short.
     pub frozen_after_s: f64,
     /// Flow is certain this far past the tilt at which the contents reach the lip, deg.
     pub flow_certain_past_onset_deg: f64,
@@ -66,7 +69,7 @@ impl Default for SafetyLimits {
         SafetyLimits {
             max_reading_age_s: 1.0,
             max_pour_s: 60.0,
-            frozen_after_s: 3.0,
+            frozen_after_s: 1.0,
             flow_certain_past_onset_deg: 15.0,
             negative_margin_g: 1.0,
             fall_margin_g: 5.0,
@@ -201,8 +204,12 @@ pub struct PourBounds {
     pub max_flow_g_per_s: f64,
     /// The container's safe tilt, degrees.
     pub safe_tilt_deg: f64,
-    /// Dispensed mass that trips the monitor, grams.
+    /// Dispensed mass that trips the monitor, grams; an attempt that starts past it (a
+    /// resume after an overshoot) may add at most `dispensed_margin_g` more.
     pub dispensed_limit_g: f64,
+    pub dispensed_margin_g: f64,
+    /// How long an unchanged reading under certain flow takes to count as frozen, s.
+    pub frozen_after_s: f64,
     /// Fill of the container before this attempt and the material's density, for the tilt
     /// at which flow must start.
     fill_g: f64,
@@ -229,6 +236,12 @@ impl PourBounds {
         limits: &SafetyLimits,
     ) -> Self {
         let lip = crate::run::sim_station::container_geometry(container).lip_table();
+        let viscosity_mpa_s = match &material.kind {
+            MaterialKind::Liquid(l) => l.viscosity_mpa_s.value.max(1.0),
+            MaterialKind::Granular(_) => 1.0,
+        };
+        // Water levels at once; honey (about 10^4 mPa s) takes seconds to reach the lip.
+        let frozen_after_s = limits.frozen_after_s * (1.0 + viscosity_mpa_s.log10() / 2.0);
         let (max_flow_g_per_s, density_g_per_ml, repose_deg) = match &material.kind {
             MaterialKind::Liquid(l) => {
                 // A weir over the whole opening with a pour's largest head above the lip:
@@ -262,6 +275,8 @@ impl PourBounds {
             max_flow_g_per_s,
             safe_tilt_deg: container.max_safe_tilt_deg,
             dispensed_limit_g: target_g + margin_g,
+            dispensed_margin_g: margin_g,
+            frozen_after_s,
             fill_g,
             density_g_per_ml,
             repose_deg,
@@ -315,6 +330,8 @@ pub struct SafetyMonitor {
     unchanged_since: Option<(f64, f64)>,
     previous_pose: Option<Pose>,
     pose_unchanged_since: Option<f64>,
+    /// The step's mass at this attempt's first tick.
+    attempt_start_g: Option<f64>,
 }
 
 impl SafetyMonitor {
@@ -338,6 +355,7 @@ impl SafetyMonitor {
             unchanged_since: None,
             previous_pose: None,
             pose_unchanged_since: None,
+            attempt_start_g: None,
         }
     }
 
@@ -410,7 +428,7 @@ impl SafetyMonitor {
             self.unchanged_since = Some((tick.now_s, reading.grams));
         } else if let Some((since_s, grams)) = self.unchanged_since {
             let frozen_s = tick.now_s - since_s;
-            if frozen_s >= self.limits.frozen_after_s {
+            if frozen_s >= self.bounds.frozen_after_s {
                 return Err(AbortReason::FrozenScale { grams, frozen_s, tilt_deg, onset_deg });
             }
         }
@@ -460,17 +478,17 @@ impl SafetyMonitor {
 
     /// The step's time and mass.
     pub fn check_step(&mut self, tick: &TickView) -> Result<(), AbortReason> {
+        let attempt_start_g = *self.attempt_start_g.get_or_insert(tick.dispensed_g);
+        let limit_g =
+            self.bounds.dispensed_limit_g.max(attempt_start_g + self.bounds.dispensed_margin_g);
         if tick.phase == Phase::Pour {
             if let Some(start_s) = self.pour_start_s {
                 if tick.now_s - start_s > self.hard_limit_s {
                     return Err(AbortReason::TimeLimit { limit_s: self.hard_limit_s });
                 }
             }
-            if tick.dispensed_g > self.bounds.dispensed_limit_g {
-                return Err(AbortReason::Overdispensed {
-                    dispensed_g: tick.dispensed_g,
-                    limit_g: self.bounds.dispensed_limit_g,
-                });
+            if tick.dispensed_g > limit_g {
+                return Err(AbortReason::Overdispensed { dispensed_g: tick.dispensed_g, limit_g });
             }
         }
         Ok(())
@@ -579,8 +597,16 @@ mod tests {
         let r = reading(61.0, 0.0, WeightStatus::Dynamic);
         assert!(matches!(m.check(&tick(Phase::Pour, 61.0, &r, 0.0)), Err(AbortReason::TimeLimit { .. })));
         let mut m = monitor("water");
+        for (t, g) in [(0.8, 0.0), (0.9, 20.0)] {
+            let r = reading(t, g, WeightStatus::Dynamic);
+            m.check(&tick(Phase::Pour, t, &r, 40.0)).unwrap();
+        }
         let r = reading(1.0, 31.0, WeightStatus::Dynamic);
         assert!(matches!(m.check(&tick(Phase::Pour, 1.0, &r, 40.0)), Err(AbortReason::Overdispensed { .. })));
+        // A resumed attempt that starts past the limit may add only the margin.
+        let mut m = monitor("water");
+        let r = reading(0.0, 35.0, WeightStatus::Dynamic);
+        m.check(&tick(Phase::Pour, 0.0, &r, 40.0)).unwrap();
     }
 
     #[test]
@@ -607,7 +633,7 @@ mod tests {
         }
         let (t, e) = tripped.expect("never tripped");
         assert!(matches!(e, AbortReason::FrozenScale { .. }), "{e:?}");
-        assert!((t - 9.0).abs() < 0.15, "tripped at {t}");
+        assert!((t - 7.0).abs() < 0.15, "tripped at {t}");
     }
 
     #[test]

@@ -51,6 +51,28 @@ pub fn parse_feed_line(line: &str) -> Result<(f64, f64), LineError> {
     Ok((number(time, "time_s")?, number(load, "pan_load_g")?))
 }
 
+/// Parses `<time_s> <pan_load_g>` or `<time_s> <pan_load_g> <tilt_deg> <target_tilt_deg>`
+/// (the arm's tilt and commanded tilt, which fault triggers follow).
+#[allow(clippy::type_complexity)]
+pub fn parse_feed_line_with_arm(line: &str) -> Result<(f64, f64, Option<(f64, f64)>), LineError> {
+    let fields: Vec<&str> = line.split_whitespace().collect();
+    let number = |text: &str, field: &'static str| -> Result<f64, LineError> {
+        text.parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| LineError::NotFinite { field, text: text.to_string() })
+    };
+    match fields[..] {
+        [time, load] => Ok((number(time, "time_s")?, number(load, "pan_load_g")?, None)),
+        [time, load, tilt, target] => Ok((
+            number(time, "time_s")?,
+            number(load, "pan_load_g")?,
+            Some((number(tilt, "tilt_deg")?, number(target, "target_tilt_deg")?)),
+        )),
+        _ => Err(LineError::FeedShape { line: line.to_string() }),
+    }
+}
+
 /// A line of the control port.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum ControlCommand {
@@ -83,9 +105,12 @@ pub async fn follow_feed(address: String, balance: SharedBalance, retry: Duratio
                 loop {
                     line.clear();
                     match read_bounded_line(&mut lines, &mut line).await {
-                        Ok(true) => match parse_feed_line(line.trim_end()) {
-                            Ok((time_s, load_g)) => {
+                        Ok(true) => match parse_feed_line_with_arm(line.trim_end()) {
+                            Ok((time_s, load_g, arm)) => {
                                 balance.apply_feed(time_s, load_g);
+                                if let Some((tilt_deg, target_deg)) = arm {
+                                    balance.observe_arm(time_s, tilt_deg, target_deg);
+                                }
                             }
                             Err(error) => tracing::warn!(%address, %error, "bad feed line skipped"),
                         },
@@ -179,6 +204,15 @@ mod tests {
         assert_eq!(parse_feed_line("  0 -1e-3 "), Ok((0.0, -0.001)));
         for bad in ["", "1", "1 2 3", "a 2", "1 nan", "1 inf"] {
             assert!(parse_feed_line(bad).is_err(), "{bad:?}");
+        }
+    }
+
+    #[test]
+    fn parses_feed_lines_with_the_arms_tilt() {
+        assert_eq!(parse_feed_line_with_arm("1 2"), Ok((1.0, 2.0, None)));
+        assert_eq!(parse_feed_line_with_arm("1 2 30 0"), Ok((1.0, 2.0, Some((30.0, 0.0)))));
+        for bad in ["1 2 3", "1 2 3 4 5", "1 2 x 0", "1 2 30 inf"] {
+            assert!(parse_feed_line_with_arm(bad).is_err(), "{bad:?}");
         }
     }
 

@@ -52,6 +52,49 @@ struct BalanceState {
     pan_load_g: f64,
     /// Time stamp of the newest feed line applied, seconds of the feed's clock.
     feed_time_s: Option<f64>,
+    /// Injected faults (`sim-balance --inject`), and the first load the feed gave (what
+    /// `5g` counts from).
+    faults: Vec<InjectedFault>,
+    first_load_g: Option<f64>,
+}
+
+/// A fault injected into the served balance, and the reading when it struck.
+struct InjectedFault {
+    injector: quama_sim::Injector,
+    at_fire: Option<BackendReading>,
+}
+
+impl BalanceState {
+    /// The backend's reading through the faults that have struck.
+    fn faulted_reading(&self) -> BackendReading {
+        let healthy = self.backend.reading();
+        let now_s = self.feed_time_s.unwrap_or(0.0);
+        let as_scale = |r: BackendReading| quama_station::ScaleReading {
+            time_s: now_s,
+            grams: r.net_g,
+            status: r.status,
+        };
+        let mut out = as_scale(healthy);
+        for fault in &self.faults {
+            let (Some(t0), Some(at_fire)) = (fault.injector.fired_at_s(), fault.at_fire) else {
+                continue;
+            };
+            out = fault.injector.spec.kind.apply_to_reading(out, as_scale(at_fire), now_s - t0);
+        }
+        BackendReading { net_g: out.grams, status: out.status }
+    }
+
+    /// The wire fault that has struck, if any (a `dropout` is silence on the wire).
+    fn wire_fault(&self) -> Option<quama_sim::FaultKind> {
+        use quama_sim::FaultKind;
+        self.faults.iter().filter(|f| f.injector.fired_at_s().is_some()).find_map(|f| {
+            match f.injector.spec.kind {
+                FaultKind::Dropout => Some(FaultKind::Silence),
+                k if k.is_wire_only() => Some(k),
+                _ => None,
+            }
+        })
+    }
 }
 
 /// One balance shared by its clients, its physics and its load feeds.
@@ -68,7 +111,13 @@ impl std::fmt::Debug for SharedBalance {
 
 impl SharedBalance {
     pub fn new(backend: Box<dyn BalanceBackend>) -> Self {
-        let state = BalanceState { backend, pan_load_g: 0.0, feed_time_s: None };
+        let state = BalanceState {
+            backend,
+            pan_load_g: 0.0,
+            feed_time_s: None,
+            faults: Vec::new(),
+            first_load_g: None,
+        };
         SharedBalance { state: Arc::new(Mutex::new(state)) }
     }
 
@@ -100,8 +149,42 @@ impl SharedBalance {
         self.lock().pan_load_g
     }
 
+    /// Injects a fault (`sim-balance --inject`); its trigger follows the load feed, whose
+    /// lines then carry the arm's tilt (`<time_s> <pan_load_g> <tilt_deg> <target_deg>`).
+    pub fn inject(&self, spec: quama_sim::FaultSpec) {
+        self.lock()
+            .faults
+            .push(InjectedFault { injector: quama_sim::Injector::new(spec), at_fire: None });
+    }
+
+    /// Updates the fault triggers with what the feed says the arm does.
+    pub fn observe_arm(&self, time_s: f64, tilt_deg: f64, target_tilt_deg: f64) {
+        let mut state = self.lock();
+        let load_g = state.pan_load_g;
+        let first = *state.first_load_g.get_or_insert(load_g);
+        let view = quama_sim::WorldView {
+            time_s,
+            tilt_deg,
+            target_tilt_deg,
+            landed_g: load_g - first,
+        };
+        let reading = state.backend.reading();
+        for fault in state.faults.iter_mut() {
+            let before = fault.injector.fired_at_s();
+            if fault.injector.update(&view).is_some() && before.is_none() {
+                tracing::warn!(fault = %fault.injector.spec, time_s, "injected fault strikes");
+                fault.at_fire = Some(reading);
+            }
+        }
+    }
+
+    /// The wire fault that has struck (`drop`, `garbage`, `silence`), if any.
+    pub fn wire_fault(&self) -> Option<quama_sim::FaultKind> {
+        self.lock().wire_fault()
+    }
+
     pub fn reading(&self) -> BackendReading {
-        self.lock().backend.reading()
+        self.lock().faulted_reading()
     }
 
     /// Advances the physics by `dt_s` under the present pan load.
@@ -216,10 +299,10 @@ pub fn respond(line: &str, balance: &SharedBalance) -> Action {
     if !args.is_empty() && !takes_args {
         return single(format!("{name} L"));
     }
+    let reading = balance.reading();
     balance.with_backend(|backend| {
         let identity = backend.identity();
         let res = identity.resolution_g;
-        let reading = backend.reading();
         match name {
             "S" => Action::AwaitStable(StableCommand::Weigh),
             "T" => Action::AwaitStable(StableCommand::Tare),
@@ -278,9 +361,9 @@ pub fn respond(line: &str, balance: &SharedBalance) -> Action {
 
 /// The answer to a pending stable command if it can be given now.
 fn settle(command: StableCommand, balance: &SharedBalance, timed_out: bool) -> Option<String> {
+    let reading = balance.reading();
     balance.with_backend(|backend| {
         let res = backend.identity().resolution_g;
-        let reading = backend.reading();
         let id = match command {
             StableCommand::Weigh => "S",
             StableCommand::Tare => "T",
@@ -332,6 +415,20 @@ where
     let mut pending: Option<Pending> = None;
     let mut buf = [0u8; 1024];
     loop {
+        match balance.wire_fault() {
+            Some(quama_sim::FaultKind::Drop) => return Ok(()),
+            Some(quama_sim::FaultKind::Silence) => {
+                queue.clear();
+                pending = None;
+            }
+            Some(quama_sim::FaultKind::Garbage) if !queue.is_empty() || pending.is_some() => {
+                queue.clear();
+                pending = None;
+                let garbage = b"\xff\xfe\x00#!garbage\x07\r\n";
+                writer.write_all(garbage).await.map_err(|e| MtSicsError::io("writing", &e))?;
+            }
+            _ => {}
+        }
         while pending.is_none() {
             let Some(queued) = queue.pop_front() else { break };
             pending = execute(&queued, &balance, &config, &mut writer).await?;

@@ -113,6 +113,8 @@ pub struct SimController {
     now_s: f64,
     task_id: u16,
     counter: u32,
+    /// An injected error in the reported roll (`sim-xarm --inject pose`), degrees.
+    reported_roll_offset_deg: f64,
 }
 
 /// Why parameters were refused (becomes warning 12).
@@ -135,6 +137,7 @@ impl SimController {
             now_s: 0.0,
             task_id: 0,
             counter: 0,
+            reported_roll_offset_deg: 0.0,
         }
     }
 
@@ -176,6 +179,24 @@ impl SimController {
 
     pub fn pose(&self) -> Pose {
         self.backend.pose()
+    }
+
+    /// The pose as reported on the wire (with an injected roll error, if any).
+    fn reported_pose(&self) -> Pose {
+        let mut pose = self.backend.pose();
+        pose.roll_deg += self.reported_roll_offset_deg;
+        pose
+    }
+
+    /// Injects a controller error, as a collision or a joint fault raises one: motion
+    /// stops and the arm refuses to move until the error is cleaned.
+    pub fn inject_error(&mut self, code: u8) {
+        self.raise_error(code);
+    }
+
+    /// Injects an error of `offset_deg` into the reported roll (0 clears it).
+    pub fn set_reported_roll_offset_deg(&mut self, offset_deg: f64) {
+        self.reported_roll_offset_deg = if offset_deg.is_finite() { offset_deg } else { 0.0 };
     }
 
     pub fn state(&self) -> u8 {
@@ -319,9 +340,9 @@ impl SimController {
             reg::MOVE_LINE => self.move_line(origin, p),
             reg::MOVE_HOME => self.go_home(origin).map(|_| Vec::new()),
             reg::SERVO_CARTESIAN => self.servo_cartesian(p).map(|_| Vec::new()),
-            reg::GET_TCP_POSE => Ok(encode_pose(&self.backend.pose())),
+            reg::GET_TCP_POSE => Ok(encode_pose(&self.reported_pose())),
             reg::GET_JOINT_ANGLES => Ok(vec![0; 28]),
-            reg::GET_TCP_POSE_AA => Ok(encode_pose_aa(&self.backend.pose())),
+            reg::GET_TCP_POSE_AA => Ok(encode_pose_aa(&self.reported_pose())),
             reg::SET_FEEDBACK_TYPE => {
                 let [mask] = p else { return Err(BadParams) };
                 self.feedback_mask = *mask;
@@ -531,7 +552,7 @@ impl SimController {
     /// A report packet of the present state (encode it for the kind of stream).
     pub fn report(&mut self) -> Report {
         self.counter = self.counter.wrapping_add(1);
-        let pose = self.backend.pose();
+        let pose = self.reported_pose();
         let enabled = self.enable_bits;
         let v = &self.config.version;
         Report {

@@ -293,10 +293,16 @@ impl Arm for XArm {
     }
 
     async fn recover(&mut self) -> Result<(), ArmError> {
-        // An error state refuses motion until cleaned, then enable, mode and start again.
-        self.client.clean_error().await?;
+        // A connection that went away is opened again (the controller may be fine); an
+        // error state refuses motion until cleaned, then enable, mode and start again.
+        if self.client.clean_error().await.is_err() {
+            let io = open(&self.config).await?;
+            self.client = XArmClient::new(io, self.config.client.clone());
+            self.client.clean_error().await?;
+        }
         self.client.clean_warning().await?;
         self.needs_restart = true;
+        self.last_target = None;
         Ok(())
     }
 }

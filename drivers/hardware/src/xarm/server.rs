@@ -102,6 +102,9 @@ struct Shared {
     pushes: broadcast::Sender<Outgoing>,
     next_conn: AtomicU64,
     config: ServerConfig,
+    /// An injected wire fault on the command channel (`drop`, `garbage`, `silence`, or a
+    /// disconnection while it lasts).
+    wire_fault: Mutex<Option<quama_sim::FaultKind>>,
 }
 
 impl Shared {
@@ -112,6 +115,10 @@ impl Shared {
     /// The controller, even if a task panicked while holding it (its state is plain data).
     fn lock(&self) -> MutexGuard<'_, SimController> {
         self.controller.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+
+    fn wire_fault(&self) -> Option<quama_sim::FaultKind> {
+        *self.wire_fault.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
     }
 
     fn send_pushes(&self, pushes: Vec<Outgoing>) {
@@ -143,6 +150,7 @@ impl SimXArmServer {
             origin: Instant::now(),
             pushes: push_tx,
             next_conn: AtomicU64::new(1),
+            wire_fault: Mutex::new(None),
             config: config.clone(),
         });
         let mut server = SimXArmServer {
@@ -197,6 +205,13 @@ impl SimXArmServer {
     }
 
     /// Runs `f` on the controller (tests use it to look inside or to inject faults).
+    /// Sets (or with `None` clears) the wire fault of the command channel: `drop` and
+    /// `disconnect` close each connection at its next request, `garbage` answers with bytes
+    /// that are no frame, `silence` answers nothing.
+    pub fn set_wire_fault(&self, fault: Option<quama_sim::FaultKind>) {
+        *self.shared.wire_fault.lock().unwrap_or_else(|poisoned| poisoned.into_inner()) = fault;
+    }
+
     pub fn with_controller<T>(&self, f: impl FnOnce(&mut SimController) -> T) -> T {
         let now = self.shared.now_s();
         let mut c = self.shared.lock();
@@ -331,6 +346,17 @@ where
                 buf.extend_from_slice(&chunk[..n]);
                 while let Some((req, used)) = decode_request(&buf)? {
                     buf.drain(..used);
+                    match shared.wire_fault() {
+                        Some(quama_sim::FaultKind::Drop | quama_sim::FaultKind::Disconnect { .. }) => {
+                            return Ok(());
+                        }
+                        Some(quama_sim::FaultKind::Silence) => continue,
+                        Some(quama_sim::FaultKind::Garbage) => {
+                            write(&mut wr, b"\xde\xad\xbe\xef garbage\r\n", write_timeout).await?;
+                            continue;
+                        }
+                        _ => {}
+                    }
                     let (reply, out) = {
                         let mut c = shared.lock();
                         let reply = c.handle(conn, &req, shared.now_s());

@@ -23,11 +23,18 @@ const STILL: f64 = 1e-3;
 #[derive(Debug, Clone)]
 pub struct WorldArm {
     station: SimStation,
+    /// Set while an injected stall holds the arm (`sim-xarm --inject stall`).
+    stalled: std::sync::Arc<std::sync::atomic::AtomicBool>,
 }
 
 impl WorldArm {
     pub fn new(station: SimStation) -> Self {
-        WorldArm { station }
+        WorldArm { station, stalled: Default::default() }
+    }
+
+    /// The flag that, while set, makes the arm ignore its targets (a stall).
+    pub fn stall_flag(&self) -> std::sync::Arc<std::sync::atomic::AtomicBool> {
+        self.stalled.clone()
     }
 
     pub fn station(&self) -> &SimStation {
@@ -37,6 +44,9 @@ impl WorldArm {
 
 impl ArmBackend for WorldArm {
     fn set_target(&mut self, target: Pose, _limits: MotionLimits) {
+        if self.stalled.load(std::sync::atomic::Ordering::SeqCst) {
+            return;
+        }
         let refused = self.station.with_world(|w| w.arm_mut().set_target(target).err());
         if let Some(error) = refused {
             tracing::warn!(%error, "world arm refused a target; stopping");
