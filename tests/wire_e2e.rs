@@ -138,7 +138,8 @@ fn spawn_run(recipe: &Path, station: Option<&Path>, audit_dir: &Path) -> Peer {
     let mut command = Command::new(bin());
     command.args(["run", "--quiet", "--format", "json", "--audit-dir"]).arg(audit_dir).arg(recipe);
     if let Some(station) = station {
-        command.arg("--station").arg(station);
+        // Unattended: a hardware station asks before the arm first moves.
+        command.arg("--station").arg(station).arg("--yes");
     }
     Peer::spawn("quama-dose run", &mut command)
 }
@@ -324,6 +325,7 @@ fn a_station_that_does_not_answer_is_a_clear_error() {
         .arg(&recipe)
         .arg("--station")
         .arg(&station_file)
+        .arg("--yes")
         .stdout(Stdio::null())
         .stderr(std::fs::File::create(&stderr_path).unwrap())
         .spawn()

@@ -103,8 +103,10 @@ pub struct Args {
 const MAX_SEED: u64 = (1 << 53) - 1;
 
 fn parse_seed(s: &str) -> Result<u64, String> {
-    let seed: u64 =
-        s.trim().parse().map_err(|_| format!("'{s}' is not a whole number from 0 to {MAX_SEED}"))?;
+    let seed: u64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("'{s}' is not a whole number from 0 to {MAX_SEED}"))?;
     if seed > MAX_SEED {
         return Err(format!("{seed} is above {MAX_SEED}; pick a smaller seed"));
     }
@@ -290,8 +292,7 @@ fn listen_for_signals(stop: Arc<StopRequest>) -> anyhow::Result<()> {
     std::thread::Builder::new()
         .name("signals".into())
         .spawn(move || {
-            let runtime = match tokio::runtime::Builder::new_current_thread().enable_all().build()
-            {
+            let runtime = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
                 Ok(runtime) => runtime,
                 Err(e) => {
                     let _ = ready.send(Err(e));

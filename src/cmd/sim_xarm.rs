@@ -229,7 +229,10 @@ async fn inject_faults(
             let first = !*fired;
             *fired = true;
             if first {
-                eprintln!("sim-xarm: injected fault {} strikes at {:.2} s", injector.spec, view.time_s);
+                eprintln!(
+                    "sim-xarm: injected fault {} strikes at {:.2} s",
+                    injector.spec, view.time_s
+                );
             }
             let active = injector.active_at(view.time_s);
             let since_s = injector.fired_at_s().map_or(0.0, |t| view.time_s - t);
@@ -319,12 +322,8 @@ async fn publish_pan_load(listener: tokio::net::TcpListener, station: SimStation
                 ticks.tick().await;
                 let truth = station.truth();
                 let target_deg = station.with_world(|w| w.arm().target().tilt_deg());
-                let line = feed_line_with_arm(
-                    truth.time_s,
-                    truth.pan_load_g,
-                    truth.tilt_deg,
-                    target_deg,
-                );
+                let line =
+                    feed_line_with_arm(truth.time_s, truth.pan_load_g, truth.tilt_deg, target_deg);
                 if stream.write_all(line.as_bytes()).await.is_err() {
                     tracing::debug!(%peer, "pan-load feed client left");
                     return;

@@ -32,14 +32,28 @@ use serde::{Deserialize, Serialize};
 pub enum FaultKind {
     Freeze,
     Dropout,
-    Spike { load_g: f64 },
-    Drift { g_per_s: f64 },
-    Negative { reading_g: f64 },
+    Spike {
+        load_g: f64,
+    },
+    Drift {
+        g_per_s: f64,
+    },
+    Negative {
+        reading_g: f64,
+    },
     Overload,
-    ArmError { code: u8 },
-    Stall { duration_s: f64 },
-    Disconnect { duration_s: f64 },
-    PoseError { roll_offset_deg: f64 },
+    ArmError {
+        code: u8,
+    },
+    Stall {
+        duration_s: f64,
+    },
+    Disconnect {
+        duration_s: f64,
+    },
+    PoseError {
+        roll_offset_deg: f64,
+    },
     /// On the wire only: the server closes the connection.
     Drop,
     /// On the wire only: the server answers with bytes that are no protocol.
@@ -53,9 +67,13 @@ pub enum FaultKind {
 #[serde(tag = "when", rename_all = "snake_case")]
 pub enum When {
     /// Seconds after the container first tilts past [`POUR_TILT_DEG`].
-    AfterS { seconds: f64 },
+    AfterS {
+        seconds: f64,
+    },
     /// Grams landed on the pan.
-    LandedG { grams: f64 },
+    LandedG {
+        grams: f64,
+    },
     Pour,
     Righting,
     Settle,
@@ -264,7 +282,9 @@ impl Injector {
                 When::LandedG { grams } => view.landed_g >= grams,
                 When::Pour => poured,
                 When::Righting => {
-                    poured && view.target_tilt_deg < UPRIGHT_DEG && view.tilt_deg > 2.0 * UPRIGHT_DEG
+                    poured
+                        && view.target_tilt_deg < UPRIGHT_DEG
+                        && view.tilt_deg > 2.0 * UPRIGHT_DEG
                 }
                 When::Settle => {
                     poured && view.target_tilt_deg < UPRIGHT_DEG && view.tilt_deg < UPRIGHT_DEG
@@ -306,7 +326,13 @@ mod tests {
         assert_eq!(spec.kind, FaultKind::Spike { load_g: 250.0 });
         assert_eq!(spec.when, When::Pour);
         let spec: FaultSpec = "error@5g".parse().unwrap();
-        assert_eq!(spec, FaultSpec { kind: FaultKind::ArmError { code: 31 }, when: When::LandedG { grams: 5.0 } });
+        assert_eq!(
+            spec,
+            FaultSpec {
+                kind: FaultKind::ArmError { code: 31 },
+                when: When::LandedG { grams: 5.0 }
+            }
+        );
         let spec: FaultSpec = "Freeze@3.5s".parse().unwrap();
         assert_eq!(spec.when, When::AfterS { seconds: 3.5 });
         assert_eq!("stall@righting".parse::<FaultSpec>().unwrap().to_string(), "stall=3@righting");
@@ -317,7 +343,17 @@ mod tests {
 
     #[test]
     fn refuses_what_is_not_a_fault_and_says_what_is() {
-        for bad in ["freeze", "melt@pour", "error=300@pour", "error=3.5@pour", "stall=0@pour", "freeze@soon", "freeze@-3s", "spike=nan@pour", "freeze@1e300s"] {
+        for bad in [
+            "freeze",
+            "melt@pour",
+            "error=300@pour",
+            "error=3.5@pour",
+            "stall=0@pour",
+            "freeze@soon",
+            "freeze@-3s",
+            "spike=nan@pour",
+            "freeze@1e300s",
+        ] {
             let e = bad.parse::<FaultSpec>().unwrap_err();
             assert!(e.to_string().contains("expected FAULT[=VALUE]@WHEN"), "{bad}: {e}");
         }
@@ -360,9 +396,18 @@ mod tests {
         assert_eq!(FaultKind::Dropout.apply_to_reading(now, at_fire, 2.0).time_s, 1.0);
         let spike = FaultKind::Spike { load_g: 500.0 }.apply_to_reading(now, at_fire, 0.1);
         assert!(spike.grams > 9.0 + 80.0 && spike.grams < 9.0 + 100.0, "{spike:?}");
-        assert_eq!(FaultKind::Drift { g_per_s: -2.0 }.apply_to_reading(now, at_fire, 2.0).grams, 5.0);
-        assert_eq!(FaultKind::Negative { reading_g: -40.0 }.apply_to_reading(now, at_fire, 0.0).grams, -40.0);
-        assert_eq!(FaultKind::Overload.apply_to_reading(now, at_fire, 0.0).status, WeightStatus::Overload);
+        assert_eq!(
+            FaultKind::Drift { g_per_s: -2.0 }.apply_to_reading(now, at_fire, 2.0).grams,
+            5.0
+        );
+        assert_eq!(
+            FaultKind::Negative { reading_g: -40.0 }.apply_to_reading(now, at_fire, 0.0).grams,
+            -40.0
+        );
+        assert_eq!(
+            FaultKind::Overload.apply_to_reading(now, at_fire, 0.0).status,
+            WeightStatus::Overload
+        );
         assert!(!FaultKind::ArmError { code: 31 }.is_balance());
     }
 }

@@ -96,6 +96,7 @@ impl RunObserver for AuditRecorder {
                     .unwrap_or_default(),
                 time_s: t.time_s,
                 dispensed_at_trip_g: t.dispensed_at_trip_g,
+                flow_bound_g_per_s: Some(t.flow_bound_g_per_s),
                 righted: t.righting.righted,
                 upright_after_s: t.righting.upright_after_s,
                 last_tilt_deg: t.righting.last_tilt_deg,

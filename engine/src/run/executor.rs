@@ -225,6 +225,9 @@ pub struct Trip {
     pub time_s: f64,
     /// The step's mass as the engine knew it at the trip, grams.
     pub dispensed_at_trip_g: f64,
+    /// The largest flow the monitor allowed this container and material, g/s: what may
+    /// have landed unseen while a balance was blind.
+    pub flow_bound_g_per_s: f64,
     pub righting: Righting,
 }
 
@@ -336,7 +339,15 @@ impl<'a> Executor<'a> {
                     settled = self.settle_after_fault(spec, observer, &mut progress).await;
                 }
                 let dispensed_g = spec.already_dispensed_g + progress.net_g().unwrap_or(0.0);
-                trip = Some(Trip { phase, time_s: trip_s, dispensed_at_trip_g, righting });
+                let flow_bound_g_per_s =
+                    progress.monitor.as_ref().map_or(0.0, |m| m.bounds().max_flow_g_per_s);
+                trip = Some(Trip {
+                    phase,
+                    time_s: trip_s,
+                    dispensed_at_trip_g,
+                    flow_bound_g_per_s,
+                    righting,
+                });
                 (dispensed_g, settled, pour_s, StepOutcome::Aborted { reason })
             }
         };
@@ -725,22 +736,31 @@ impl<'a> Executor<'a> {
             let Ok(reading) = self.station.scale.read().await else { return false };
             let Ok(pose) = self.station.arm.pose().await else { return false };
             let now_s = self.now_s();
-            if !reading.has_weight() || now_s - reading.time_s > self.config.safety.max_reading_age_s
+            if !reading.has_weight()
+                || now_s - reading.time_s > self.config.safety.max_reading_age_s
             {
                 return false;
             }
             progress.last_reading = Some(reading.grams);
-            if let Err(err) = self.record(Phase::Settle, spec, progress, &reading, pose, None, observer) {
+            if let Err(err) =
+                self.record(Phase::Settle, spec, progress, &reading, pose, None, observer)
+            {
                 tracing::error!("while settling after a trip: {err}");
             }
             window.push_back((now_s, reading.grams));
-            while window.get(1).is_some_and(|(t, _)| now_s - t >= self.config.settle_window_s - 1e-9) {
+            while window
+                .get(1)
+                .is_some_and(|(t, _)| now_s - t >= self.config.settle_window_s - 1e-9)
+            {
                 window.pop_front();
             }
-            let spans = window.front().is_some_and(|(t, _)| now_s - t >= self.config.settle_window_s - 1e-9);
-            let (low, high) = window
-                .iter()
-                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), (_, g)| (lo.min(*g), hi.max(*g)));
+            let spans = window
+                .front()
+                .is_some_and(|(t, _)| now_s - t >= self.config.settle_window_s - 1e-9);
+            let (low, high) =
+                window.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), (_, g)| {
+                    (lo.min(*g), hi.max(*g))
+                });
             if spans && reading.is_stable() && high - low <= self.config.settle_band_g {
                 return true;
             }

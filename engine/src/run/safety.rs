@@ -69,8 +69,8 @@ impl Default for SafetyLimits {
         SafetyLimits {
             max_reading_age_s: 1.0,
             max_pour_s: 60.0,
-            frozen_after_s: 1.0,
-            flow_certain_past_onset_deg: 15.0,
+            frozen_after_s: 0.5,
+            flow_certain_past_onset_deg: 10.0,
             negative_margin_g: 1.0,
             fall_margin_g: 5.0,
             tilt_margin_deg: 3.0,
@@ -106,7 +106,9 @@ pub enum AbortReason {
     ScaleRange,
     #[error("scale did not settle within {waited_s:.0} s after righting")]
     Unsettled { waited_s: f64 },
-    #[error("arm reports a tilt of {tilt_deg:.1} deg, past the container's safe {limit_deg:.0} deg")]
+    #[error(
+        "arm reports a tilt of {tilt_deg:.1} deg, past the container's safe {limit_deg:.0} deg"
+    )]
     ArmTilt { tilt_deg: f64, limit_deg: f64 },
     #[error(
         "arm reported pose moved {distance_mm:.1} mm / {distance_deg:.1} deg in one period \
@@ -115,7 +117,9 @@ pub enum AbortReason {
     ArmPoseJump { distance_mm: f64, distance_deg: f64 },
     #[error("arm reported {distance_mm:.0} mm from the pour pose, outside its {limit_mm:.0} mm")]
     ArmWorkspace { distance_mm: f64, limit_mm: f64 },
-    #[error("arm stalled: no motion for {stalled_s:.1} s while commanded {distance_deg:.1} deg away")]
+    #[error(
+        "arm stalled: no motion for {stalled_s:.1} s while commanded {distance_deg:.1} deg away"
+    )]
     ArmStall { stalled_s: f64, distance_deg: f64 },
     #[error("dispensed {dispensed_g:.2} g, past the target's limit of {limit_g:.2} g")]
     Overdispensed { dispensed_g: f64, limit_g: f64 },
@@ -408,7 +412,11 @@ impl SafetyMonitor {
             if tick.net_g < self.max_net_g - self.limits.fall_margin_g {
                 return Err(AbortReason::ScaleImpossible {
                     net_g: tick.net_g,
-                    why: format!("{:.2} g below the {:.2} g it showed", self.max_net_g - tick.net_g, self.max_net_g),
+                    why: format!(
+                        "{:.2} g below the {:.2} g it showed",
+                        self.max_net_g - tick.net_g,
+                        self.max_net_g
+                    ),
                 });
             }
             self.max_net_g = self.max_net_g.max(tick.net_g);
@@ -421,7 +429,9 @@ impl SafetyMonitor {
             self.unchanged_since = Some((tick.now_s, reading.grams));
         }
         let onset_deg = self.bounds.onset_tilt_deg(tick.dispensed_g.max(0.0));
-        let tilt_deg = tick.pose.tilt_deg();
+        // The pouring tilt: the roll towards the lip (a pitch tips the contents sideways,
+        // towards no lip the profile describes), never more than the true tilt.
+        let tilt_deg = tick.pose.tilt_deg().min(tick.pose.roll_deg.abs());
         let flow_certain = tilt_deg >= onset_deg + self.limits.flow_certain_past_onset_deg;
         if !flow_certain {
             // The clock starts when flow becomes certain, not when the value last changed.
@@ -458,7 +468,10 @@ impl SafetyMonitor {
             if let (Some(command), Some(since_s)) = (tick.command, self.pose_unchanged_since) {
                 let (away_mm, away_deg) = pose.distance(&command);
                 let stalled_s = tick.now_s - since_s;
-                if still && (away_mm > 2.0 || away_deg > 2.0) && stalled_s >= self.limits.stall_after_s {
+                if still
+                    && (away_mm > 2.0 || away_deg > 2.0)
+                    && stalled_s >= self.limits.stall_after_s
+                {
                     return Err(AbortReason::ArmStall { stalled_s, distance_deg: away_deg });
                 }
             }
@@ -506,7 +519,11 @@ mod tests {
 
     fn bounds(material: &str, container: &str, limits: &SafetyLimits) -> PourBounds {
         let library = ProfileLibrary::builtin().unwrap();
-        let scale = ScaleInfo { resolution_g: Some(0.01), capacity_g: Some(2000.0), ..ScaleInfo::UNDECLARED };
+        let scale = ScaleInfo {
+            resolution_g: Some(0.01),
+            capacity_g: Some(2000.0),
+            ..ScaleInfo::UNDECLARED
+        };
         PourBounds::from_profiles(
             library.material(material).unwrap(),
             library.container(container).unwrap(),
@@ -520,7 +537,8 @@ mod tests {
 
     fn monitor(material: &str) -> SafetyMonitor {
         let limits = SafetyLimits::default();
-        let mut m = SafetyMonitor::new(limits, bounds(material, "A", &limits), Pose::default(), 50.0, 0.1);
+        let mut m =
+            SafetyMonitor::new(limits, bounds(material, "A", &limits), Pose::default(), 50.0, 0.1);
         m.start_pour(0.0, 60.0);
         m
     }
@@ -555,7 +573,11 @@ mod tests {
         let coix = bounds("coix", "A", &limits);
         // The issue's spike: +92.6 g in one tick, under the old fixed 100 g.
         for b in [&water, &honey, &coix] {
-            eprintln!("max flow {:.1} g/s, jump bound {:.2} g", b.max_flow_g_per_s, b.jump_bound_g(0.1));
+            eprintln!(
+                "max flow {:.1} g/s, jump bound {:.2} g",
+                b.max_flow_g_per_s,
+                b.jump_bound_g(0.1)
+            );
             assert!(b.jump_bound_g(0.1) < 92.6, "{}", b.max_flow_g_per_s);
             assert!(b.jump_bound_g(0.1) > 1.0, "{}", b.max_flow_g_per_s);
         }
@@ -579,13 +601,19 @@ mod tests {
     fn flags_stale_overloaded_negative_falling_and_slow_pours() {
         let mut m = monitor("water");
         let r = reading(0.0, 0.0, WeightStatus::Dynamic);
-        assert!(matches!(m.check(&tick(Phase::Pour, 2.0, &r, 0.0)), Err(AbortReason::StaleScale { .. })));
+        assert!(matches!(
+            m.check(&tick(Phase::Pour, 2.0, &r, 0.0)),
+            Err(AbortReason::StaleScale { .. })
+        ));
         let mut m = monitor("water");
         let r = reading(0.0, 0.0, WeightStatus::Overload);
         assert_eq!(m.check(&tick(Phase::Right, 0.0, &r, 0.0)), Err(AbortReason::ScaleRange));
         let mut m = monitor("water");
         let r = reading(0.0, -3.0, WeightStatus::Dynamic);
-        assert!(matches!(m.check(&tick(Phase::Settle, 0.0, &r, 0.0)), Err(AbortReason::ScaleImpossible { .. })));
+        assert!(matches!(
+            m.check(&tick(Phase::Settle, 0.0, &r, 0.0)),
+            Err(AbortReason::ScaleImpossible { .. })
+        ));
         let mut m = monitor("water");
         for (i, g) in [10.0, 12.0, 14.0, 13.0, 11.0, 8.5].iter().enumerate() {
             let t = i as f64 * 0.1;
@@ -595,14 +623,20 @@ mod tests {
         }
         let mut m = monitor("water");
         let r = reading(61.0, 0.0, WeightStatus::Dynamic);
-        assert!(matches!(m.check(&tick(Phase::Pour, 61.0, &r, 0.0)), Err(AbortReason::TimeLimit { .. })));
+        assert!(matches!(
+            m.check(&tick(Phase::Pour, 61.0, &r, 0.0)),
+            Err(AbortReason::TimeLimit { .. })
+        ));
         let mut m = monitor("water");
         for (t, g) in [(0.8, 0.0), (0.9, 20.0)] {
             let r = reading(t, g, WeightStatus::Dynamic);
             m.check(&tick(Phase::Pour, t, &r, 40.0)).unwrap();
         }
         let r = reading(1.0, 31.0, WeightStatus::Dynamic);
-        assert!(matches!(m.check(&tick(Phase::Pour, 1.0, &r, 40.0)), Err(AbortReason::Overdispensed { .. })));
+        assert!(matches!(
+            m.check(&tick(Phase::Pour, 1.0, &r, 40.0)),
+            Err(AbortReason::Overdispensed { .. })
+        ));
         // A resumed attempt that starts past the limit may add only the margin.
         let mut m = monitor("water");
         let r = reading(0.0, 35.0, WeightStatus::Dynamic);
@@ -633,7 +667,7 @@ mod tests {
         }
         let (t, e) = tripped.expect("never tripped");
         assert!(matches!(e, AbortReason::FrozenScale { .. }), "{e:?}");
-        assert!((t - 7.0).abs() < 0.15, "tripped at {t}");
+        assert!((t - 6.5).abs() < 0.15, "tripped at {t}");
     }
 
     #[test]

@@ -162,12 +162,8 @@ impl SharedBalance {
         let mut state = self.lock();
         let load_g = state.pan_load_g;
         let first = *state.first_load_g.get_or_insert(load_g);
-        let view = quama_sim::WorldView {
-            time_s,
-            tilt_deg,
-            target_tilt_deg,
-            landed_g: load_g - first,
-        };
+        let view =
+            quama_sim::WorldView { time_s, tilt_deg, target_tilt_deg, landed_g: load_g - first };
         let reading = state.backend.reading();
         for fault in state.faults.iter_mut() {
             let before = fault.injector.fired_at_s();

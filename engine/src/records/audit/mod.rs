@@ -55,9 +55,8 @@ pub mod writer;
 
 pub use error::{AuditError, Result};
 pub use record::{
-    AbortTrip,
-    Abort, ControllerInfo, FileHash, Progress, Record, RecordBody, Resume, RunEnd, RunOutcome,
-    RunStart, StationInfo, StepEnd, StepOutcome, StepStart, TornTail, TraceCheckpoint,
+    Abort, AbortTrip, ControllerInfo, FileHash, Progress, Record, RecordBody, Resume, RunEnd,
+    RunOutcome, RunStart, StationInfo, StepEnd, StepOutcome, StepStart, TornTail, TraceCheckpoint,
     GENESIS_SHA256,
 };
 pub use recover::{

@@ -223,6 +223,9 @@ pub struct AbortTrip {
     pub time_s: f64,
     /// The step's mass as the engine knew it at the detection, grams.
     pub dispensed_at_trip_g: f64,
+    /// The largest flow the safety monitor allowed this container and material, g/s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub flow_bound_g_per_s: Option<f64>,
     /// The arm reported the container upright afterwards.
     pub righted: bool,
     /// Seconds from the detection to upright (absent: not righted).

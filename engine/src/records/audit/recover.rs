@@ -156,12 +156,14 @@ pub(crate) fn state_of(log: &AuditLog) -> Result<RunState> {
                 let closed = attempt.take();
                 abort = Some(a.clone());
                 aborted = match (a.step_index, closed) {
-                    (Some(index), Some(open)) if open.start.index == index => Some(interrupted_from(
-                        index,
-                        Some(open.start),
-                        a.dispensed_g,
-                        DispensedEvidence::Abort { seq: rec.seq },
-                    )),
+                    (Some(index), Some(open)) if open.start.index == index => {
+                        Some(interrupted_from(
+                            index,
+                            Some(open.start),
+                            a.dispensed_g,
+                            DispensedEvidence::Abort { seq: rec.seq },
+                        ))
+                    }
                     _ => None,
                 };
             }
@@ -180,7 +182,11 @@ pub(crate) fn state_of(log: &AuditLog) -> Result<RunState> {
                         }
                         // Resumed after an abort: the aborted attempt's basis goes on.
                         (None, None) if aborted.as_ref().is_some_and(|a| a.index == index) => {
-                            aborted.take().map(|prev| InterruptedStep { dispensed_g, evidence, ..prev })
+                            aborted.take().map(|prev| InterruptedStep {
+                                dispensed_g,
+                                evidence,
+                                ..prev
+                            })
                         }
                         (None, _) => Some(interrupted_from(index, None, dispensed_g, evidence)),
                     };
