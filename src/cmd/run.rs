@@ -39,9 +39,10 @@ pub const EXIT_STATUSES: &str = "Exit status:
   2    usage or input error (missing or bad recipe or station file, bad --set), or the
        station could not be opened
   3    a step aborted by a fault or a safety trip (the container was righted first)
-  129  stopped by SIGHUP, 130 by SIGINT (Ctrl-C), 143 by SIGTERM: the running pour was
-       righted and recorded as aborted; resume with --resume AUDIT (an aborted run
-       resumes the same way)";
+  129  stopped by SIGHUP (the container was righted and the abort recorded)
+  130  interrupted (SIGINT, Ctrl-C; a second Ctrl-C skips the settle wait)
+  143  stopped by SIGTERM (systemd, docker stop)
+       a stopped or aborted run continues with --resume AUDIT";
 
 #[derive(Debug, clap::Args)]
 #[command(after_help = EXIT_STATUSES)]

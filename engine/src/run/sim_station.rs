@@ -261,8 +261,11 @@ impl SimHandle {
 
     /// Replaces the state with the one saved at `path`.
     pub fn restore(&self, path: &Path) -> Result<(), SimStateError> {
-        let bytes = std::fs::read(path)
-            .map_err(|source| SimStateError::Io { path: path.to_path_buf(), source })?;
+        let bytes = crate::records::audit::read_capped(path, crate::records::audit::MAX_FILE_BYTES)
+            .map_err(|e| SimStateError::Io {
+                path: path.to_path_buf(),
+                source: std::io::Error::new(std::io::ErrorKind::InvalidData, e.to_string()),
+            })?;
         let snapshot: Snapshot = serde_json::from_slice(&bytes)
             .map_err(|source| SimStateError::Decode { path: path.to_path_buf(), source })?;
         self.sim.restore_json(&snapshot.world.to_string())?;

@@ -589,6 +589,69 @@ impl StationFile {
                 }
             }
         }
+        // A real arm pours onto the real pan; the simulator's balance weighs its own world.
+        match (&self.arm, &self.balance) {
+            (ArmConfig::Xarm(_), BalanceConfig::Sim(_)) => bad(
+                &["balance"],
+                "mixed-station",
+                "an xArm with a simulated balance cannot run: the simulated balance weighs the \
+                 simulator's world, not the xArm's pan; give an mtsics or can balance, or use \
+                 arm: {sim: {}}"
+                    .into(),
+            ),
+            (ArmConfig::Sim(_), BalanceConfig::Mtsics(_) | BalanceConfig::Can(_)) => bad(
+                &["arm"],
+                "mixed-station",
+                "a simulated arm with a real balance cannot run: nothing would land on the real \
+                 pan; give an xarm arm, or use balance: {sim: ...}"
+                    .into(),
+            ),
+            _ => {}
+        }
+        if let BalanceConfig::Mtsics(MtsicsConfig { serial: Some(link), .. }) = &self.balance {
+            if !(300..=4_000_000).contains(&link.baud) {
+                bad(
+                    &["balance", "mtsics", "serial", "baud"],
+                    "out-of-range",
+                    format!(
+                        "baud rate {} is outside 300 to 4000000 (MT-SICS balances use 9600 by \
+                         default)",
+                        link.baud
+                    ),
+                );
+            }
+        }
+        // Every pose the arm is sent to must be inside its workspace (the simulator's arm
+        // models the xArm's).
+        let workspace = quama_sim::ArmModel::default();
+        let outside = |pose: &[f64; 6]| {
+            (0..3).any(|i| {
+                !pose[i].is_finite()
+                    || pose[i] < workspace.workspace_min_mm[i]
+                    || pose[i] > workspace.workspace_max_mm[i]
+            })
+        };
+        let describe = |pose: &[f64; 6]| {
+            format!(
+                "position ({}, {}, {}) mm is outside the arm's workspace (x and y {} to {} mm, z \
+                 {} to {} mm)",
+                pose[0],
+                pose[1],
+                pose[2],
+                workspace.workspace_min_mm[0],
+                workspace.workspace_max_mm[0],
+                workspace.workspace_min_mm[2],
+                workspace.workspace_max_mm[2]
+            )
+        };
+        if outside(&self.vessel.pose) {
+            bad(&["vessel", "pose"], "out-of-workspace", describe(&self.vessel.pose));
+        }
+        for (name, slot) in &self.slots {
+            if outside(&slot.pose) {
+                bad(&["slots", name.as_str(), "pose"], "out-of-workspace", describe(&slot.pose));
+            }
+        }
         if !positive(self.vessel.capacity_g) {
             bad(
                 &["vessel", "capacity_g"],

@@ -31,6 +31,33 @@ pub enum AuditError {
     WriterFailed { path: PathBuf },
     #[error("cannot encode record: {0}")]
     Encode(#[from] serde_json::Error),
+    #[error("{path} is larger than {limit_bytes} bytes: not an audit trail or trace this program wrote (split or check the file)")]
+    TooLarge { path: PathBuf, limit_bytes: u64 },
+    #[error("{path} is not a regular file (a device, a pipe or a folder): give the .audit.jsonl file itself")]
+    NotAFile { path: PathBuf },
+}
+
+/// The largest audit trail or trace read, bytes: a 10 Hz trace of a day's pours is tens of
+/// megabytes; reading a device like /dev/zero must fail, not exhaust memory.
+pub const MAX_FILE_BYTES: u64 = 1 << 30;
+
+/// Reads a whole regular file of at most `limit_bytes`.
+pub fn read_capped(path: &std::path::Path, limit_bytes: u64) -> Result<Vec<u8>> {
+    use std::io::Read;
+    let file = std::fs::File::open(path).map_err(|e| AuditError::io(path, e))?;
+    let meta = file.metadata().map_err(|e| AuditError::io(path, e))?;
+    if !meta.is_file() {
+        return Err(AuditError::NotAFile { path: path.to_path_buf() });
+    }
+    if meta.len() > limit_bytes {
+        return Err(AuditError::TooLarge { path: path.to_path_buf(), limit_bytes });
+    }
+    let mut bytes = Vec::new();
+    file.take(limit_bytes + 1).read_to_end(&mut bytes).map_err(|e| AuditError::io(path, e))?;
+    if bytes.len() as u64 > limit_bytes {
+        return Err(AuditError::TooLarge { path: path.to_path_buf(), limit_bytes });
+    }
+    Ok(bytes)
 }
 
 impl AuditError {

@@ -53,7 +53,7 @@ pub mod trace;
 pub mod verify;
 pub mod writer;
 
-pub use error::{AuditError, Result};
+pub use error::{read_capped, AuditError, Result, MAX_FILE_BYTES};
 pub use record::{
     Abort, AbortTrip, ControllerInfo, FileHash, Progress, Record, RecordBody, Resume, RunEnd,
     RunOutcome, RunStart, StationInfo, StepEnd, StepOutcome, StepStart, TornTail, TraceCheckpoint,

@@ -38,9 +38,9 @@ impl FileHash {
         FileHash { path: path.into(), sha256: sha256_hex(bytes) }
     }
 
-    /// Reads the whole file and hashes it.
+    /// Reads the whole file (at most [`super::error::MAX_FILE_BYTES`]) and hashes it.
     pub fn of_file(path: &std::path::Path) -> super::Result<Self> {
-        let bytes = std::fs::read(path).map_err(|e| super::AuditError::io(path, e))?;
+        let bytes = super::error::read_capped(path, super::error::MAX_FILE_BYTES)?;
         Ok(FileHash::of_bytes(path.display().to_string(), &bytes))
     }
 }

@@ -272,7 +272,7 @@ pub(crate) fn is_plain_file_name(name: &str) -> bool {
 
 impl AuditLog {
     pub fn read(path: &Path) -> Result<AuditLog> {
-        let audit = std::fs::read(path).map_err(|e| AuditError::io(path, e))?;
+        let audit = super::error::read_capped(path, super::error::MAX_FILE_BYTES)?;
         if let Some(why) = not_an_audit_trail(&audit) {
             return Err(AuditError::NotAnAuditTrail { path: path.to_path_buf(), why });
         }
@@ -282,14 +282,17 @@ impl AuditLog {
         let trace = match trace_name {
             Some(name) if is_plain_file_name(&name) => {
                 let trace_path = path.parent().unwrap_or(Path::new(".")).join(&name);
-                let bytes = match std::fs::read(&trace_path) {
-                    Ok(bytes) => Some(bytes),
-                    Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                        trace_problem = Some(Problem::TraceMissing { file: name.clone() });
-                        None
-                    }
-                    Err(e) => return Err(AuditError::io(&trace_path, e)),
-                };
+                let bytes =
+                    match super::error::read_capped(&trace_path, super::error::MAX_FILE_BYTES) {
+                        Ok(bytes) => Some(bytes),
+                        Err(AuditError::Io { cause, .. })
+                            if cause.kind() == std::io::ErrorKind::NotFound =>
+                        {
+                            trace_problem = Some(Problem::TraceMissing { file: name.clone() });
+                            None
+                        }
+                        Err(e) => return Err(e),
+                    };
                 log.trace_path = Some(trace_path);
                 bytes.map(|b| (name, b))
             }

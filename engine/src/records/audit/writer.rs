@@ -204,7 +204,7 @@ impl AuditWriter {
         let continued = state.interrupted.as_ref().or(state.aborted.as_ref());
         let torn = match &report.torn_tail {
             Some(torn) => {
-                let bytes = std::fs::read(audit_path).map_err(|e| AuditError::io(audit_path, e))?;
+                let bytes = super::error::read_capped(audit_path, super::error::MAX_FILE_BYTES)?;
                 let terminated = bytes.ends_with(b"\n");
                 let end = bytes.len() - usize::from(terminated);
                 let start = end.saturating_sub(usize::try_from(torn.bytes).unwrap_or(usize::MAX));
