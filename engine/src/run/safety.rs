@@ -39,7 +39,7 @@ pub struct SafetyLimits {
     /// Largest time the pouring phase may take, seconds.
     pub max_pour_s: f64,
     /// A reading that has not changed for this long while flow is certain is frozen, s
-    /// (for water; a viscous liquid levels slower and gets longer, see
+    /// (for water; a viscous liquid gets twice its levelling time more, see
     /// [`PourBounds::frozen_after_s`]). A frozen balance under a controller that waits for
     /// progress is a container emptying, so this is short.
     pub frozen_after_s: f64,
@@ -195,6 +195,9 @@ const G: f64 = 9.81;
 const JUMP_SAFETY_FACTOR: f64 = 2.0;
 /// Discharge coefficient of a sharp-crested weir (the lip), dimensionless.
 const WEIR_DISCHARGE: f64 = 0.62;
+/// Tilt at which a viscous liquid's levelling time is taken for the frozen-balance window
+/// (the levelling is slower nearer upright), degrees.
+const LEVELLING_TILT_DEG: f64 = 30.0;
 /// The largest head of a pour above the lip, mm: higher, the container is dumping its
 /// contents, which no controller asks for (and the mass limit catches).
 const POUR_HEAD_MM: f64 = 12.0;
@@ -240,12 +243,17 @@ impl PourBounds {
         limits: &SafetyLimits,
     ) -> Self {
         let lip = crate::run::sim_station::container_geometry(container).lip_table();
-        let viscosity_mpa_s = match &material.kind {
-            MaterialKind::Liquid(l) => l.viscosity_mpa_s.value.max(1.0),
-            MaterialKind::Granular(_) => 1.0,
+        // Water levels at once; honey takes seconds to run to the lip once tilted, and
+        // until then nothing flows however far the container is tilted.
+        let levelling_s = match crate::run::sim_station::material_physics(material) {
+            quama_sim::MaterialPhysics::Liquid(physics) => quama_sim::liquid::levelling_s(
+                &physics,
+                container.lip_radius_mm(),
+                LEVELLING_TILT_DEG,
+            ),
+            quama_sim::MaterialPhysics::Granular(_) => 0.0,
         };
-        // Water levels at once; honey (about 10^4 mPa s) takes seconds to reach the lip.
-        let frozen_after_s = limits.frozen_after_s * (1.0 + viscosity_mpa_s.log10() / 2.0);
+        let frozen_after_s = limits.frozen_after_s + 2.0 * levelling_s.max(0.0);
         let (max_flow_g_per_s, density_g_per_ml, repose_deg) = match &material.kind {
             MaterialKind::Liquid(l) => {
                 // A weir over the whole opening with a pour's largest head above the lip:

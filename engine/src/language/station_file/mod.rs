@@ -589,25 +589,6 @@ impl StationFile {
                 }
             }
         }
-        // A real arm pours onto the real pan; the simulator's balance weighs its own world.
-        match (&self.arm, &self.balance) {
-            (ArmConfig::Xarm(_), BalanceConfig::Sim(_)) => bad(
-                &["balance"],
-                "mixed-station",
-                "an xArm with a simulated balance cannot run: the simulated balance weighs the \
-                 simulator's world, not the xArm's pan; give an mtsics or can balance, or use \
-                 arm: {sim: {}}"
-                    .into(),
-            ),
-            (ArmConfig::Sim(_), BalanceConfig::Mtsics(_) | BalanceConfig::Can(_)) => bad(
-                &["arm"],
-                "mixed-station",
-                "a simulated arm with a real balance cannot run: nothing would land on the real \
-                 pan; give an xarm arm, or use balance: {sim: ...}"
-                    .into(),
-            ),
-            _ => {}
-        }
         if let BalanceConfig::Mtsics(MtsicsConfig { serial: Some(link), .. }) = &self.balance {
             if !(300..=4_000_000).contains(&link.baud) {
                 bad(
@@ -704,6 +685,22 @@ impl StationFile {
     /// inline containers are sound, and each fill fits its container.
     pub fn check(&self, root: &Node, library: &ProfileLibrary) -> Result<(), Vec<Issue>> {
         let mut out = Vec::new();
+        // A real arm pours onto the real pan; the simulator's balance weighs its own world,
+        // so `run` could not pour on this (a simulated arm over a real balance is a bench
+        // test of the balance's link, and runs).
+        if let (ArmConfig::Xarm(_), BalanceConfig::Sim(_)) = (&self.arm, &self.balance) {
+            out.push(issue_at(
+                root,
+                &["balance"],
+                Issue::new(
+                    "mixed-station",
+                    "an xArm with a simulated balance cannot run: the simulated balance weighs \
+                     the simulator's world, not the xArm's pan; give an mtsics or can balance, \
+                     or use arm: {sim: {}}"
+                        .to_string(),
+                ),
+            ));
+        }
         let mut refs: Vec<(Vec<String>, &ContainerRef)> =
             vec![(vec!["vessel".into(), "container".into()], &self.vessel.container)];
         for (name, slot) in &self.slots {
@@ -896,6 +893,34 @@ mod tests {
         let e = station(&GOOD.replace("arm: {sim: {}}", xarm)).unwrap_err();
         let codes: Vec<&str> = e.iter().map(|d| d.issue.code).collect();
         assert_eq!(codes, ["invalid-address", "out-of-range"]);
+    }
+
+    #[test]
+    fn a_mixed_station_a_zero_baud_and_a_pose_out_of_reach_are_refused() {
+        let lib = ProfileLibrary::builtin().unwrap();
+        let xarm = "arm: {xarm: {address: \"127.0.0.1:502\", speed_mm_s: 100, accel_mm_s2: 1000, \
+                    tool_offset_mm: [0, 0, 0]}}";
+        let mixed = station(&GOOD.replace("arm: {sim: {}}", xarm)).unwrap();
+        let root = parse_text(&mixed.source_text).unwrap();
+        let issues = mixed.check(&root, &lib).unwrap_err();
+        assert!(issues.iter().any(|i| i.code == "mixed-station"), "{issues:?}");
+        let serial =
+            "balance: {mtsics: {serial: {port: /dev/ttyUSB0, baud: 0}, resolution_g: 0.01, \
+                      capacity_g: 620}}";
+        let e = station(&GOOD.replace("balance: {sim: {profile: lab-0.01g}}", serial)).unwrap_err();
+        assert!(
+            e.iter().any(|d| d.issue.code == "out-of-range" && d.issue.message.contains("baud")),
+            "{e}"
+        );
+        let far =
+            station(&GOOD.replace("pose: [300, 0, 150, 0, 0, 0]", "pose: [3000, 0, 150, 0, 0, 0]"))
+                .unwrap_err();
+        let d = far.iter().find(|d| d.issue.code == "out-of-workspace").expect("out of reach");
+        assert!(d.issue.message.contains("3000"), "{far}");
+        assert!(
+            station(&GOOD.replace("[250, -200, 150,", "[250, -200, -50,")).is_err(),
+            "a slot below the table"
+        );
     }
 
     #[test]
