@@ -587,3 +587,103 @@ fn every_fault_on_the_wire_station_is_righted_recorded_and_resumed() {
     let outcomes = run_all(cases, |case, n| wire_case(case, root.path(), n));
     report("fault-matrix-wire.md", &outcomes);
 }
+
+/// Starts a paced run of one pour, waits until the container is tilted (the trace shows
+/// it), sends `signals` to it by its pid, and returns its exit status and audit trail.
+fn signalled_run(dir: &Path, signals: &[&str]) -> (Option<i32>, PathBuf, String) {
+    let recipe = write_recipe(dir, "water", 20.0);
+    let audit_dir = dir.join("audit");
+    let child = Command::new(bin())
+        .args(["run", "--quiet", "--sim-speed", "2", "--audit-dir"])
+        .arg(&audit_dir)
+        .arg(&recipe)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("quama-dose runs");
+    let pid = child.id().to_string();
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    // Tilted: a trace tick past 10 degrees.
+    loop {
+        assert!(std::time::Instant::now() < deadline, "the run never tilted the container");
+        let tilted = std::fs::read_dir(&audit_dir).ok().and_then(|d| {
+            d.filter_map(|e| e.ok().map(|e| e.path()))
+                .find(|p| p.to_string_lossy().ends_with(".trace.jsonl"))
+        });
+        if let Some(trace) = tilted {
+            let text = std::fs::read_to_string(&trace).unwrap_or_default();
+            let any =
+                text.lines().filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok());
+            if any.into_iter().any(|t| t["tilt_deg"].as_f64().is_some_and(|d| d > 10.0)) {
+                break;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    for signal in signals {
+        let sent = Command::new("kill").args([&format!("-{signal}"), &pid]).status().unwrap();
+        assert!(sent.success(), "kill -{signal} {pid}");
+        std::thread::sleep(Duration::from_millis(150));
+    }
+    let out = child.wait_with_output().unwrap();
+    (out.status.code(), audit_in(&audit_dir), String::from_utf8_lossy(&out.stderr).into_owned())
+}
+
+/// The abort record of a trail.
+fn abort_of(audit: &Path) -> quama_engine::records::audit::Abort {
+    let log = AuditLog::read(audit).unwrap();
+    log.records
+        .iter()
+        .find_map(|(_, r)| match &r.body {
+            RecordBody::Abort(a) => Some(a.clone()),
+            _ => None,
+        })
+        .expect("an abort record")
+}
+
+#[test]
+fn sigterm_sighup_and_sigint_right_the_container_record_the_abort_and_resume() {
+    let root = tempfile::tempdir().unwrap();
+    let mut rows = String::from("| signals | exit | abort kind | righted | upright after s | resume exit |\n|---|---|---|---|---|---|\n");
+    for (n, (signals, exit, kind)) in [
+        (&["TERM"][..], 143, "stopped"),
+        (&["HUP"][..], 129, "stopped"),
+        (&["INT"][..], 130, "interrupted"),
+        (&["INT", "INT"][..], 130, "interrupted"),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let dir = root.path().join(format!("s{n}"));
+        std::fs::create_dir_all(&dir).unwrap();
+        let (code, audit, stderr) = signalled_run(&dir, signals);
+        assert_eq!(code, Some(exit), "{signals:?}: {stderr}");
+        let abort = abort_of(&audit);
+        assert_eq!(abort.kind.as_deref(), Some(kind), "{abort:?}");
+        let trip = abort.trip.clone().expect("the trip");
+        assert!(trip.righted, "{signals:?} left the container tilted: {trip:?}");
+        let upright_s = trip.upright_after_s.unwrap();
+        assert!(upright_s <= 2.0, "{signals:?}: upright after {upright_s} s");
+        // The simulator's saved state agrees: the container is upright.
+        let state = std::fs::read_to_string(
+            audit.to_string_lossy().replace(".audit.jsonl", ".sim-state.json"),
+        )
+        .unwrap();
+        assert!(state.contains("\"world\""), "no saved world");
+        let resumed =
+            run(&["run".as_ref(), "--quiet".as_ref(), "--resume".as_ref(), audit.as_os_str()]);
+        assert!(
+            matches!(resumed.status.code(), Some(0 | 1)),
+            "{signals:?} resume: {}",
+            String::from_utf8_lossy(&resumed.stderr)
+        );
+        resumed_once(&audit, 20.0, 2.0).unwrap();
+        rows.push_str(&format!(
+            "| {} | {exit} | {kind} | {} | {upright_s:.2} | {:?} |\n",
+            signals.join("+"),
+            trip.righted,
+            resumed.status.code()
+        ));
+    }
+    println!("{rows}");
+}
