@@ -214,6 +214,7 @@ fn an_abort_closes_the_step_and_is_recovered() {
         step_index: Some(0),
         reason: "scale frozen".into(),
         dispensed_g: w.dispensed_g().unwrap(),
+        ..Default::default()
     };
     w.abort(abort.clone(), at(2.0)).unwrap();
     w.run_end(RunEnd { outcome: RunOutcome::Aborted, steps_completed: 0 }, at(3.0)).unwrap();

@@ -130,13 +130,13 @@ fn measure(case: &Case, audit: &Path, exit: Option<i32>, resume_exit: Option<i32
     };
     // The attempts' trace offsets and the abort.
     let mut starts: Vec<(u64, f64, f64)> = Vec::new();
-    let mut zero_g = 0.0;
+    let mut first_zero_g = 0.0;
     let mut abort = None;
     for (_, rec) in &log.records {
         match &rec.body {
             RecordBody::StepStart(s) => {
                 if starts.is_empty() {
-                    zero_g = s.scale_zero_g;
+                    first_zero_g = s.scale_zero_g;
                 }
                 starts.push((rec.trace.bytes, s.scale_zero_g, s.prior_dispensed_g))
             }
@@ -176,7 +176,7 @@ fn measure(case: &Case, audit: &Path, exit: Option<i32>, resume_exit: Option<i32
             .map(|e| prior_g + e.line.tick.reading_g - zero_g);
         // At the trip the pan held at least the most the balance had shown (a drifting or
         // negative balance shows less than it holds; the pan only gains).
-        let shown_g = before.iter().map(|b| b.1 - zero_g).fold(f64::NEG_INFINITY, f64::max);
+        let shown_g = before.iter().map(|b| b.1 - first_zero_g).fold(f64::NEG_INFINITY, f64::max);
         let at_trip_g = trip.dispensed_at_trip_g.max(shown_g);
         if let Some(settled_g) = upright {
             out.grams_after_trip = Some(settled_g - at_trip_g);

@@ -189,7 +189,12 @@ fn an_aborted_steps_reason_is_recorded_shown_exported_and_reported() {
     w.step_start(step(1, 5.0), at(10.0)).unwrap();
     w.tick(&tick(1, 0, 10, 5.0, 0.0)).unwrap();
     let reason = "balance unstable for 5.0 s";
-    let abort = Abort { step_index: Some(1), reason: reason.into(), dispensed_g: 0.4 };
+    let abort = Abort {
+        step_index: Some(1),
+        reason: reason.into(),
+        dispensed_g: 0.4,
+        ..Default::default()
+    };
     w.abort(abort, at(11.0)).unwrap();
     let path = w.audit_path().to_path_buf();
     w.run_end(RunEnd { outcome: RunOutcome::Aborted, steps_completed: 1 }, at(12.0)).unwrap();

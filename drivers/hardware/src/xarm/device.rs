@@ -297,7 +297,7 @@ impl Arm for XArm {
         // error state refuses motion until cleaned, then enable, mode and start again.
         if self.client.clean_error().await.is_err() {
             let io = open(&self.config).await?;
-            self.client = XArmClient::new(io, self.config.client.clone());
+            self.client = XArmClient::new(io, self.config.client);
             self.client.clean_error().await?;
         }
         self.client.clean_warning().await?;
