@@ -687,3 +687,68 @@ fn sigterm_sighup_and_sigint_right_the_container_record_the_abort_and_resume() {
     }
     println!("{rows}");
 }
+
+#[test]
+fn hostile_numbers_files_and_stations_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let recipe = write_recipe(dir.path(), "water", 5.0);
+    let r = recipe.to_str().unwrap();
+    let audit = dir.path().join("audit");
+    let a = audit.to_str().unwrap();
+    for (args, says) in [
+        (vec!["run", "--sim-speed", "1e-300", "--audit-dir", a, r], "outside 0.01 to 1000"),
+        (vec!["run", "--sim-speed", "nan", "--audit-dir", a, r], "outside 0.01 to 1000"),
+        (vec!["run", "--seed", "1152921504606846976", "--audit-dir", a, r], "pick a smaller seed"),
+        (vec!["run", "--inject", "melt@pour", "--audit-dir", a, r], "unknown fault 'melt'"),
+        (vec!["run", "--inject", "drop@pour", "--audit-dir", a, r], "is a wire fault"),
+        (vec!["eval", "baseline", "--sweep", "0"], "outside 0 to 600"),
+        (vec!["sim-balance", "--tcp", "127.0.0.1:0", "--load-g=-5"], "outside 0 to 100000"),
+    ] {
+        let out = Command::new(bin()).args(&args).output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(says), "{args:?}: {stderr}");
+        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+    }
+    // A device is no audit trail: refused at once, not read until memory runs out.
+    let out = Command::new(bin()).args(["audit", "verify", "/dev/zero"]).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && stderr.contains("not a regular file"), "{stderr}");
+    // An xArm over a simulated balance cannot run: validate says so before run would.
+    let station = dir.path().join("mixed.yaml");
+    std::fs::write(
+        &station,
+        "station: mixed\narm: {xarm: {address: \"127.0.0.1:18502\", speed_mm_s: 100, \
+         accel_mm_s2: 1000, tool_offset_mm: [0, 0, 0]}}\nbalance: {sim: {profile: lab-0.01g}}\n\
+         vessel: {container: beaker-600, capacity_g: 500, pose: [300, 0, 150, 0, 0, 0]}\n\
+         slots:\n  A: {pose: [250, -200, 150, 0, 0, 0], container: A, contents: {material: \
+         water, fill_g: 250}}\n",
+    )
+    .unwrap();
+    let out = Command::new(bin()).args(["validate"]).arg(&station).output().unwrap();
+    let text =
+        format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert_eq!(out.status.code(), Some(1), "{text}");
+    assert!(text.contains("mixed-station"), "{text}");
+    // Without a terminal and without --yes, a hardware run refuses before connecting
+    // (the balance's port is one nobody listens on: nothing would answer anyway).
+    let real = station.with_file_name("real.yaml");
+    let text = std::fs::read_to_string(&station).unwrap().replace(
+        "balance: {sim: {profile: lab-0.01g}}",
+        "balance: {mtsics: {tcp: \"127.0.0.1:9\", resolution_g: 0.01, capacity_g: 2200}}",
+    );
+    std::fs::write(&real, text).unwrap();
+    let out = Command::new(bin())
+        .args(["run", "--audit-dir", a, "--station"])
+        .arg(&real)
+        .arg(r)
+        .stdin(std::process::Stdio::null())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("xArm at 127.0.0.1:18502") && stderr.contains("pass --yes"),
+        "{stderr}"
+    );
+}

@@ -84,7 +84,7 @@ struct CollectArgs {
     #[arg(long, value_enum, default_value_t = Demonstrator::Teleop)]
     controller: Demonstrator,
     /// Seed of the trial set (fills, simulator noise, the demonstrator's habits).
-    #[arg(long, default_value_t = 2026)]
+    #[arg(long, default_value_t = 2026, value_parser = super::numbers::seed)]
     seed: u64,
     /// No progress bar.
     #[arg(long, short)]

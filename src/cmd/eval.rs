@@ -87,7 +87,7 @@ struct BaselineArgs {
     #[arg(long, default_value_t = 10)]
     trials: usize,
     /// Seed of the trial set (fill levels, simulator noise, the demonstrator's reactions).
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = super::numbers::seed)]
     seed: u64,
     /// Controllers to evaluate (repeat the flag; default both).
     #[arg(long, value_enum)]
@@ -101,7 +101,7 @@ struct BaselineArgs {
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
     /// Budgets of the sweep, seconds (with --out).
-    #[arg(long, value_delimiter = ',', default_value = "5,10,15,20,30")]
+    #[arg(long, value_delimiter = ',', default_value = "5,10,15,20,30", value_parser = super::numbers::budget_s)]
     sweep: Vec<f64>,
     /// Print every trial too.
     #[arg(long)]
@@ -117,23 +117,23 @@ struct TuneArgs {
     #[arg(long, default_value_t = 3)]
     trials: usize,
     /// Seed of the tuning trials (apart from `baseline`'s, so tuning does not see them).
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = 1000, value_parser = super::numbers::seed)]
     seed: u64,
 }
 
 #[derive(Debug, clap::Args)]
 struct GainArgs {
     /// PD proportional gain, deg/s per g of error (default: the tuned one).
-    #[arg(long)]
+    #[arg(long, value_parser = super::numbers::positive)]
     kp: Option<f64>,
     /// PD derivative gain, deg/s per g/s of error rate.
-    #[arg(long)]
+    #[arg(long, value_parser = super::numbers::non_negative)]
     kd: Option<f64>,
     /// Largest tilt rate the PD controller commands, deg/s.
-    #[arg(long)]
+    #[arg(long, value_parser = super::numbers::positive)]
     max_rate: Option<f64>,
     /// Smallest tilt rate of PD while no flow is seen, deg/s.
-    #[arg(long)]
+    #[arg(long, value_parser = super::numbers::positive)]
     approach_rate: Option<f64>,
 }
 

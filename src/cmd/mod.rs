@@ -6,6 +6,7 @@ pub mod completions;
 pub mod demos;
 pub mod eval;
 pub mod experiments;
+pub mod numbers;
 pub mod report;
 pub mod run;
 pub mod schema;

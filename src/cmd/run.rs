@@ -66,7 +66,7 @@ pub struct Args {
     #[arg(long)]
     profiles: Option<PathBuf>,
     /// Seed of the simulated station (0 to 2^53 - 1, so that it survives JSON).
-    #[arg(long, default_value_t = 0, value_parser = parse_seed)]
+    #[arg(long, default_value_t = 0, value_parser = super::numbers::seed)]
     seed: u64,
     /// Pace the simulated station at this multiple of real time (default: as fast as the
     /// physics runs), e.g. 1 to watch a pour as it would happen; 0.01 to 1000.
@@ -98,20 +98,6 @@ pub struct Args {
     /// No live progress.
     #[arg(long, short)]
     quiet: bool,
-}
-
-/// Largest seed: the largest integer a JSON reader that uses doubles keeps exactly.
-const MAX_SEED: u64 = (1 << 53) - 1;
-
-fn parse_seed(s: &str) -> Result<u64, String> {
-    let seed: u64 = s
-        .trim()
-        .parse()
-        .map_err(|_| format!("'{s}' is not a whole number from 0 to {MAX_SEED}"))?;
-    if seed > MAX_SEED {
-        return Err(format!("{seed} is above {MAX_SEED}; pick a smaller seed"));
-    }
-    Ok(seed)
 }
 
 /// `--sim-speed` range: slower than a hundredth of real time or faster than a thousand

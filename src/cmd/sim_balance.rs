@@ -41,14 +41,14 @@ pub struct Args {
     #[arg(long, value_name = "ADDR")]
     control: Option<String>,
     /// Pan load at start, grams.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = super::numbers::grams)]
     load_g: f64,
     /// The simulator's balance model served (its lag, noise, frame rate, readability and
     /// stable flag): the station file's profile names.
     #[arg(long, default_value = "lab-0.01g", value_parser = parse_model)]
     model: SimBalanceProfile,
     /// Seed of the balance's noise.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, value_parser = super::numbers::seed)]
     seed: u64,
     /// Serve the noise-free first-order-lag balance instead of the simulator's (protocol
     /// tests that need exact numbers).

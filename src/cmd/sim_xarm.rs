@@ -72,13 +72,13 @@ pub struct Args {
     #[arg(long, value_name = "ID", requires = "container")]
     material: Option<String>,
     /// Mass of material in the --container, grams.
-    #[arg(long, requires = "container")]
+    #[arg(long, requires = "container", value_parser = super::numbers::grams)]
     fill_g: Option<f64>,
     /// A directory of extra material and container profiles.
     #[arg(long, value_name = "DIR")]
     profiles: Option<PathBuf>,
     /// Seed of the world.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, value_parser = super::numbers::seed)]
     seed: u64,
     /// Publish the pan load, `<time_s> <pan_load_g> <tilt_deg> <target_tilt_deg>` lines at
     /// about 100 Hz, to every client of this TCP address (port 0 picks a free one).
