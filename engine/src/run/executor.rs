@@ -1279,6 +1279,98 @@ mod tests {
         }
     }
 
+    /// The simulator's balance, counting the reads it is asked for once it has died.
+    struct CountingDeadScale {
+        inner: Box<dyn Scale>,
+        fail_above_g: f64,
+        dead: bool,
+        reads_after_death: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+    }
+
+    #[async_trait]
+    impl Scale for CountingDeadScale {
+        fn info(&self) -> quama_station::ScaleInfo {
+            self.inner.info()
+        }
+
+        async fn read(&mut self) -> Result<ScaleReading, ScaleError> {
+            if self.dead {
+                self.reads_after_death.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                return Err(ScaleError::Timeout { what: "SI".into(), timeout_ms: 2000 });
+            }
+            let reading = self.inner.read().await?;
+            self.dead = reading.grams > self.fail_above_g;
+            Ok(reading)
+        }
+
+        async fn tare(&mut self) -> Result<(), ScaleError> {
+            self.inner.tare().await
+        }
+
+        async fn zero(&mut self) -> Result<(), ScaleError> {
+            self.inner.zero().await
+        }
+    }
+
+    #[tokio::test]
+    async fn righting_after_a_balance_fault_never_waits_on_the_balance() {
+        let (sim, mut station, pour_pose) = water_cup().await;
+        let reads = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+        station.scale = Box::new(CountingDeadScale {
+            inner: Box::new(sim.sim.scale()),
+            fail_above_g: 2.0,
+            dead: false,
+            reads_after_death: reads.clone(),
+        });
+        let mut executor = Executor::new(&mut station, ExecutorConfig::default());
+        let baseline_g = executor.take_baseline(&mut NoObserver).await.unwrap().grams;
+        let spec = water_pour(10.0, 0.5, pour_pose, baseline_g);
+        let result = executor.pour(&spec, &mut PdController::default(), &mut NoObserver).await;
+        assert!(matches!(&result.outcome, StepOutcome::Aborted { reason } if reason.kind() == "scale_fault"));
+        // One read found it dead (the trip); righting asked it nothing more.
+        assert_eq!(reads.load(std::sync::atomic::Ordering::SeqCst), 1);
+        let trip = result.trip.expect("a trip");
+        assert!(trip.righting.righted && trip.righting.upright_after_s.unwrap() < 1.5, "{trip:?}");
+        assert!(sim.sim.truth().tilt_deg <= 0.5);
+    }
+
+    #[tokio::test]
+    async fn a_stop_rights_then_settles_and_a_second_stop_skips_the_settle_wait() {
+        use crate::run::stop::{StopRequest, StopSignal};
+        for urgent in [false, true] {
+            let (sim, mut station, pour_pose) = water_cup().await;
+            let stop = StopRequest::new();
+            let mut executor =
+                Executor::new(&mut station, ExecutorConfig::default()).with_interrupt(&stop);
+            let baseline_g = executor.take_baseline(&mut NoObserver).await.unwrap().grams;
+            let spec = water_pour(50.0, 0.5, pour_pose, baseline_g);
+            let mut settle_ticks = 0;
+            let mut observer = |t: &TickRecord| {
+                if t.phase == Phase::Pour && t.quantity_g > 3.0 && stop.signal().is_none() {
+                    stop.request(StopSignal::Terminate);
+                    if urgent {
+                        stop.request(StopSignal::Interrupt);
+                    }
+                }
+                if t.phase == Phase::Settle {
+                    settle_ticks += 1;
+                }
+            };
+            let result = executor.pour(&spec, &mut PdController::default(), &mut observer).await;
+            assert!(
+                matches!(&result.outcome, StepOutcome::Aborted { reason } if reason.kind() == "stopped"),
+                "{result:?}"
+            );
+            assert!(result.trip.as_ref().is_some_and(|t| t.righting.righted), "{result:?}");
+            assert!(sim.sim.truth().tilt_deg <= 0.5);
+            if urgent {
+                assert_eq!(settle_ticks, 0, "a second stop still waited for the balance");
+            } else {
+                assert!(settle_ticks >= 10 && result.settled, "{settle_ticks} {result:?}");
+            }
+        }
+    }
+
     #[tokio::test]
     async fn a_balance_lost_mid_pour_aborts_and_the_container_is_righted() {
         let (sim, mut station, pour_pose) = water_cup().await;
