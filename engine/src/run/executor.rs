@@ -1326,7 +1326,9 @@ mod tests {
         let baseline_g = executor.take_baseline(&mut NoObserver).await.unwrap().grams;
         let spec = water_pour(10.0, 0.5, pour_pose, baseline_g);
         let result = executor.pour(&spec, &mut PdController::default(), &mut NoObserver).await;
-        assert!(matches!(&result.outcome, StepOutcome::Aborted { reason } if reason.kind() == "scale_fault"));
+        assert!(
+            matches!(&result.outcome, StepOutcome::Aborted { reason } if reason.kind() == "scale_fault")
+        );
         // One read found it dead (the trip); righting asked it nothing more.
         assert_eq!(reads.load(std::sync::atomic::Ordering::SeqCst), 1);
         let trip = result.trip.expect("a trip");
