@@ -752,3 +752,101 @@ fn hostile_numbers_files_and_stations_are_clear_errors() {
         "{stderr}"
     );
 }
+
+#[test]
+fn sigterm_on_the_wire_station_rights_the_container_and_records_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut xarm = Peer::spawn(
+        "sim-xarm",
+        Command::new(bin()).arg("sim-xarm").args([
+            "--tcp",
+            "127.0.0.1:0",
+            "--rich-tcp",
+            "127.0.0.1:0",
+            "--normal-tcp",
+            "127.0.0.1:0",
+            "--real-tcp",
+            "127.0.0.1:0",
+            "--no-uds",
+            "--container",
+            "A",
+            "--material",
+            "water",
+            "--fill-g",
+            "250",
+            "--feed-listen",
+            "127.0.0.1:0",
+            "--exit-on-stdin-eof",
+        ]),
+    );
+    let lines = xarm.lines_until(|l| l == "sim-xarm: ready");
+    let field = |prefix: &str| {
+        lines.iter().find_map(|l| l.strip_prefix(prefix).map(|r| r.trim().to_string())).unwrap()
+    };
+    let (feed, xarm_address) = (field("sim-xarm: feed tcp "), field("sim-xarm: command tcp "));
+    let mut balance = Peer::spawn(
+        "sim-balance",
+        Command::new(bin()).arg("sim-balance").args(["--tcp", "127.0.0.1:0", "--feed", &feed]),
+    );
+    let lines = balance.lines_until(|l| l == "ready");
+    let mtsics = lines.iter().find_map(|l| l.strip_prefix("tcp ").map(str::to_string)).unwrap();
+    let station = dir.path().join("station.yaml");
+    std::fs::write(
+        &station,
+        format!(
+            "station: wire\narm: {{xarm: {{address: \"{xarm_address}\", speed_mm_s: 200, \
+             accel_mm_s2: 2000, tool_offset_mm: [0, 0, 0], held: A}}}}\n\
+             balance: {{mtsics: {{tcp: \"{mtsics}\", resolution_g: 0.01, capacity_g: 2200}}}}\n\
+             vessel: {{container: beaker-600, capacity_g: 500, empty_g: 110, \
+             pose: [400, 0, 180, 0, 0, 0]}}\nslots:\n  A: {{pose: [250, -250, 120, 0, 0, 0], \
+             container: A, contents: {{material: water, fill_g: 250}}}}\n"
+        ),
+    )
+    .unwrap();
+    let recipe = write_recipe(dir.path(), "water", 20.0);
+    let audit_dir = dir.path().join("audit");
+    let child = Command::new(bin())
+        .args(["run", "--quiet", "--yes", "--audit-dir"])
+        .arg(&audit_dir)
+        .arg("--station")
+        .arg(&station)
+        .arg(&recipe)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id().to_string();
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    loop {
+        assert!(std::time::Instant::now() < deadline, "the wire run never tilted");
+        let trace = std::fs::read_dir(&audit_dir).ok().and_then(|d| {
+            d.filter_map(|e| e.ok().map(|e| e.path()))
+                .find(|p| p.to_string_lossy().ends_with(".trace.jsonl"))
+        });
+        let tilted = trace.is_some_and(|t| {
+            std::fs::read_to_string(t).unwrap_or_default().lines().any(|l| {
+                serde_json::from_str::<serde_json::Value>(l)
+                    .is_ok_and(|v| v["tilt_deg"].as_f64().is_some_and(|d| d > 15.0))
+            })
+        });
+        if tilted {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!(Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(143), "{stderr}");
+    let audit = audit_in(&audit_dir);
+    let abort = abort_of(&audit);
+    assert_eq!(abort.kind.as_deref(), Some("stopped"), "{abort:?}");
+    let trip = abort.trip.expect("the trip");
+    assert!(trip.righted && trip.upright_after_s.is_some_and(|t| t < 3.0), "{trip:?}");
+    println!(
+        "wire SIGTERM: exit 143, upright after {:?} s, abort: {}",
+        trip.upright_after_s, abort.reason
+    );
+    drop(balance);
+    drop(xarm);
+}
