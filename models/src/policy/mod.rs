@@ -28,13 +28,13 @@ pub use sample::{
     batch_weights, goal_weight, PolicyNormalisation, PolicyObservation, PolicySample, POSE_DIM,
 };
 
+use crate::demo::wrap_deg;
 use crate::demo::Episode;
 use crate::train::{
     self, fit, seeded_var_builder, split_episodes, DatasetSummary, EpochProgress, FitConfig,
     FitReport, ModelCard, Phase, TrainError, WeightsMeta,
 };
 use net::{timestep_embedding, ChunkNet};
-use sample::wrap_deg;
 
 /// The `kind` of skill-policy weight files and cards.
 pub const POLICY_KIND: &str = "skill_policy";
@@ -190,7 +190,9 @@ impl SkillPolicy {
             );
         }
         let actions = Tensor::from_vec(actions, (b, k, POSE_DIM), &self.device)?;
-        let distances: Vec<f32> = samples.iter().map(|s| s.observation.goal_distance()).collect();
+        let scale = self.normalisation.quantity_scale_g;
+        let distances: Vec<f32> =
+            samples.iter().map(|s| s.observation.weighting_distance(scale)).collect();
         let weights_host = batch_weights(&distances, self.cfg.alpha, self.cfg.weighting);
         let weights = Tensor::from_slice(&weights_host, b, &self.device)?;
         let diffusion = match &self.schedule {
