@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use super::record::{Abort, RecordBody, RunStart, StepOutcome, StepStart};
+use super::record::{Abort, RecordBody, RunStart, StepKind, StepOutcome, StepStart};
 use super::verify::{AuditLog, Verdict};
 use super::{AuditError, Result};
 
@@ -18,7 +18,8 @@ use super::{AuditError, Result};
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct FinishedStep {
     pub index: usize,
-    pub kind: String,
+    /// `None` when the trail holds no start of the step.
+    pub kind: Option<StepKind>,
     pub target_g: f64,
     pub final_g: f64,
     pub outcome: StepOutcome,
@@ -44,17 +45,12 @@ pub enum DispensedEvidence {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct InterruptedStep {
     pub index: usize,
-    pub kind: String,
-    pub target_g: f64,
-    pub tolerance_g: Option<f64>,
-    pub material: Option<String>,
-    pub source: Option<String>,
+    /// The latest attempt's step_start (what the step is, how it counted its mass); `None`
+    /// when the trail holds none for it.
+    pub start: Option<StepStart>,
     /// Mass of the step dispensed in all its attempts so far.
     pub dispensed_g: f64,
     pub evidence: DispensedEvidence,
-    /// How the latest attempt counted its mass, from its step_start; `None` when the trail
-    /// holds none for it.
-    pub attempt: Option<AttemptBasis>,
 }
 
 /// Where an attempt of a pour counted its mass from: a resume continues from the same
@@ -69,9 +65,22 @@ pub struct AttemptBasis {
 }
 
 impl InterruptedStep {
+    /// The step's whole target mass (0 when the trail holds no start of it).
+    pub fn target_g(&self) -> f64 {
+        self.start.as_ref().map_or(0.0, |s| s.target_g)
+    }
+
+    /// How the latest attempt counted its mass.
+    pub fn attempt(&self) -> Option<AttemptBasis> {
+        self.start.as_ref().map(|s| AttemptBasis {
+            prior_dispensed_g: s.prior_dispensed_g,
+            scale_zero_g: s.scale_zero_g,
+        })
+    }
+
     /// What is left to pour (never negative).
     pub fn remaining_g(&self) -> f64 {
-        (self.target_g - self.dispensed_g).max(0.0)
+        (self.target_g() - self.dispensed_g).max(0.0)
     }
 }
 
@@ -124,7 +133,7 @@ pub(crate) fn state_of(log: &AuditLog) -> Result<RunState> {
     for (_, rec) in &log.records {
         match &rec.body {
             RecordBody::StepStart(start) => {
-                kinds.insert(start.index, start.kind.clone());
+                kinds.insert(start.index, start.kind);
                 interrupted = None;
                 aborted = None;
                 let best =
@@ -146,7 +155,7 @@ pub(crate) fn state_of(log: &AuditLog) -> Result<RunState> {
                 finished.retain(|f| f.index != end.index);
                 finished.push(FinishedStep {
                     index: end.index,
-                    kind: kinds.get(&end.index).cloned().unwrap_or_default(),
+                    kind: kinds.get(&end.index).copied(),
                     target_g: end.target_g,
                     final_g: end.final_g,
                     outcome: end.outcome,
@@ -233,18 +242,5 @@ fn interrupted_from(
     dispensed_g: f64,
     evidence: DispensedEvidence,
 ) -> InterruptedStep {
-    InterruptedStep {
-        index,
-        kind: start.map(|s| s.kind.clone()).unwrap_or_default(),
-        target_g: start.map_or(0.0, |s| s.target_g),
-        tolerance_g: start.and_then(|s| s.tolerance_g),
-        material: start.and_then(|s| s.material.clone()),
-        source: start.and_then(|s| s.source.clone()),
-        dispensed_g,
-        evidence,
-        attempt: start.map(|s| AttemptBasis {
-            prior_dispensed_g: s.prior_dispensed_g,
-            scale_zero_g: s.scale_zero_g,
-        }),
-    }
+    InterruptedStep { index, start: start.cloned(), dispensed_g, evidence }
 }
