@@ -57,8 +57,7 @@ pub use error::{read_capped, AuditError, Result, MAX_FILE_BYTES};
 pub use record::{
     Abort, AbortTrip, ControllerInfo, FileHash, Progress, Record, RecordBody, Resume, RunEnd,
     RunOutcome, RunStart, StationInfo, StepEnd, StepKind, StepOutcome, StepStart, TornTail,
-    TraceCheckpoint,
-    GENESIS_SHA256,
+    TraceCheckpoint, GENESIS_SHA256,
 };
 pub use recover::{
     recover, AttemptBasis, DispensedEvidence, FinishedStep, InterruptedStep, RunState,
