@@ -302,6 +302,20 @@ impl Arm for XArm {
         self.needs_restart = true;
         Ok(self.client.emergency_stop().await?)
     }
+
+    async fn recover(&mut self) -> Result<(), ArmError> {
+        // A connection that went away is opened again (the controller may be fine); an
+        // error state refuses motion until cleaned, then enable, mode and start again.
+        if self.client.clean_error().await.is_err() {
+            let io = open(&self.config).await?;
+            self.client = XArmClient::new(io, self.config.client);
+            self.client.clean_error().await?;
+        }
+        self.client.clean_warning().await?;
+        self.needs_restart = true;
+        self.last_target = None;
+        Ok(())
+    }
 }
 
 #[cfg(test)]

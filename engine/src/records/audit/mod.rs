@@ -53,11 +53,11 @@ pub mod trace;
 pub mod verify;
 pub mod writer;
 
-pub use error::{AuditError, Result};
+pub use error::{read_capped, AuditError, Result, MAX_FILE_BYTES};
 pub use record::{
-    Abort, ControllerInfo, FileHash, Progress, Record, RecordBody, Resume, RunEnd, RunOutcome,
-    RunStart, StationInfo, StepEnd, StepKind, StepOutcome, StepStart, TornTail, TraceCheckpoint,
-    GENESIS_SHA256,
+    Abort, AbortTrip, ControllerInfo, FileHash, Progress, Record, RecordBody, Resume, RunEnd,
+    RunOutcome, RunStart, StationInfo, StepEnd, StepKind, StepOutcome, StepStart, TornTail,
+    TraceCheckpoint, GENESIS_SHA256,
 };
 pub use recover::{
     recover, AttemptBasis, DispensedEvidence, FinishedStep, InterruptedStep, RunState,

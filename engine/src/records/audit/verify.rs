@@ -272,7 +272,7 @@ pub(crate) fn is_plain_file_name(name: &str) -> bool {
 
 impl AuditLog {
     pub fn read(path: &Path) -> Result<AuditLog> {
-        let audit = std::fs::read(path).map_err(|e| AuditError::io(path, e))?;
+        let audit = super::error::read_capped(path, super::error::MAX_FILE_BYTES)?;
         if let Some(why) = not_an_audit_trail(&audit) {
             return Err(AuditError::NotAnAuditTrail { path: path.to_path_buf(), why });
         }
@@ -282,14 +282,17 @@ impl AuditLog {
         let trace = match trace_name {
             Some(name) if is_plain_file_name(&name) => {
                 let trace_path = path.parent().unwrap_or(Path::new(".")).join(&name);
-                let bytes = match std::fs::read(&trace_path) {
-                    Ok(bytes) => Some(bytes),
-                    Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                        trace_problem = Some(Problem::TraceMissing { file: name.clone() });
-                        None
-                    }
-                    Err(e) => return Err(AuditError::io(&trace_path, e)),
-                };
+                let bytes =
+                    match super::error::read_capped(&trace_path, super::error::MAX_FILE_BYTES) {
+                        Ok(bytes) => Some(bytes),
+                        Err(AuditError::Io { cause, .. })
+                            if cause.kind() == std::io::ErrorKind::NotFound =>
+                        {
+                            trace_problem = Some(Problem::TraceMissing { file: name.clone() });
+                            None
+                        }
+                        Err(e) => return Err(e),
+                    };
                 log.trace_path = Some(trace_path);
                 bytes.map(|b| (name, b))
             }
@@ -341,6 +344,7 @@ impl AuditLog {
         // A line that is not a record, waiting to see whether a resume describes it.
         let mut pending: Option<(TornLine, String)> = None;
         let mut prev_hash = GENESIS_SHA256.to_string();
+        let mut ended_aborted = false;
         let mut max_seq: Option<u64> = None;
         for line in &lines {
             let parsed = match unseal(line.bytes) {
@@ -397,9 +401,15 @@ impl AuditLog {
             } else if !records.is_empty() && is_run_start {
                 report.problems.push(Problem::ExtraRunStart { line: n, seq: rec.seq });
             }
-            if report.closed {
+            // A resume may reopen a run that ended on an abort; nothing else follows a run_end.
+            let reopens = matches!(rec.body, RecordBody::Resume(_)) && ended_aborted;
+            if report.closed && !reopens {
                 report.problems.push(Problem::AfterRunEnd { line: n, seq: rec.seq });
             }
+            if reopens {
+                report.closed = false;
+            }
+            ended_aborted = matches!(&rec.body, RecordBody::RunEnd(end) if end.outcome == super::record::RunOutcome::Aborted);
             match &rec.body {
                 RecordBody::RunEnd(_) => report.closed = true,
                 RecordBody::Resume(_) => report.resumes += 1,
