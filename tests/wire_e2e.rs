@@ -315,6 +315,7 @@ fn killing_sim_balance_mid_pour_aborts_rights_the_container_and_keeps_the_audit(
 
 #[test]
 fn a_station_that_does_not_answer_is_a_clear_error() {
+    let _real_time = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let recipe = write_recipe(dir.path());
     // A port nobody listens on.
