@@ -378,15 +378,15 @@ fn report(name: &str, outcomes: &[(Outcome, Result<(), String>)]) {
     );
 }
 
-/// Runs `cases` on two worker threads (the shared machines have two cores).
-fn run_all<F>(cases: Vec<Case>, one: F) -> Vec<(Outcome, Result<(), String>)>
+/// Runs `cases` on `workers` threads (the shared machines have two cores).
+fn run_all<F>(cases: Vec<Case>, workers: usize, one: F) -> Vec<(Outcome, Result<(), String>)>
 where
     F: Fn(&Case, usize) -> (Outcome, Result<(), String>) + Sync,
 {
     let next = std::sync::atomic::AtomicUsize::new(0);
     let results = std::sync::Mutex::new(Vec::new());
     std::thread::scope(|s| {
-        for _ in 0..2 {
+        for _ in 0..workers {
             s.spawn(|| loop {
                 let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
                 let Some(case) = cases.get(i) else { return };
@@ -430,7 +430,7 @@ fn every_fault_on_the_built_in_station_is_righted_recorded_and_resumed() {
         .collect();
     println!("PD overshoot without a fault: {over_g:?}");
     let outcomes =
-        run_all(cases, |case, n| built_in_case(case, root.path(), n, over_g[case.material]));
+        run_all(cases, 2, |case, n| built_in_case(case, root.path(), n, over_g[case.material]));
     report("fault-matrix-built-in.md", &outcomes);
 }
 
@@ -584,7 +584,9 @@ fn every_fault_on_the_wire_station_is_righted_recorded_and_resumed() {
         .iter()
         .map(|&(fault, material, when)| Case { fault, material, when, station: Station::Wire })
         .collect();
-    let outcomes = run_all(cases, |case, n| wire_case(case, root.path(), n));
+    // One at a time: the wire station runs in real time, and two stations at once on two
+    // loaded cores delay each other's ticks (one case in five runs failed so).
+    let outcomes = run_all(cases, 1, |case, n| wire_case(case, root.path(), n));
     report("fault-matrix-wire.md", &outcomes);
 }
 
