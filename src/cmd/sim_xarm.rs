@@ -434,9 +434,14 @@ mod tests {
         let error = world(&args(&["--container", "A", "--material", "lava", "--fill-g", "10"]))
             .unwrap_err();
         assert!(error.to_string().contains("unknown material profile 'lava'"), "{error:#}");
-        let error = world(&args(&["--container", "A", "--material", "water", "--fill-g", "1e6"]))
+        // Within the option's range (0 to 100 kg), beyond what container A holds.
+        let error = world(&args(&["--container", "A", "--material", "water", "--fill-g", "5000"]))
             .unwrap_err();
         assert!(format!("{error:#}").contains("capacity"), "{error:#}");
+        // Beyond the range the option itself refuses the number.
+        use clap::Parser;
+        let refused = Cli::try_parse_from(["sim-xarm", "--container", "A", "--fill-g", "1e6"]);
+        assert!(refused.is_err_and(|e| e.to_string().contains("outside 0 to 100000 g")));
     }
 
     #[test]
