@@ -5,10 +5,15 @@
 //! from container A ten times (seeds 0 to 9) at the protocol's budget and prints each pour.
 
 use quama_engine::language::budget::default_time_limit_s;
+use quama_engine::run::control::bc::BcController;
+use quama_engine::run::control::learned::{default_weights_dir, PolicyVariant};
+use quama_engine::run::control::quama::{QuamaController, QuamaModels};
 use quama_engine::run::control::teleop::TeleopController;
+use quama_engine::run::control::Controller;
 use quama_engine::run::eval::{run_trial, Trial};
 use quama_engine::run::executor::{ExecutorConfig, Phase, TickRecord};
 use quama_engine::ProfileLibrary;
+use quama_models::qpm::QpmVariant;
 use quama_sim::SimConfig;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -31,7 +36,32 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             time_limit_s: default_time_limit_s(target_g),
         };
         // The demonstrator's own seed (reaction times, onset guess) is the trial's.
-        let mut teleop = TeleopController::new(seed);
+        let mut teleop: Box<dyn Controller> = match std::env::var("POUR_CONTROLLER").as_deref() {
+            Ok("bc") => Box::new(BcController::load(
+                &std::env::var_os("POUR_WEIGHTS")
+                    .map_or_else(default_weights_dir, std::path::PathBuf::from),
+                PolicyVariant::Weighted,
+                seed,
+            )?),
+            Ok("bc-vanilla") => Box::new(BcController::load(
+                &std::env::var_os("POUR_WEIGHTS")
+                    .map_or_else(default_weights_dir, std::path::PathBuf::from),
+                PolicyVariant::Vanilla,
+                seed,
+            )?),
+            Ok(q @ ("quama" | "quama-vanilla")) => {
+                let variant =
+                    if q == "quama" { PolicyVariant::Weighted } else { PolicyVariant::Vanilla };
+                let models = QuamaModels::load_variant(
+                    &std::env::var_os("POUR_WEIGHTS")
+                        .map_or_else(default_weights_dir, std::path::PathBuf::from),
+                    variant,
+                    QpmVariant::Delta,
+                )?;
+                Box::new(QuamaController::with_models(std::sync::Arc::new(models), seed)?)
+            }
+            _ => Box::new(TeleopController::new(seed)),
+        };
         let mut ticks: Vec<TickRecord> = Vec::new();
         let mut keep = |t: &TickRecord| ticks.push(*t);
         let r = runtime.block_on(run_trial(
@@ -39,7 +69,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             &trial,
             &SimConfig::default(),
             ExecutorConfig::default(),
-            &mut teleop,
+            teleop.as_mut(),
             &mut keep,
         ))?;
         if std::env::var_os("TELEOP_TRACE").is_some() {

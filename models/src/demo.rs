@@ -52,12 +52,17 @@ pub struct Episode {
 }
 
 impl Episode {
-    /// The pose where the pour began (the first frame's), the origin of the episode's
-    /// pour frame (see [`to_pour_frame`]).
+    /// The upright pose where the pour began, the origin of the episode's pour frame (see
+    /// [`to_pour_frame`]): the position the first frame commands (the pour pose, which the
+    /// approach moves to and every pour tick keeps) with the first frame's angles (upright).
+    /// The engine's origin is the same pose (its pour context's start pose). The first
+    /// frame's own position is not it: a recorded episode begins with the approach tick,
+    /// read before the arm reached the pour pose.
     pub fn pour_origin(&self) -> [f32; 6] {
         let mut origin = [0.0; 6];
         if let Some(first) = self.frames.first() {
-            origin.copy_from_slice(&first.state[..6]);
+            origin[..3].copy_from_slice(&first.action[..3]);
+            origin[3..].copy_from_slice(&first.state[3..6]);
         }
         origin
     }
@@ -118,6 +123,32 @@ mod tests {
         assert!((rel[5] - 15.0).abs() < 1e-4, "yaw wraps: {}", rel[5]);
         let back = from_pour_frame(&rel, &origin);
         assert!(back.iter().zip(&pose).all(|(a, b)| (a - b).abs() < 1e-4), "{back:?}");
+    }
+
+    #[test]
+    fn the_pour_origin_is_the_commanded_pour_position_upright() {
+        let frame = |state: [f32; 7], action: [f32; 6]| Frame {
+            timestamp_s: 0.0,
+            state,
+            environment_state: [state[6], 20.0],
+            action,
+            onset_tilt_deg: 40.0,
+        };
+        let episode = Episode {
+            task: "pour 20 g water from A".into(),
+            material: "water".into(),
+            container: "A".into(),
+            target_g: 20.0,
+            final_g: 20.0,
+            fps: 10.0,
+            seed: 1,
+            frames: vec![
+                // The approach tick: read at the slot, commanding the pour pose.
+                frame([400.0, 0.0, 140.0, 0.0, 0.0, 0.0, 0.0], [400.0, 4.2, 140.0, 0.0, 0.0, 0.0]),
+                frame([400.0, 4.2, 140.0, 0.0, 0.0, 0.0, 0.0], [400.0, 4.2, 140.0, 1.5, 0.0, 0.0]),
+            ],
+        };
+        assert_eq!(episode.pour_origin(), [400.0, 4.2, 140.0, 0.0, 0.0, 0.0]);
     }
 
     #[test]

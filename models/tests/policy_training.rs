@@ -6,7 +6,7 @@ mod policy_support;
 use candle_core::Device;
 use candle_nn::VarMap;
 use quama_models::policy::{
-    PolicyConfig, PolicyNormalisation, PolicyObservation, PolicySample, SkillPolicy,
+    Hand, PolicyConfig, PolicyNormalisation, PolicyObservation, PolicySample, SkillPolicy,
 };
 use quama_models::train::{fit, seeded_var_builder, split_episodes, FitConfig};
 use rand::SeedableRng;
@@ -93,6 +93,7 @@ fn act_training_lowers_the_loss_and_proposes_a_tilt_back_near_the_goal() {
             target_g: 20.0,
             quantity_deltas_g: vec![0.4, 0.4, 0.4, 0.4, 0.4],
             onset_tilt_deg: 25.0,
+            hand: Hand::default(),
         };
         policy.propose(&obs, &mut ChaCha8Rng::seed_from_u64(0)).unwrap()
     };

@@ -5,8 +5,8 @@ mod policy_support;
 use candle_core::Device;
 use candle_nn::VarMap;
 use quama_models::policy::{
-    batch_weights, goal_weight, PolicyConfig, PolicyNormalisation, PolicyObservation, PolicySample,
-    SkillPolicy, Weighting,
+    batch_weights, goal_weight, Hand, PolicyConfig, PolicyNormalisation, PolicyObservation,
+    PolicySample, SkillPolicy, Weighting,
 };
 use quama_models::train::seeded_var_builder;
 use rand::SeedableRng;
@@ -48,6 +48,7 @@ fn sample(quantity_g: f32, target_g: f32, roll: f32) -> PolicySample {
             target_g,
             quantity_deltas_g: vec![0.3, 0.2, 0.1, 0.0, 0.0],
             onset_tilt_deg: 28.0,
+            hand: Hand::default(),
         },
         relative_chunk: (0..8).map(|k| [0.0, 0.0, 0.0, k as f32 - roll * 0.1, 0.0, 0.0]).collect(),
     }

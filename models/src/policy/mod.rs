@@ -25,7 +25,8 @@ use rand_distr::StandardNormal;
 
 pub use config::{DiffusionConfig, PolicyConfig, PolicyHead, Weighting};
 pub use sample::{
-    batch_weights, goal_weight, PolicyNormalisation, PolicyObservation, PolicySample, POSE_DIM,
+    batch_weights, goal_weight, Hand, PolicyNormalisation, PolicyObservation, PolicySample,
+    POSE_DIM,
 };
 
 use crate::demo::wrap_deg;

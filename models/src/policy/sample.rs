@@ -8,8 +8,9 @@ use crate::demo::{to_pour_frame, Episode};
 /// Pose dimensions: x, y, z (mm), roll, pitch, yaw (deg).
 pub const POSE_DIM: usize = 6;
 /// Observation features before the quantity changes: the pose, q_t, q*, q* - q_t, q_t / q*,
-/// the onset tilt and the tilt still to go to it.
-pub(crate) const BASE_FEATURES: usize = POSE_DIM + 6;
+/// the onset tilt and the tilt still to go to it, then the hand: the last command's lead on
+/// the pose and its step from the one before.
+pub(crate) const BASE_FEATURES: usize = POSE_DIM + 6 + 2 * POSE_DIM;
 
 /// What the policy sees at one control tick.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -26,6 +27,38 @@ pub struct PolicyObservation {
     pub quantity_deltas_g: Vec<f32>,
     /// Where the flow should start, deg ([`crate::demo::Frame::onset_tilt_deg`]).
     pub onset_tilt_deg: f32,
+    /// The hand: where the last command stood relative to the pose now, and how far it
+    /// moved from the command before ([`Hand`]).
+    #[serde(default)]
+    pub hand: Hand,
+}
+
+/// The commands most recently sent, as the policy sees them: a position-controlled arm
+/// trails its command, and the demonstrator's hand moves with a rate it keeps from tick to
+/// tick, so the last command's lead on the pose and its last step carry what the pose alone
+/// cannot (how fast the hand is tilting, and where it is already going). Zero before the
+/// first command.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Hand {
+    /// `a_{t-1} - pose_t` (mm, deg; angles wrapped).
+    pub lead: [f32; POSE_DIM],
+    /// `a_{t-1} - a_{t-2}` (mm, deg; angles wrapped).
+    pub step: [f32; POSE_DIM],
+}
+
+impl Hand {
+    /// From the pose now and the last two commands (most recent first), all in one frame.
+    pub fn from_commands(
+        pose: &[f32; POSE_DIM],
+        last: Option<&[f32; POSE_DIM]>,
+        before: Option<&[f32; POSE_DIM]>,
+    ) -> Self {
+        let Some(last) = last else { return Hand::default() };
+        Hand {
+            lead: to_pour_frame(last, pose),
+            step: before.map_or([0.0; POSE_DIM], |b| to_pour_frame(last, b)),
+        }
+    }
 }
 
 impl PolicyObservation {
@@ -37,6 +70,7 @@ impl PolicyObservation {
         quantities_g: &[f32],
         history_deltas: usize,
         onset_tilt_deg: f32,
+        hand: Hand,
     ) -> Result<Self, PolicyError> {
         let quantity_g = *quantities_g.last().ok_or(PolicyError::EmptyHistory)?;
         Ok(PolicyObservation {
@@ -45,11 +79,12 @@ impl PolicyObservation {
             target_g,
             quantity_deltas_g: recent_deltas(quantities_g, quantities_g.len() - 1, history_deltas),
             onset_tilt_deg,
+            hand,
         })
     }
 
     /// The raw feature vector: pose (6), `q_t`, `q*`, `q* - q_t`, `q_t / q*`, the onset
-    /// tilt and `onset - roll`, then the quantity changes. The remaining quantity, the
+    /// tilt and `onset - roll`, the hand's lead and step (6 each), then the quantity changes. The remaining quantity, the
     /// progress ratio and the tilt to go are given explicitly because stopping and slowing
     /// depend on them, and a small network should not have to learn a subtraction or a
     /// division.
@@ -73,6 +108,8 @@ impl PolicyObservation {
             self.onset_tilt_deg,
             self.onset_tilt_deg - self.pose[3],
         ]);
+        f.extend_from_slice(&self.hand.lead);
+        f.extend_from_slice(&self.hand.step);
         f.extend_from_slice(&self.quantity_deltas_g);
         if f.iter().any(|x| !x.is_finite()) {
             return Err(PolicyError::NonFinite("observation"));
@@ -129,6 +166,11 @@ impl PolicySample {
                 target_g: frame.environment_state[1],
                 quantity_deltas_g: recent_deltas(&quantities, t, cfg.history_deltas),
                 onset_tilt_deg: frame.onset_tilt_deg,
+                hand: Hand::from_commands(
+                    &state,
+                    t.checked_sub(1).map(|i| &frames[i].action),
+                    t.checked_sub(2).map(|i| &frames[i].action),
+                ),
             };
             observation.features(cfg)?;
             let relative_chunk = (0..cfg.chunk_len)

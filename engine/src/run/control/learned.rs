@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 
 use candle_core::Device;
 use candle_nn::VarMap;
-use quama_models::policy::{PolicyObservation, SkillPolicy, POSE_DIM};
+use quama_models::policy::{Hand, PolicyObservation, SkillPolicy, POSE_DIM};
 use quama_models::qpm::{load_qpm, Qpm, QpmVariant};
 
 use super::onset::flow_onset_tilt_deg;
@@ -180,8 +180,9 @@ pub fn at_station(relative: &[f32; POSE_DIM], context: &PourContext) -> quama_st
     quama_station::Pose::from_array(absolute.map(f64::from))
 }
 
-/// The skill policy's observation at the latest tick: pose, quantity, target and the last
-/// `history_deltas` quantity changes, as the demonstrations were recorded.
+/// The skill policy's observation at the latest tick: pose, quantity, target, the last
+/// `history_deltas` quantity changes and the last two commands, as the demonstrations were
+/// recorded.
 pub fn policy_observation(
     history: &PourHistory,
     context: &PourContext,
@@ -193,12 +194,16 @@ pub fn policy_observation(
     let quantities: Vec<f32> = history.observations.iter().map(|o| o.quantity_g as f32).collect();
     let remaining_g = context.fill_g - latest.quantity_g;
     let onset_deg = flow_onset_tilt_deg(&context.material, &context.container, remaining_g);
+    let mut commands = history.actions.iter().rev().map(pose_f32);
+    let (last, before) = (commands.next(), commands.next());
+    let hand = Hand::from_commands(&pose_f32(&latest.pose), last.as_ref(), before.as_ref());
     PolicyObservation::from_history(
         in_pour_frame(&latest.pose, context),
         context.target_g as f32,
         &quantities,
         history_deltas,
         onset_deg as f32,
+        hand,
     )
     .map_err(|e| ControlError::Model(e.to_string()))
 }

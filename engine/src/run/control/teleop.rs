@@ -122,6 +122,15 @@ impl Default for TeleopSettings {
     }
 }
 
+/// The delay (s) that halves a person's creep rate towards the flow.
+pub const CREEP_DELAY_S: f64 = 4.0;
+
+/// Seconds of run-on a person expects per second of viscous delay.
+pub const ANTICIPATION_PER_DELAY: f64 = 1.0;
+
+/// The viscous delay a person expects per decade of viscosity above water's, seconds.
+pub const VISCOUS_DELAY_PER_DECADE_S: f64 = 0.25;
+
 /// Where the demonstrator is in its pour.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -147,6 +156,13 @@ pub struct TeleopController {
     wobble_phase_rad: f64,
     /// The approach's end: the guessed onset less the margin.
     approach_to_deg: f64,
+    /// The person's guess of the onset tilt, degrees.
+    onset_guess_deg: f64,
+    /// How much slower than water's this person creeps towards the flow (1 for water; more
+    /// for a liquid they know runs late).
+    creep_slowdown: f64,
+    /// How late the person expects to see a flow start: reaction plus the viscous delay, s.
+    lag_s: f64,
     /// This pour's anticipation of the flow still to land, seconds.
     anticipation_s: f64,
     /// The tilt perceived when the flow was first seen (the onset as experienced).
@@ -176,6 +192,9 @@ impl TeleopController {
             wobble_deg: 0.0,
             wobble_phase_rad: 0.0,
             approach_to_deg: 0.0,
+            onset_guess_deg: 0.0,
+            creep_slowdown: 1.0,
+            lag_s: 0.0,
             anticipation_s: settings.anticipation_mean_s,
             flow_tilt_deg: None,
             perceived_s: f64::NEG_INFINITY,
@@ -204,11 +223,19 @@ impl TeleopController {
     /// a viscous liquid, whose stream keeps running off the lip (a quarter second more per
     /// decade of viscosity above water's).
     fn anticipation_base_s(&self, context: &PourContext) -> f64 {
-        let extra_s = match &context.material.kind {
-            MaterialKind::Liquid(l) => 0.25 * l.viscosity_mpa_s.value.max(1.0).log10(),
+        self.settings.anticipation_mean_s + ANTICIPATION_PER_DELAY * Self::viscous_delay_s(context)
+    }
+
+    /// The extra delay a person expects of a viscous liquid's flow (a quarter second per
+    /// decade of viscosity above water's: honey about 1 s): how much longer it runs on after
+    /// tipping back, and how late it answers a tilt.
+    fn viscous_delay_s(context: &PourContext) -> f64 {
+        match &context.material.kind {
+            MaterialKind::Liquid(l) => {
+                VISCOUS_DELAY_PER_DECADE_S * l.viscosity_mpa_s.value.max(1.0).log10()
+            }
             MaterialKind::Granular(_) => 0.0,
-        };
-        self.settings.anticipation_mean_s + extra_s
+        }
     }
 
     /// What the person perceives now: the newest observation at least a reaction time old
@@ -261,7 +288,11 @@ impl Controller for TeleopController {
         let s = self.settings;
         let guess_deg =
             Self::onset_tilt_deg(context) + s.onset_guess_sd_deg * normal(&mut self.rng);
+        self.onset_guess_deg = guess_deg;
         self.approach_to_deg = (guess_deg - s.approach_margin_deg).clamp(0.0, context.max_tilt_deg);
+        // Knowing the flow answers late, a person creeps slower by that delay.
+        self.creep_slowdown = 1.0 + Self::viscous_delay_s(context) / CREEP_DELAY_S;
+        self.lag_s = 0.5 * (s.reaction_min_s + s.reaction_max_s) + Self::viscous_delay_s(context);
         self.anticipation_s = (self.anticipation_base_s(context)
             + s.anticipation_sd_s * normal(&mut self.rng))
         .max(0.0);
@@ -306,7 +337,7 @@ impl Controller for TeleopController {
                 }
             }
             TeleopPhase::Creep => {
-                desired_rate = s.creep_rate_deg_per_s;
+                desired_rate = s.creep_rate_deg_per_s / self.creep_slowdown;
                 if flowing {
                     self.flow_tilt_deg.get_or_insert(seen_tilt_deg);
                     self.phase = TeleopPhase::Pour;
@@ -326,12 +357,17 @@ impl Controller for TeleopController {
                 // Finish in a couple of seconds, sooner when the budget runs short.
                 let finish_s = s.finish_time_s.min(0.4 * time_left_s).max(0.5);
                 let want_g_per_s = (remaining_g / finish_s).min(s.max_flow_g_per_s);
-                desired_rate = (s.flow_gain_deg_per_g * (want_g_per_s - flow_g_per_s))
-                    .clamp(-s.max_pour_back_rate_deg_per_s, s.max_pour_rate_deg_per_s);
+                desired_rate = (s.flow_gain_deg_per_g * (want_g_per_s - flow_g_per_s)).clamp(
+                    -s.max_pour_back_rate_deg_per_s,
+                    s.max_pour_rate_deg_per_s / self.creep_slowdown,
+                );
             }
         }
         if self.phase == TeleopPhase::BackOff {
-            let onset_deg = self.flow_tilt_deg.unwrap_or(self.approach_to_deg);
+            // Back below where the flow was seen, or below the guessed onset if that is lower:
+            // a late liquid is seen flowing well past where it starts and would run on there.
+            let onset_deg = self.flow_tilt_deg.unwrap_or(self.approach_to_deg)
+                - s.creep_rate_deg_per_s / self.creep_slowdown * self.lag_s;
             let hold_deg = (onset_deg - s.back_off_deg).max(0.0);
             desired_rate = (3.0 * (hold_deg - self.roll_deg))
                 .clamp(-s.back_off_rate_deg_per_s, s.back_off_rate_deg_per_s);
