@@ -3,6 +3,9 @@
 //!
 //! `cargo run -p quama-engine --example teleop_pours -- water 20 10` pours 20 g of water
 //! from container A ten times (seeds 0 to 9) at the protocol's budget and prints each pour.
+//! `POUR_CONTROLLER=bc|bc-vanilla|quama|quama-vanilla` pours with a learned controller
+//! instead (weights from `POUR_WEIGHTS`, default the shipped ones), `TELEOP_TRACE=1`
+//! prints every pour tick and `TELEOP_FIRST=N` starts at seed N.
 
 use quama_engine::language::budget::default_time_limit_s;
 use quama_engine::run::control::bc::BcController;

@@ -36,14 +36,15 @@ fn compare(qpm: &Qpm, mpar: &MparConfig, query: &MparQuery, label: &str) -> Refi
         - naive_finals.iter().fold(f32::MAX, |a, &b| a.min(b));
     assert!(spread > 1e-3, "{label}: candidates must differ ({spread} g)");
 
-    // Same argmin. Only when another candidate is within rounding of the best may the two
-    // pick differently, and then the tree's pick must be as good up to rounding.
+    // Same argmin. Only when another candidate is within rounding of the best (or of the
+    // tie band's edge) may the two pick differently, and then the tree's pick must be as
+    // good up to rounding and the band.
     let err = |q: f32| (q - query.target_g).abs();
     if by_tree.candidate != by_naive.candidate {
         let gap =
             (err(naive_finals[by_tree.candidate]) - err(naive_finals[by_naive.candidate])).abs();
         assert!(
-            gap <= 2.0 * TOL_G,
+            gap <= 2.0 * TOL_G + mpar.tie_band_g,
             "{label}: tree picked {} naive {} (gap {gap} g)",
             by_tree.candidate,
             by_naive.candidate
@@ -63,7 +64,12 @@ fn compare(qpm: &Qpm, mpar: &MparConfig, query: &MparQuery, label: &str) -> Refi
     assert_eq!(by_tree.predicted_final_g, by_tree.predicted_path_g[k - 1]);
     assert_eq!(by_tree.predicted_final_g, tree_finals[by_tree.candidate]);
     let best = tree_finals.iter().map(|&q| err(q)).fold(f32::MAX, f32::min);
-    assert_eq!(err(by_tree.predicted_final_g), best, "{label}: not the argmin");
+    let chosen = err(by_tree.predicted_final_g);
+    if by_tree.candidate == mpar.unrefined_candidate().unwrap_or(usize::MAX) {
+        assert!(chosen <= best + mpar.tie_band_g + TOL_G, "{label}: unrefined outside the band");
+    } else {
+        assert_eq!(chosen, best, "{label}: not the argmin");
+    }
     let (a, b) = (by_tree.unrefined_final_g, by_naive.unrefined_final_g);
     if let (Some(a), Some(b)) = (a, b) {
         assert!((a - b).abs() <= TOL_G);
@@ -104,6 +110,7 @@ fn mpar_tree_matches_naive_on_random_models_and_varied_histories() {
         horizon: 4,
         dimension: ActionDimension::Pitch,
         threads: 2,
+        tie_band_g: 0.0,
     };
     let one_thread = MparConfig { threads: 1, ..steps(6) };
     let shipped = QpmConfig::default();

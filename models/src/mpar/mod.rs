@@ -71,10 +71,21 @@ pub struct MparConfig {
     /// Threads of the tree search (each takes a share of every large tree level).
     #[serde(default = "default_threads")]
     pub threads: usize,
+    /// Predicted errors within this many grams of the best count as ties, which go to the
+    /// unrefined proposal: differences far below the QPM's own error (0.16 g one step
+    /// ahead on held-out pours) are noise, and following them lets the search stall the
+    /// proposal where the model cannot tell the candidates apart (before the flow starts,
+    /// every candidate predicts nothing). 0 keeps only exact ties.
+    #[serde(default = "default_tie_band_g")]
+    pub tie_band_g: f32,
 }
 
 fn default_threads() -> usize {
     2
+}
+
+fn default_tie_band_g() -> f32 {
+    0.05
 }
 
 impl Default for MparConfig {
@@ -86,6 +97,7 @@ impl Default for MparConfig {
             horizon: 8,
             dimension: ActionDimension::Roll,
             threads: default_threads(),
+            tie_band_g: default_tie_band_g(),
         }
     }
 }
@@ -103,6 +115,9 @@ impl MparConfig {
                 "horizon {} must be between 1 and the QPM's horizon {qpm_horizon}",
                 self.horizon
             )));
+        }
+        if !(self.tie_band_g.is_finite() && self.tie_band_g >= 0.0) {
+            return Err(MparError::Config("tie_band_g must be zero or positive".into()));
         }
         if self.threads == 0 || self.threads > 16 {
             return Err(MparError::Config("threads must be between 1 and 16".into()));
@@ -218,10 +233,16 @@ fn check_query(query: &MparQuery, history: usize, horizon: usize) -> Result<(), 
 }
 
 /// Eq. 12 over the candidates' predicted final quantities: the smallest `|q_hat - q*|`;
-/// among equal errors the unrefined proposal, else the lowest index. Non-finite
-/// predictions are never chosen. The error is taken in f64, where it is exact for f32
-/// inputs: in f32 a large target would round nearby errors together and fake ties.
-fn select(finals_g: &[f32], target_g: f32, unrefined: Option<usize>) -> Result<usize, MparError> {
+/// the unrefined proposal where its error is within `tie_band_g` of that, else the lowest
+/// index among equal errors. Non-finite predictions are never chosen. The error is taken
+/// in f64, where it is exact for f32 inputs: in f32 a large target would round nearby
+/// errors together and fake ties.
+fn select(
+    finals_g: &[f32],
+    target_g: f32,
+    unrefined: Option<usize>,
+    tie_band_g: f32,
+) -> Result<usize, MparError> {
     let err = |q: f32| (f64::from(q) - f64::from(target_g)).abs();
     let mut best: Option<(usize, f64)> = None;
     for (j, &q) in finals_g.iter().enumerate() {
@@ -235,7 +256,7 @@ fn select(finals_g: &[f32], target_g: f32, unrefined: Option<usize>) -> Result<u
     }
     let (j, e) = best.ok_or(MparError::NonFinite)?;
     match unrefined {
-        Some(z) if finals_g.get(z).is_some_and(|&q| err(q) == e) => Ok(z),
+        Some(z) if finals_g.get(z).is_some_and(|&q| err(q) <= e + f64::from(tie_band_g)) => Ok(z),
         _ => Ok(j),
     }
 }

@@ -90,7 +90,8 @@ impl NaiveMpar {
             });
         }
         let finals: Vec<f32> = all_g.chunks_exact(k).map(|row| row[k - 1]).collect();
-        let j = select(&finals, query.target_g, self.cfg.unrefined_candidate())?;
+        let j =
+            select(&finals, query.target_g, self.cfg.unrefined_candidate(), self.cfg.tie_band_g)?;
         let path = all_g[j * k..(j + 1) * k].to_vec();
         Ok(refinement(&self.cfg, query, &finals, j, path))
     }

@@ -712,7 +712,12 @@ impl TreeMpar {
         for y in self.leaf_g.iter_mut() {
             *y = self.net.quantity_g(*y, q_now);
         }
-        let j = select(&self.leaf_g, query.target_g, self.cfg.unrefined_candidate())?;
+        let j = select(
+            &self.leaf_g,
+            query.target_g,
+            self.cfg.unrefined_candidate(),
+            self.cfg.tie_band_g,
+        )?;
         let path = self.path(j, q_now)?;
         Ok(refinement(&self.cfg, query, &self.leaf_g, j, path))
     }

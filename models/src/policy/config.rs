@@ -60,10 +60,41 @@ pub struct PolicyConfig {
     pub ffn_mult: usize,
     /// Observation tokens the encoder makes for the decoder to attend to.
     pub memory_tokens: usize,
-    /// Eq. 4's alpha, applied to the target-relative distance `|q_t - q*| / q*`.
+    /// Eq. 4's alpha, applied to the normalised distance `|q_t - q*| / q_scale`
+    /// ([`super::PolicyNormalisation::quantity_scale_g`]).
     pub alpha: f32,
     pub weighting: Weighting,
     pub diffusion: DiffusionConfig,
+    /// Which of the hand's features ([`super::Hand`]) the observation carries.
+    pub hand: HandInput,
+}
+
+/// The hand's features an observation carries: none, the last command's lead on the pose,
+/// or the lead and the last command's step. They make the demonstrator's tilt rate visible,
+/// and with it the trap of imitation from past actions (the "copycat" policy that repeats
+/// its last command). Measured on the shipped demonstrations (BC, water from A, 4 pours
+/// each at 10, 20 and 30 g): the vanilla liquid policy given the lead stalled a few
+/// degrees short of the flow on all 12 pours, where the same policy without it poured
+/// with MAE 0.45, 0.96 and 8.2 g; given the lead and the step, the goal-weighted policy
+/// stalled on every 10 and 20 g pour. None is the default.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HandInput {
+    #[default]
+    None,
+    Lead,
+    LeadAndStep,
+}
+
+impl HandInput {
+    /// Features it adds.
+    pub fn dims(self) -> usize {
+        match self {
+            HandInput::None => 0,
+            HandInput::Lead => super::POSE_DIM,
+            HandInput::LeadAndStep => 2 * super::POSE_DIM,
+        }
+    }
 }
 
 impl Default for PolicyConfig {
@@ -80,6 +111,7 @@ impl Default for PolicyConfig {
             alpha: 10.0,
             weighting: Weighting::Goal,
             diffusion: DiffusionConfig::default(),
+            hand: HandInput::default(),
         }
     }
 }
@@ -97,7 +129,7 @@ impl PolicyConfig {
 
     /// Width of the raw observation feature vector (see [`super::PolicyObservation::features`]).
     pub fn feature_dim(&self) -> usize {
-        super::sample::BASE_FEATURES + self.history_deltas
+        super::sample::BASE_FEATURES + self.hand.dims() + self.history_deltas
     }
 
     pub fn validate(&self) -> Result<(), PolicyError> {

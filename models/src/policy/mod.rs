@@ -23,7 +23,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
-pub use config::{DiffusionConfig, PolicyConfig, PolicyHead, Weighting};
+pub use config::{DiffusionConfig, HandInput, PolicyConfig, PolicyHead, Weighting};
 pub use sample::{
     batch_weights, goal_weight, Hand, PolicyNormalisation, PolicyObservation, PolicySample,
     POSE_DIM,

@@ -2,15 +2,18 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{PolicyConfig, PolicyError, Weighting};
+use super::{HandInput, PolicyConfig, PolicyError, Weighting};
 use crate::demo::{to_pour_frame, Episode};
 
 /// Pose dimensions: x, y, z (mm), roll, pitch, yaw (deg).
 pub const POSE_DIM: usize = 6;
-/// Observation features before the quantity changes: the pose, q_t, q*, q* - q_t, q_t / q*,
-/// the onset tilt and the tilt still to go to it, then the hand: the last command's lead on
-/// the pose and its step from the one before.
-pub(crate) const BASE_FEATURES: usize = POSE_DIM + 6 + 2 * POSE_DIM;
+/// Observation features before the hand's and the quantity changes: the pose, q_t, q*,
+/// q* - q_t, q_t / q*, the onset tilt and the tilt still to go to it.
+pub(crate) const BASE_FEATURES: usize = POSE_DIM + 6;
+
+/// `-ln` of the weight Eq. 4 gives the first frame of the training set's largest pour,
+/// relative to a frame at the goal ([`PolicyNormalisation::quantity_scale_g`]).
+pub const START_WEIGHT_LOG: f32 = 3.0;
 
 /// What the policy sees at one control tick.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -84,7 +87,8 @@ impl PolicyObservation {
     }
 
     /// The raw feature vector: pose (6), `q_t`, `q*`, `q* - q_t`, `q_t / q*`, the onset
-    /// tilt and `onset - roll`, the hand's lead and step (6 each), then the quantity changes. The remaining quantity, the
+    /// tilt and `onset - roll`, the hand's lead and step as `cfg.hand` says (6 each), then
+    /// the quantity changes. The remaining quantity, the
     /// progress ratio and the tilt to go are given explicitly because stopping and slowing
     /// depend on them, and a small network should not have to learn a subtraction or a
     /// division.
@@ -108,8 +112,12 @@ impl PolicyObservation {
             self.onset_tilt_deg,
             self.onset_tilt_deg - self.pose[3],
         ]);
-        f.extend_from_slice(&self.hand.lead);
-        f.extend_from_slice(&self.hand.step);
+        if cfg.hand != HandInput::None {
+            f.extend_from_slice(&self.hand.lead);
+        }
+        if cfg.hand == HandInput::LeadAndStep {
+            f.extend_from_slice(&self.hand.step);
+        }
         f.extend_from_slice(&self.quantity_deltas_g);
         if f.iter().any(|x| !x.is_finite()) {
             return Err(PolicyError::NonFinite("observation"));
@@ -225,11 +233,13 @@ pub struct PolicyNormalisation {
     /// K x 6, chunk step major.
     pub action_mean: Vec<f32>,
     pub action_std: Vec<f32>,
-    /// The normalisation of Eq. 4's quantities: the largest target of the training set, so
-    /// `s = |q_t - q*| / q_scale` lies in [0, 1] before the target. (Dividing by each
-    /// pour's own target instead gives the start of every pour `s = 1` and a weight of
-    /// e^-10 at alpha 10: the approach to the flow is then barely learned at all, and
-    /// measured so, the policy stalled short of the flow on most 10 g pours.)
+    /// The normalisation of Eq. 4's quantities: `q_scale = (alpha / 3) x` the largest
+    /// target of the training set, so that the first frame of the largest pour weighs
+    /// e^-3 (5 %) of a frame at the goal and `s = |q_t - q*| / q_scale` lies in
+    /// [0, 3 / alpha] before the target. The paper leaves it open; measured here, scales
+    /// that leave the start of a pour at e^-10 starve the approach: with the largest
+    /// target as the scale the policy stalled short of the flow on 30 g pours (0 g
+    /// poured), and with each pour's own target on most 10 g pours.
     pub quantity_scale_g: f32,
 }
 
@@ -255,8 +265,9 @@ impl PolicyNormalisation {
             return Err(PolicyError::ChunkLength { expected: cfg.chunk_len });
         }
         let (action_mean, action_std) = mean_std(&actions, &vec![0.01; cfg.chunk_len * POSE_DIM]);
-        let quantity_scale_g =
+        let largest_target_g =
             samples.iter().map(|s| s.observation.target_g).fold(0.0f32, f32::max);
+        let quantity_scale_g = largest_target_g * (cfg.alpha / START_WEIGHT_LOG).max(1.0);
         Ok(PolicyNormalisation {
             feature_mean,
             feature_std,
