@@ -218,6 +218,32 @@ fn mpar_ties_keep_the_unrefined_proposal() {
 }
 
 #[test]
+fn mpar_keeps_the_proposal_within_the_tie_band_and_leaves_it_beyond() {
+    let cfg = QpmConfig::default();
+    let episodes = synthetic_episodes(1, 61);
+    let samples = windows(&episodes, &cfg);
+    let (qpm, varmap) = new_model(&cfg, &samples);
+    randomize(&varmap, 62);
+    let (history, proposal) = query_parts(&episodes[0], 30, &cfg);
+    let weights = qpm.export_weights().unwrap();
+    let exact = MparConfig { tie_band_g: 0.0, ..MparConfig::default() };
+    let mut tree = TreeMpar::new(&weights, exact.clone()).unwrap();
+    let unrefined = exact.unrefined_candidate().unwrap();
+    let target_g = 1e4;
+    let best =
+        tree.refine(&MparQuery { history: &history, proposal: &proposal, target_g }).unwrap();
+    let gap_g = (best.predicted_final_g - best.unrefined_final_g.unwrap()).abs();
+    assert!(best.candidate != unrefined && gap_g > 1e-4, "the search must find a better one");
+    for (band_g, keeps) in [(0.5 * gap_g, false), (2.0 * gap_g, true)] {
+        let mpar = MparConfig { tie_band_g: band_g, ..exact.clone() };
+        let mut tree = TreeMpar::new(&weights, mpar).unwrap();
+        let r =
+            tree.refine(&MparQuery { history: &history, proposal: &proposal, target_g }).unwrap();
+        assert_eq!(r.candidate == unrefined, keeps, "band {band_g} g, gap {gap_g} g");
+    }
+}
+
+#[test]
 fn mpar_refined_action_is_the_proposal_plus_the_first_delta() {
     let cfg = QpmConfig::default();
     let episodes = synthetic_episodes(1, 51);
@@ -225,7 +251,8 @@ fn mpar_refined_action_is_the_proposal_plus_the_first_delta() {
     let (qpm, varmap) = new_model(&cfg, &samples);
     randomize(&varmap, 52);
     let (history, proposal) = query_parts(&episodes[0], 30, &cfg);
-    let mpar = MparConfig::default();
+    // Exact ties only: the extremes may lie within the tie band of the proposal.
+    let mpar = MparConfig { tie_band_g: 0.0, ..MparConfig::default() };
     let mut tree = TreeMpar::new(&qpm.export_weights().unwrap(), mpar.clone()).unwrap();
     // Ask for the largest and the smallest predicted outcome in turn.
     for target_g in [1e4, -1e4] {

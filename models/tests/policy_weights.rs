@@ -68,9 +68,12 @@ fn batch_weights_and_eq5_loss_follow_the_switch() {
 
     let goal = for_weighting(Weighting::Goal);
     let batch = goal.batch(&refs, rng).unwrap();
-    // Normalised by the largest target, 20 g: distances 0.05, 0, 0.4; raw e^-0.5, 1, e^-4
-    // over their sum.
-    close(&batch.weights_host, &[0.3732849440803858, 0.61544282733744, 0.01127222858217413]);
+    // Normalised by alpha / 3 times the largest target, 200 / 3 g: distances 0.015, 0, 0.12;
+    // raw e^-0.15, 1, e^-1.2 over their sum.
+    close(
+        &batch.weights_host,
+        &[0.398_125_308_845_279_75, 0.462_555_616_713_219_4, 0.139_319_074_441_500_77],
+    );
     // Eq. 5: the batch loss is the weighted sum of each sample's own loss.
     let own: Vec<f32> = refs
         .iter()
