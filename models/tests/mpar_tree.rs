@@ -34,7 +34,9 @@ fn compare(qpm: &Qpm, mpar: &MparConfig, query: &MparQuery, label: &str) -> Refi
     assert!(worst <= TOL_G, "{label}: leaf predictions differ by {worst} g");
     let spread = naive_finals.iter().fold(f32::MIN, |a, &b| a.max(b))
         - naive_finals.iter().fold(f32::MAX, |a, &b| a.min(b));
-    assert!(spread > 1e-3, "{label}: candidates must differ ({spread} g)");
+    // Beyond rounding, so that the argmin means something (a model trained for a few
+    // steps can predict a near-target window's candidates within a milligram).
+    assert!(spread > 2.0 * TOL_G, "{label}: candidates must differ ({spread} g)");
 
     // Same argmin. Only when another candidate is within rounding of the best (or of the
     // tie band's edge) may the two pick differently, and then the tree's pick must be as
@@ -354,7 +356,8 @@ fn mpar_tree_matches_naive_on_histories_recorded_from_simulated_pours() {
     let (qpm, varmap) = new_model(&cfg, &samples);
     let (before, after) = train(&qpm, &varmap, &samples, 25, 32, 3e-3, 8);
     assert!(after < before, "training moved the loss {before} -> {after}");
-    let mpar = MparConfig::default();
+    // Exact ties: the argmin itself is compared, not the tie band's choice.
+    let mpar = MparConfig { tie_band_g: 0.0, ..MparConfig::default() };
     let mut compared = 0;
     // One pour of each material and controller.
     for (i, p) in pours.iter().enumerate().filter(|(i, _)| i % 4 < 2) {
