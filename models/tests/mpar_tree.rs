@@ -5,7 +5,9 @@ mod qpm_support;
 use candle_core::{Device, Tensor};
 use qpm_support::{new_model, randomize, synthetic_episodes, train, windows, SynthEpisode};
 use quama_models::mpar::{ActionDimension, MparConfig, MparQuery, NaiveMpar, Refinement, TreeMpar};
-use quama_models::qpm::{Activation, Qpm, QpmConfig, QpmHistory, QpmSample, QpmVariant};
+use quama_models::qpm::{
+    Activation, Qpm, QpmConfig, QpmHistory, QpmSample, QpmVariant, QpmWeights,
+};
 
 /// Predictions of the two implementations may differ by float rounding only.
 const TOL_G: f32 = 1e-4;
@@ -219,15 +221,21 @@ fn mpar_ties_keep_the_unrefined_proposal() {
     }
 }
 
-#[test]
-fn mpar_keeps_the_proposal_within_the_tie_band_and_leaves_it_beyond() {
+/// A randomised QPM of the shipped shape and a mid-pour query from a synthetic episode
+/// (seed `seed`, the weights `seed + 1`).
+fn random_shipped_query(seed: u64) -> (QpmWeights, QpmHistory, Vec<[f32; 6]>) {
     let cfg = QpmConfig::default();
-    let episodes = synthetic_episodes(1, 61);
+    let episodes = synthetic_episodes(1, seed);
     let samples = windows(&episodes, &cfg);
     let (qpm, varmap) = new_model(&cfg, &samples);
-    randomize(&varmap, 62);
+    randomize(&varmap, seed + 1);
     let (history, proposal) = query_parts(&episodes[0], 30, &cfg);
-    let weights = qpm.export_weights().unwrap();
+    (qpm.export_weights().unwrap(), history, proposal)
+}
+
+#[test]
+fn mpar_keeps_the_proposal_within_the_tie_band_and_leaves_it_beyond() {
+    let (weights, history, proposal) = random_shipped_query(61);
     let exact = MparConfig { tie_band_g: 0.0, ..MparConfig::default() };
     let mut tree = TreeMpar::new(&weights, exact.clone()).unwrap();
     let unrefined = exact.unrefined_candidate().unwrap();
@@ -247,15 +255,10 @@ fn mpar_keeps_the_proposal_within_the_tie_band_and_leaves_it_beyond() {
 
 #[test]
 fn mpar_refined_action_is_the_proposal_plus_the_first_delta() {
-    let cfg = QpmConfig::default();
-    let episodes = synthetic_episodes(1, 51);
-    let samples = windows(&episodes, &cfg);
-    let (qpm, varmap) = new_model(&cfg, &samples);
-    randomize(&varmap, 52);
-    let (history, proposal) = query_parts(&episodes[0], 30, &cfg);
+    let (weights, history, proposal) = random_shipped_query(51);
     // Exact ties only: the extremes may lie within the tie band of the proposal.
     let mpar = MparConfig { tie_band_g: 0.0, ..MparConfig::default() };
-    let mut tree = TreeMpar::new(&qpm.export_weights().unwrap(), mpar.clone()).unwrap();
+    let mut tree = TreeMpar::new(&weights, mpar.clone()).unwrap();
     // Ask for the largest and the smallest predicted outcome in turn.
     for target_g in [1e4, -1e4] {
         let r =

@@ -125,9 +125,6 @@ impl Default for TeleopSettings {
 /// The delay (s) that halves a person's creep rate towards the flow.
 pub const CREEP_DELAY_S: f64 = 4.0;
 
-/// Seconds of run-on a person expects per second of viscous delay.
-pub const ANTICIPATION_PER_DELAY: f64 = 1.0;
-
 /// The viscous delay a person expects per decade of viscosity above water's, seconds.
 pub const VISCOUS_DELAY_PER_DECADE_S: f64 = 0.25;
 
@@ -156,8 +153,6 @@ pub struct TeleopController {
     wobble_phase_rad: f64,
     /// The approach's end: the guessed onset less the margin.
     approach_to_deg: f64,
-    /// The person's guess of the onset tilt, degrees.
-    onset_guess_deg: f64,
     /// How much slower than water's this person creeps towards the flow (1 for water; more
     /// for a liquid they know runs late).
     creep_slowdown: f64,
@@ -192,7 +187,6 @@ impl TeleopController {
             wobble_deg: 0.0,
             wobble_phase_rad: 0.0,
             approach_to_deg: 0.0,
-            onset_guess_deg: 0.0,
             creep_slowdown: 1.0,
             lag_s: 0.0,
             anticipation_s: settings.anticipation_mean_s,
@@ -223,7 +217,7 @@ impl TeleopController {
     /// a viscous liquid, whose stream keeps running off the lip (a quarter second more per
     /// decade of viscosity above water's).
     fn anticipation_base_s(&self, context: &PourContext) -> f64 {
-        self.settings.anticipation_mean_s + ANTICIPATION_PER_DELAY * Self::viscous_delay_s(context)
+        self.settings.anticipation_mean_s + Self::viscous_delay_s(context)
     }
 
     /// The extra delay a person expects of a viscous liquid's flow (a quarter second per
@@ -288,7 +282,6 @@ impl Controller for TeleopController {
         let s = self.settings;
         let guess_deg =
             Self::onset_tilt_deg(context) + s.onset_guess_sd_deg * normal(&mut self.rng);
-        self.onset_guess_deg = guess_deg;
         self.approach_to_deg = (guess_deg - s.approach_margin_deg).clamp(0.0, context.max_tilt_deg);
         // Knowing the flow answers late, a person creeps slower by that delay.
         self.creep_slowdown = 1.0 + Self::viscous_delay_s(context) / CREEP_DELAY_S;
