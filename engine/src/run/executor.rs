@@ -33,7 +33,7 @@ use crate::records::audit::StepOutcome;
 use crate::run::control::{
     ControlError, Controller, Decision, Observation, PourContext, PourHistory,
 };
-use crate::run::safety::{AbortReason, PourBounds, SafetyLimits, SafetyMonitor, TickView};
+use crate::run::safety::{AbortReason, Device, PourBounds, SafetyLimits, SafetyMonitor, TickView};
 use crate::run::station::Station;
 use crate::run::stop::StopRequest;
 
@@ -696,7 +696,7 @@ impl<'a> Executor<'a> {
         let mut next_recover_s = f64::NEG_INFINITY;
         loop {
             let now_s = self.now_s();
-            match self.station.arm.pose().await {
+            match self.read_arm().await {
                 Ok(pose) => {
                     last_tilt_deg = Some(pose.tilt_deg());
                     let reading = ScaleReading {
@@ -792,8 +792,8 @@ impl<'a> Executor<'a> {
             if self.interrupt.is_some_and(|stop| stop.urgent()) {
                 return false;
             }
-            let Ok(reading) = self.station.scale.read().await else { return false };
-            let Ok(pose) = self.station.arm.pose().await else { return false };
+            let Ok(reading) = self.read_scale().await else { return false };
+            let Ok(pose) = self.read_arm().await else { return false };
             let now_s = self.now_s();
             if !reading.has_weight()
                 || now_s - reading.time_s > self.config.safety.max_reading_age_s
@@ -868,18 +868,49 @@ impl<'a> Executor<'a> {
     }
 
     async fn observe(&mut self, progress: &mut Progress) -> Result<(ScaleReading, Pose), Fault> {
-        let reading = self
-            .station
-            .scale
-            .read()
-            .await
-            .map_err(|e| AbortReason::ScaleFault { message: e.to_string() })?;
-        let pose = self.station.arm.pose().await.map_err(arm_fault)?;
+        let reading = self.read_scale().await?;
+        let pose = self.read_arm().await?;
         progress.last_pose = Some(pose);
         if reading.has_weight() {
             progress.last_reading = Some(reading.grams);
         }
         Ok((reading, pose))
+    }
+
+    /// One balance reading, or [`AbortReason::Silent`] once the balance has taken longer
+    /// than `max_reply_s` of station time to answer: a read never waits out the driver's
+    /// own, longer timeout while the container may be tilted.
+    async fn read_scale(&mut self) -> Result<ScaleReading, Fault> {
+        let waited_s = self.config.safety.max_reply_s;
+        let station = &mut *self.station;
+        let deadline_s = station.clock.now_s() + waited_s;
+        tokio::select! {
+            // A simulated balance answers at once; the station clock is polled only while
+            // a device keeps the read pending.
+            biased;
+            read = station.scale.read() => {
+                read.map_err(|e| AbortReason::ScaleFault { message: e.to_string() })
+            }
+            slept = station.clock.sleep_until(deadline_s) => Err(match slept {
+                Ok(()) => AbortReason::Silent { device: Device::Scale, waited_s },
+                Err(e) => AbortReason::ClockFault { message: e.to_string() },
+            }),
+        }
+    }
+
+    /// The arm's pose, with the same deadline as [`Self::read_scale`].
+    async fn read_arm(&mut self) -> Result<Pose, Fault> {
+        let waited_s = self.config.safety.max_reply_s;
+        let station = &mut *self.station;
+        let deadline_s = station.clock.now_s() + waited_s;
+        tokio::select! {
+            biased;
+            pose = station.arm.pose() => pose.map_err(arm_fault),
+            slept = station.clock.sleep_until(deadline_s) => Err(match slept {
+                Ok(()) => AbortReason::Silent { device: Device::Arm, waited_s },
+                Err(e) => AbortReason::ClockFault { message: e.to_string() },
+            }),
+        }
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -1455,5 +1486,68 @@ mod tests {
         assert!(pose.roll_deg.abs() <= 0.5, "left tilted: {pose:?}");
         assert!(sim.sim.truth().tilt_deg <= 0.5, "{:?}", sim.sim.truth());
         assert!(result.final_g <= sim.sim.truth().landed_g + 0.05, "reported more than landed");
+    }
+
+    /// The simulator's balance, silent (a read never answers) once it has read `fail_above_g`.
+    struct SilentScale {
+        inner: Box<dyn Scale>,
+        fail_above_g: f64,
+        silent: bool,
+    }
+
+    #[async_trait]
+    impl Scale for SilentScale {
+        fn info(&self) -> quama_station::ScaleInfo {
+            self.inner.info()
+        }
+
+        async fn read(&mut self) -> Result<ScaleReading, ScaleError> {
+            if self.silent {
+                std::future::pending::<()>().await;
+            }
+            let reading = self.inner.read().await?;
+            self.silent = reading.grams > self.fail_above_g;
+            Ok(reading)
+        }
+
+        async fn tare(&mut self) -> Result<(), ScaleError> {
+            self.inner.tare().await
+        }
+
+        async fn zero(&mut self) -> Result<(), ScaleError> {
+            self.inner.zero().await
+        }
+    }
+
+    #[tokio::test]
+    async fn a_silent_balance_trips_at_the_reply_deadline_not_the_drivers_timeout() {
+        let (sim, mut station, pour_pose) = water_cup().await;
+        station.scale = Box::new(SilentScale {
+            inner: Box::new(sim.sim.scale()),
+            fail_above_g: 2.0,
+            silent: false,
+        });
+        let config = ExecutorConfig::default();
+        let mut executor = Executor::new(&mut station, config);
+        let baseline_g = executor.take_baseline(&mut NoObserver).await.unwrap().grams;
+        let spec = water_pour(20.0, 0.5, pour_pose, baseline_g);
+        let mut last_tick_s = 0.0;
+        let mut observer = |t: &TickRecord| {
+            if t.phase == Phase::Pour {
+                last_tick_s = t.time_s;
+            }
+        };
+        let result = executor.pour(&spec, &mut PdController::default(), &mut observer).await;
+        let PourOutcome::Aborted { reason } = &result.outcome else { panic!("{result:?}") };
+        assert_eq!(reason.kind(), "scale_silent", "{reason}");
+        let trip = result.trip.as_ref().expect("a trip");
+        // The trip comes one reply deadline after the last tick that was answered.
+        let waited_s = trip.time_s - last_tick_s;
+        assert!(
+            waited_s <= config.period_s + config.safety.max_reply_s + 1e-6,
+            "tripped {waited_s:.3} s after the last answered tick"
+        );
+        assert!(trip.righting.righted, "{trip:?}");
+        assert!(sim.sim.truth().tilt_deg <= 0.5, "{:?}", sim.sim.truth());
     }
 }

@@ -36,6 +36,11 @@ use crate::run::executor::Phase;
 pub struct SafetyLimits {
     /// A reading older than this (station time minus reading time) is stale, seconds.
     pub max_reading_age_s: f64,
+    /// A balance or arm that has not answered a read within this is silent, seconds: the
+    /// step aborts then rather than after the driver's own timeout (seconds, during which a
+    /// tilted container keeps pouring). Well above a sound device's reply time (an MT-SICS
+    /// `SI` at 9600 baud answers in about 20 ms, the xArm's report comes every 4 ms).
+    pub max_reply_s: f64,
     /// Largest time the pouring phase may take, seconds.
     pub max_pour_s: f64,
     /// A reading that has not changed for this long while flow is certain is frozen, s
@@ -43,8 +48,16 @@ pub struct SafetyLimits {
     /// [`PourBounds::frozen_after_s`]). A frozen balance under a controller that waits for
     /// progress is a container emptying, so this is short.
     pub frozen_after_s: f64,
-    /// Flow is certain this far past the tilt at which the contents reach the lip, deg.
-    pub flow_certain_past_onset_deg: f64,
+    /// The declared fill may hold this fraction less than it says (at least
+    /// `fill_uncertainty_min_g`): flow is certain only once even that smaller fill is past the
+    /// lip. A fill declared further off than this can trip a frozen balance falsely, and
+    /// the abort's message names the tilt the fill predicts.
+    pub fill_uncertainty_fraction: f64,
+    pub fill_uncertainty_min_g: f64,
+    /// Flow is certain once that smaller fill stands this much above the lip, grams: less
+    /// leaves as drops or runs down the outside of the lip (the teapot effect), never
+    /// reaching the balance.
+    pub flow_certain_excess_g: f64,
     /// A net reading below minus this is impossible (the pan only gains), grams.
     pub negative_margin_g: f64,
     /// A net reading this far below the largest it has shown is impossible, grams (above
@@ -68,9 +81,12 @@ impl Default for SafetyLimits {
     fn default() -> Self {
         SafetyLimits {
             max_reading_age_s: 1.0,
+            max_reply_s: 0.5,
             max_pour_s: 60.0,
             frozen_after_s: 0.5,
-            flow_certain_past_onset_deg: 10.0,
+            fill_uncertainty_fraction: 0.05,
+            fill_uncertainty_min_g: 3.0,
+            flow_certain_excess_g: 2.0,
             negative_margin_g: 1.0,
             fall_margin_g: 5.0,
             tilt_margin_deg: 3.0,
@@ -125,6 +141,8 @@ pub enum AbortReason {
     Overdispensed { dispensed_g: f64, limit_g: f64 },
     #[error("pour exceeded its time limit of {limit_s:.0} s")]
     TimeLimit { limit_s: f64 },
+    #[error("{device} did not answer within {waited_s:.2} s")]
+    Silent { device: Device, waited_s: f64 },
     #[error("scale failed: {message}")]
     ScaleFault { message: String },
     #[error("arm failed: {message}")]
@@ -161,6 +179,8 @@ impl AbortReason {
             AbortReason::ArmStall { .. } => "arm_stall",
             AbortReason::Overdispensed { .. } => "overdispensed",
             AbortReason::TimeLimit { .. } => "time_limit",
+            AbortReason::Silent { device: Device::Scale, .. } => "scale_silent",
+            AbortReason::Silent { device: Device::Arm, .. } => "arm_silent",
             AbortReason::ScaleFault { .. } => "scale_fault",
             AbortReason::ArmFault { .. } => "arm_fault",
             AbortReason::ClockFault { .. } => "clock_fault",
@@ -181,8 +201,26 @@ impl AbortReason {
                 | AbortReason::ScaleImpossible { .. }
                 | AbortReason::ScaleRange
                 | AbortReason::ScaleFault { .. }
+                | AbortReason::Silent { device: Device::Scale, .. }
                 | AbortReason::Unsettled { .. }
         )
+    }
+}
+
+/// The device a reason blames.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Device {
+    Scale,
+    Arm,
+}
+
+impl std::fmt::Display for Device {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Device::Scale => "the balance",
+            Device::Arm => "the arm",
+        })
     }
 }
 
@@ -223,6 +261,9 @@ pub struct PourBounds {
     density_g_per_ml: f64,
     /// Granules stand at their repose angle: flow starts that much later.
     repose_deg: f64,
+    /// Mass the fill may lack (the declared fill's uncertainty) plus the excess over the
+    /// lip at which flow certainly reaches the balance, grams.
+    flow_certain_short_g: f64,
     lip: Arc<LipTable>,
     /// The balance's readability, grams (0.01 undeclared).
     resolution_g: f64,
@@ -292,6 +333,9 @@ impl PourBounds {
             fill_g,
             density_g_per_ml,
             repose_deg,
+            flow_certain_short_g: (limits.fill_uncertainty_fraction * fill_g)
+                .max(limits.fill_uncertainty_min_g)
+                + limits.flow_certain_excess_g,
             lip,
             resolution_g: scale.resolution_g.filter(|r| *r > 0.0).unwrap_or(0.01),
             capacity_g: scale.capacity_g,
@@ -307,6 +351,17 @@ impl PourBounds {
     pub fn onset_tilt_deg(&self, dispensed_g: f64) -> f64 {
         let volume_ml = (self.fill_g - dispensed_g).max(0.0) / self.density_g_per_ml;
         self.lip.onset_tilt_deg(volume_ml) + self.repose_deg
+    }
+
+    /// The tilt past which flow onto the balance is certain, `dispensed_g` gone, degrees:
+    /// the onset of the smallest fill the declaration allows, less the excess that must
+    /// stand above the lip before a stream separates from it.
+    pub fn flow_certain_tilt_deg(&self, dispensed_g: f64) -> f64 {
+        let certain_g = self.fill_g - self.flow_certain_short_g - dispensed_g;
+        if certain_g <= 0.0 {
+            return f64::INFINITY;
+        }
+        self.lip.onset_tilt_deg(certain_g / self.density_g_per_ml) + self.repose_deg
     }
 }
 
@@ -436,11 +491,13 @@ impl SafetyMonitor {
         if !same {
             self.unchanged_since = Some((tick.now_s, reading.grams));
         }
-        let onset_deg = self.bounds.onset_tilt_deg(tick.dispensed_g.max(0.0));
+        // The bounds know this attempt's fill: what it has poured counts against it.
+        let dispensed_g = tick.net_g.max(0.0);
+        let onset_deg = self.bounds.onset_tilt_deg(dispensed_g);
         // The pouring tilt: the roll towards the lip (a pitch tips the contents sideways,
         // towards no lip the profile describes), never more than the true tilt.
         let tilt_deg = tick.pose.tilt_deg().min(tick.pose.roll_deg.abs());
-        let flow_certain = tilt_deg >= onset_deg + self.limits.flow_certain_past_onset_deg;
+        let flow_certain = tilt_deg >= self.bounds.flow_certain_tilt_deg(dispensed_g);
         if !flow_certain {
             // The clock starts when flow becomes certain, not when the value last changed.
             self.unchanged_since = Some((tick.now_s, reading.grams));
@@ -676,6 +733,46 @@ mod tests {
         let (t, e) = tripped.expect("never tripped");
         assert!(matches!(e, AbortReason::FrozenScale { .. }), "{e:?}");
         assert!((t - 6.5).abs() < 0.15, "tripped at {t}");
+    }
+
+    #[test]
+    fn flow_is_certain_once_a_fill_short_by_its_uncertainty_stands_above_the_lip() {
+        let limits = SafetyLimits::default();
+        for (material, fill_g) in [("water", 200.0), ("coix", 200.0)] {
+            let b = bounds(material, "A", &limits);
+            let onset = b.onset_tilt_deg(0.0);
+            let certain = b.flow_certain_tilt_deg(0.0);
+            // 5 % of 200 g plus 2 g above the lip: some degrees, not the old fixed 10.
+            let short_ml = 12.0 / b.density_g_per_ml;
+            let expected = b.lip.onset_tilt_deg(fill_g / b.density_g_per_ml - short_ml);
+            eprintln!("{material}: onset {onset:.2} deg, flow certain {certain:.2} deg");
+            assert!(certain > onset + 1.0 && certain < onset + 10.0, "{onset} {certain}");
+            assert!((certain - expected - b.repose_deg).abs() < 1e-9);
+            // What has been poured leaves less to flow: both tilts rise.
+            assert!(b.flow_certain_tilt_deg(50.0) > certain);
+            assert_eq!(b.flow_certain_tilt_deg(fill_g), f64::INFINITY);
+        }
+        // Frozen at 3 g, held 1 degree short of certain flow for long: no trip; past it,
+        // after the frozen window.
+        let mut m = monitor("water");
+        let certain = m.bounds().flow_certain_tilt_deg(3.0);
+        for i in 0..50 {
+            let t = i as f64 * 0.1;
+            let r = reading(t, 3.0, WeightStatus::Dynamic);
+            m.check(&tick(Phase::Pour, t, &r, certain - 1.0)).unwrap();
+        }
+        let mut tripped = None;
+        for i in 50..70 {
+            let t = i as f64 * 0.1;
+            let r = reading(t, 3.0, WeightStatus::Dynamic);
+            if let Err(e) = m.check(&tick(Phase::Pour, t, &r, certain + 0.5)) {
+                tripped = Some(t);
+                assert!(matches!(e, AbortReason::FrozenScale { .. }), "{e:?}");
+                break;
+            }
+        }
+        let t = tripped.expect("never tripped");
+        assert!((t - 5.5).abs() < 0.15, "tripped at {t}");
     }
 
     #[test]

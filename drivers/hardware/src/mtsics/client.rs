@@ -239,11 +239,12 @@ impl<T: AsyncRead + AsyncWrite + Unpin + Send> MtSicsClient<T> {
         ids: &[&str],
         timeout: Duration,
     ) -> Result<Reply, MtSicsError> {
+        // A caller that drops this future (its own deadline) leaves the reply in flight:
+        // until the reply is read, the next command must resynchronise first.
+        self.needs_resync = true;
         self.send(command).await?;
         let result = self.await_reply(command, ids, Instant::now() + timeout).await;
-        if matches!(result, Err(MtSicsError::Timeout { .. })) {
-            self.needs_resync = true;
-        }
+        self.needs_resync = matches!(result, Err(MtSicsError::Timeout { .. }));
         result
     }
 

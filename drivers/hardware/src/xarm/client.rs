@@ -89,6 +89,10 @@ pub struct XArmClient<S> {
     next_tid: u16,
     config: ClientConfig,
     broken: Option<XArmError>,
+    /// A request's frame is being written: set before the write and cleared after, so a
+    /// caller that dropped the request half-way (its own deadline) leaves the stream known
+    /// to be cut mid-frame.
+    writing: bool,
     feedback: VecDeque<FeedbackPush>,
     last_status: u8,
 }
@@ -101,6 +105,7 @@ impl<S: AsyncRead + AsyncWrite + Unpin> XArmClient<S> {
             next_tid: 1,
             config,
             broken: None,
+            writing: false,
             feedback: VecDeque::new(),
             last_status: 0,
         }
@@ -124,6 +129,10 @@ impl<S: AsyncRead + AsyncWrite + Unpin> XArmClient<S> {
 
     /// Sends one request and returns its reply, status bits untouched.
     pub async fn request(&mut self, r: u8, params: Vec<u8>) -> Result<Reply, XArmError> {
+        if self.writing {
+            self.broken =
+                Some(XArmError::Disconnected("a request was abandoned half-written".into()));
+        }
         if let Some(err) = &self.broken {
             return Err(XArmError::Disconnected(format!("an earlier failure: {err}")));
         }
@@ -144,7 +153,10 @@ impl<S: AsyncRead + AsyncWrite + Unpin> XArmClient<S> {
         let deadline = tokio::time::Instant::now() + timeout;
         let bytes = req.encode();
         // A write cut off half-way leaves the stream unusable: that counts as lost.
-        match tokio::time::timeout_at(deadline, self.io.write_all(&bytes)).await {
+        self.writing = true;
+        let written = tokio::time::timeout_at(deadline, self.io.write_all(&bytes)).await;
+        self.writing = false;
+        match written {
             Ok(Ok(())) => {}
             Ok(Err(e)) => {
                 return Err(XArmError::Disconnected(format!("sending {}: {e}", reg_name(req.reg))))
