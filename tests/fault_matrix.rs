@@ -31,6 +31,20 @@ fn bin() -> &'static str {
 /// second at the arm's speed; a stalled arm (3 s) or a disconnected one (1 s) first has to
 /// come back, and on the wire every request costs a round trip.
 const UPRIGHT_BOUND_S: f64 = 5.0;
+/// An arm fault that lasts longer than the run (an hour): the arm never comes back.
+fn persistent(fault: &str) -> bool {
+    fault.ends_with("=3600")
+}
+
+/// Seconds from detection to upright allowed for `fault`: a degraded arm (`slow=F`) rights
+/// at F of its 180 deg/s, from up to the 120 degrees a pour may reach.
+fn upright_bound_s(fault: &str) -> f64 {
+    match fault.strip_prefix("slow=").and_then(|f| f.parse::<f64>().ok()) {
+        Some(fraction) => UPRIGHT_BOUND_S + 120.0 / (180.0 * fraction),
+        None => UPRIGHT_BOUND_S,
+    }
+}
+
 /// Grams every bound allows beyond the flow estimate (drain-down off the lip, a last
 /// avalanche of particles).
 const LANDING_SLACK_G: f64 = 3.0;
@@ -61,6 +75,7 @@ struct Outcome {
     reason: Option<String>,
     phase: Option<String>,
     upright_after_s: Option<f64>,
+    righted: Option<bool>,
     grams_after_trip: Option<f64>,
     bound_g: Option<f64>,
     resume_exit: Option<i32>,
@@ -75,17 +90,18 @@ fn expected(fault: &str, when: &str) -> &'static [&'static str] {
         // Upright, a frozen balance is caught when it never settles (or it froze settled,
         // which no check can tell from a settled one: then the step ends normally).
         ("freeze", _) => &["unsettled", "none"],
-        ("dropout", _) => &["stale_scale", "scale_fault"],
+        ("dropout", _) => &["stale_scale", "scale_fault", "scale_silent"],
         ("spike", _) => &["scale_jump"],
         ("drift", _) => &["scale_impossible"],
         ("negative", _) => &["scale_jump", "scale_impossible"],
         ("overload", _) => &["scale_range"],
         ("error", _) => &["arm_fault"],
-        ("stall", "settle") => &["none"],
+        ("stall" | "slow", "settle") => &["none"],
         ("stall", _) => &["arm_stall", "arm_fault"],
-        ("disconnect", _) => &["arm_fault"],
+        ("slow", _) => &["arm_tracking", "arm_stall"],
+        ("disconnect", _) => &["arm_fault", "arm_silent"],
         ("pose", _) => &["arm_pose_jump", "arm_tilt"],
-        ("drop" | "garbage" | "silence", _) => &["scale_fault"],
+        ("drop" | "garbage" | "silence", _) => &["scale_fault", "scale_silent"],
         _ => &[],
     }
 }
@@ -123,6 +139,7 @@ fn measure(case: &Case, audit: &Path, exit: Option<i32>, resume_exit: Option<i32
         reason: None,
         phase: None,
         upright_after_s: None,
+        righted: None,
         grams_after_trip: None,
         bound_g: None,
         resume_exit,
@@ -156,6 +173,12 @@ fn measure(case: &Case, audit: &Path, exit: Option<i32>, resume_exit: Option<i32
     let trip = abort.trip.clone().expect("a pour's abort records its trip");
     out.phase = Some(trip.phase.clone());
     out.upright_after_s = trip.upright_after_s;
+    out.righted = Some(trip.righted);
+    if !trip.righted {
+        // Left tilted: nothing bounds what landed; the audit must say so and why.
+        assert!(trip.righting_problem.is_some(), "not righted, and no problem recorded: {trip:?}");
+        return out;
+    }
     // The first attempt's readings up to the trip (only trusted ones are traced).
     let first_end = starts.get(1).map_or(u64::MAX, |s| s.0);
     let before: Vec<(f64, f64)> = ticks
@@ -225,15 +248,28 @@ fn check(o: &Outcome) -> Result<(), String> {
     if o.exit != Some(3) {
         return Err(format!("exit {:?}, expected 3 (a step aborted)", o.exit));
     }
+    if persistent(c.fault) && o.righted == Some(false) {
+        // An arm that never comes back cannot right anything: the abort says so (checked in
+        // `measure`), and a resume against the same dead arm pours nothing more.
+        return match o.resume_exit {
+            Some(0 | 1) if c.station == Station::BuiltIn => Ok(()),
+            Some(0 | 1) => Err("the resume finished against a dead arm".into()),
+            _ => Ok(()),
+        };
+    }
+    let bound_s = upright_bound_s(c.fault);
     match o.upright_after_s {
-        Some(t) if t <= UPRIGHT_BOUND_S => {}
-        other => return Err(format!("upright after {other:?} s, bound {UPRIGHT_BOUND_S} s")),
+        Some(t) if t <= bound_s => {}
+        other => return Err(format!("upright after {other:?} s, bound {bound_s} s")),
     }
     match (o.grams_after_trip, o.bound_g) {
         (Some(g), Some(b)) if g <= b => {}
         (g, b) => return Err(format!("{g:?} g landed after the trip, bound {b:?} g")),
     }
-    if !matches!(o.resume_exit, Some(0 | 1)) {
+    // On the wire the same sim-xarm serves the resume: an arm slowed for good is still
+    // slow, and the resume may stop on it again (it still pours only the remainder).
+    let still_degraded = c.station == Station::Wire && c.fault.starts_with("slow");
+    if !matches!(o.resume_exit, Some(0 | 1)) && !(still_degraded && o.resume_exit == Some(3)) {
         return Err(format!(
             "the resume exited {:?}, expected 0 or 1 (the step finished)",
             o.resume_exit
@@ -317,8 +353,17 @@ fn built_in_case(
         None
     };
     let outcome = measure(case, &audit, first.status.code(), resumed);
-    let verdict =
-        check(&outcome).and_then(|()| resumed_once(&audit, target_g, normal_over_g)).map_err(|e| {
+    let stdout = String::from_utf8_lossy(&first.stdout);
+    let warned = |()| match outcome.righted {
+        Some(false) if !stdout.contains("right it by hand") => {
+            Err(format!("left tilted without telling the operator:\n{stdout}"))
+        }
+        _ => Ok(()),
+    };
+    let verdict = check(&outcome)
+        .and_then(warned)
+        .and_then(|()| resumed_once(&audit, target_g, normal_over_g))
+        .map_err(|e| {
             format!(
                 "{e}\n  run stderr: {}",
                 String::from_utf8_lossy(&first.stderr).lines().last().unwrap_or("")
@@ -329,19 +374,20 @@ fn built_in_case(
 
 fn table(outcomes: &[(Outcome, Result<(), String>)]) -> String {
     let mut out = String::from(
-        "| station | fault@when | material | caught by | phase | upright after s | g after trip | bound g | exit | resume exit | final g | pass |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| station | fault@when | material | caught by | phase | righted | upright after s | g after trip | bound g | exit | resume exit | final g | pass |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     let num = |v: Option<f64>, d: usize| v.map_or("-".to_string(), |v| format!("{v:.d$}"));
     for (o, verdict) in outcomes {
         out.push_str(&format!(
-            "| {} | {}@{} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {}@{} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             if o.case.station == Station::BuiltIn { "built-in" } else { "wire" },
             o.case.fault,
             o.case.when,
             o.case.material,
             o.reason.as_deref().unwrap_or("-"),
             o.phase.as_deref().unwrap_or("-"),
+            o.righted.map_or("-", |r| if r { "yes" } else { "NO" }),
             num(o.upright_after_s, 2),
             num(o.grams_after_trip, 2),
             num(o.bound_g, 1),
@@ -400,7 +446,7 @@ where
     results.into_iter().map(|(_, o)| o).collect()
 }
 
-const FAULTS: [&str; 10] = [
+const FAULTS: [&str; 13] = [
     "freeze",
     "dropout",
     "spike",
@@ -409,7 +455,10 @@ const FAULTS: [&str; 10] = [
     "overload",
     "error=31",
     "stall",
+    "stall=3600",
+    "slow=0.02",
     "disconnect",
+    "disconnect=3600",
     "pose",
 ];
 
@@ -441,8 +490,10 @@ fn wire_case(case: &Case, root: &Path, n: usize) -> (Outcome, Result<(), String>
     let uds = dir.join("uds");
     std::fs::create_dir_all(&uds).unwrap();
     let inject = format!("{}@{}", case.fault, case.when);
-    let balance_fault =
-        !matches!(case.fault.split('=').next(), Some("error" | "stall" | "disconnect" | "pose"));
+    let balance_fault = !matches!(
+        case.fault.split('=').next(),
+        Some("error" | "stall" | "slow" | "disconnect" | "pose")
+    );
     let fill = if case.material == "water" { "250" } else { "200" };
     let mut xarm_cmd = Command::new(bin());
     xarm_cmd.arg("sim-xarm").args([
@@ -565,7 +616,10 @@ fn wire_case(case: &Case, root: &Path, n: usize) -> (Outcome, Result<(), String>
 fn every_fault_on_the_wire_station_is_righted_recorded_and_resumed() {
     let root = tempfile::tempdir().unwrap();
     // Each fault once (real time: seconds a case), materials and phases alternating.
-    let wire: [(&str, &str, &str); 13] = [
+    let wire: [(&str, &str, &str); 16] = [
+        ("slow=0.02", "water", "pour"),
+        ("stall=3600", "coix", "pour"),
+        ("disconnect=3600", "water", "pour"),
         ("freeze", "water", "pour"),
         ("dropout", "coix", "pour"),
         ("spike", "water", "righting"),

@@ -11,6 +11,7 @@
 
 pub mod dataset;
 pub mod demo;
+pub mod files;
 pub mod mpar;
 pub mod policy;
 pub mod qpm;

@@ -20,7 +20,7 @@ use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use quama_engine::language::plan::FillOrigin;
 use quama_engine::run::control::ControllerSpec;
-use quama_engine::run::executor::{ObserverError, PourOutcome, TickRecord};
+use quama_engine::run::executor::{ObserverError, PourOutcome, PourResult, TickRecord};
 use quama_engine::run::run_loop::{RunObserver, RunReport, StepKind, StepReport, StepStarted};
 use quama_engine::run::session::{
     self, Identity, Pacing, RunParameters, SessionError, SessionRequest,
@@ -253,6 +253,17 @@ async fn run_async(args: Args) -> anyhow::Result<ExitCode> {
             if let Some(reason) = &report.stopped {
                 println!("run stopped: {reason}");
             }
+            if report
+                .steps
+                .iter()
+                .filter_map(|step| step.pour.as_ref())
+                .any(|p| left_tilted(p).is_some())
+            {
+                println!(
+                    "WARNING: the container may still be tilted: right it by hand and clear the \
+                     arm before resuming"
+                );
+            }
             println!("audit: {} (head {})", end.audit_path.display(), &head[..16.min(head.len())]);
         }
     }
@@ -461,6 +472,12 @@ impl RunObserver for Display {
     }
 }
 
+/// Why the container was not righted after an abort, if it was not.
+fn left_tilted(pour: &PourResult) -> Option<&str> {
+    let righting = &pour.trip.as_ref()?.righting;
+    (!righting.righted).then(|| righting.problem.as_deref().unwrap_or("the arm did not answer"))
+}
+
 fn step_result(step: &StepReport) -> String {
     match &step.pour {
         None => format!("done in {:.1} s", step.duration_s),
@@ -472,9 +489,12 @@ fn step_result(step: &StepReport) -> String {
                     let t = if *within_tolerance { "within" } else { "OUT OF" };
                     format!("time budget reached, {t} tolerance")
                 }
-                PourOutcome::Aborted { reason } => {
-                    format!("ABORTED ({reason})")
-                }
+                PourOutcome::Aborted { reason } => match left_tilted(p) {
+                    Some(problem) => {
+                        format!("ABORTED ({reason}), container NOT RIGHTED: {problem}")
+                    }
+                    None => format!("ABORTED ({reason})"),
+                },
             };
             format!(
                 "{:.2} g ({:+.2} g), {verdict}, {:.1} s",

@@ -241,6 +241,9 @@ async fn inject_faults(
                     server.with_controller(|c| c.inject_error(code));
                 }
                 FaultKind::Stall { .. } if active => stalled = true,
+                FaultKind::Slow { fraction } if first => {
+                    station.with_world(|w| w.arm_mut().slow_to(fraction));
+                }
                 FaultKind::PoseError { roll_offset_deg } if active => offset_deg += roll_offset_deg,
                 kind @ FaultKind::Disconnect { .. } if active => wire = Some(kind),
                 // A drop closes the connections it finds; the client may connect again.

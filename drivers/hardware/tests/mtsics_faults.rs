@@ -192,6 +192,24 @@ async fn a_stall_times_out_and_the_next_command_resynchronises_with_reset() {
 }
 
 #[tokio::test(start_paused = true)]
+async fn a_request_its_caller_abandons_is_resynchronised_before_the_next() {
+    // The engine gives every read its own deadline, shorter than the client's (500 ms
+    // here), and drops the read when it passes: the reply still in flight must not answer
+    // the next command.
+    let (mut client, peer) = scripted(vec![
+        ("SI", Then::Stall),
+        ("@", Then::Send(b"S S 9.99 g\r\nI4 A \"B1\"\r\n")),
+        ("SI", Then::Send(b"S D 4.2 g\r\n")),
+    ]);
+    let abandoned =
+        tokio::time::timeout(std::time::Duration::from_millis(200), client.weight_now()).await;
+    assert!(abandoned.is_err(), "the stalled SI answered: {abandoned:?}");
+    assert_eq!(client.weight_now().await, Ok(Weighing::Dynamic { grams: 4.2 }));
+    drop(client);
+    assert_eq!(peer.await.unwrap(), ["SI", "@", "SI"]);
+}
+
+#[tokio::test(start_paused = true)]
 async fn truncated_replies_and_closed_links_are_disconnects() {
     let (mut client, _peer) = scripted(vec![("SI", Then::SendAndClose(b"S S   12."))]);
     let error = client.weight_now().await.unwrap_err();

@@ -104,13 +104,29 @@ pub struct ArmSim {
     accel: [f64; 6],
     setpoint: [f64; 6],
     target: [f64; 6],
+    /// A degraded servo moves at this fraction of the model's speeds
+    /// (an injected fault; not saved with the world, so a restarted station is sound).
+    #[serde(skip, default = "full_speed")]
+    speed_fraction: f64,
+}
+
+fn full_speed() -> f64 {
+    1.0
 }
 
 impl ArmSim {
     /// An arm at rest at `pose`, holding it.
     pub fn new(model: ArmModel, pose: Pose) -> Self {
         let p = pose.to_array();
-        ArmSim { model, pos: p, vel: [0.0; 6], accel: [0.0; 6], setpoint: p, target: p }
+        ArmSim {
+            model,
+            pos: p,
+            vel: [0.0; 6],
+            accel: [0.0; 6],
+            setpoint: p,
+            target: p,
+            speed_fraction: 1.0,
+        }
     }
 
     pub fn model(&self) -> &ArmModel {
@@ -143,6 +159,11 @@ impl ArmSim {
     }
 
     /// Stops: the target becomes the nearest point each axis can brake to.
+    /// From now on the arm moves at `fraction` (0 to 1) of its speed limits.
+    pub fn slow_to(&mut self, fraction: f64) {
+        self.speed_fraction = fraction.clamp(1e-3, 1.0);
+    }
+
     pub fn stop(&mut self) {
         for i in 0..6 {
             let a = self.model.accel(i).max(1e-9);
@@ -160,7 +181,8 @@ impl ArmSim {
         let k = 1.0 - (-dt_s / self.model.servo_lag_s.max(1e-6)).exp();
         for i in 0..6 {
             self.setpoint[i] += (self.target[i] - self.setpoint[i]) * k;
-            let (vmax, amax) = (self.model.speed(i), self.model.accel(i));
+            // A degraded servo is slower, and still brakes as hard (it stops where told).
+            let (vmax, amax) = (self.model.speed(i) * self.speed_fraction, self.model.accel(i));
             let e = self.setpoint[i] - self.pos[i];
             // Fastest speed from which the axis can still brake onto the setpoint.
             let brake = (2.0 * amax * e.abs()).sqrt().min(vmax);

@@ -11,7 +11,8 @@
 //! balance's lag), `drift[=G_PER_S]` (-2 g/s by default), `negative[=G]` (-40 g),
 //! `overload`; `error[=CODE]` (an arm controller error, 31 by default, until cleared),
 //! `stall[=S]` (the arm ignores commands for S s, 3 by default), `disconnect[=S]` (the arm
-//! does not answer for S s, 1 by default), `pose[=DEG]` (the arm reports its roll DEG off,
+//! does not answer for S s, 1 by default), `slow[=FRACTION]` (the arm moves on at FRACTION of
+//! its speed, 0.05 by default: a degraded servo), `pose[=DEG]` (the arm reports its roll DEG off,
 //! 40 by default, for a second); on the wire only, `drop` (the server closes the
 //! connection), `garbage` (it answers with bytes that are no protocol), `silence` (it stops
 //! answering).
@@ -47,6 +48,10 @@ pub enum FaultKind {
     },
     Stall {
         duration_s: f64,
+    },
+    /// A degraded servo: the arm moves on at `fraction` of its speed, for good.
+    Slow {
+        fraction: f64,
     },
     Disconnect {
         duration_s: f64,
@@ -141,6 +146,13 @@ impl FromStr for FaultSpec {
                 FaultKind::ArmError { code: code as u8 }
             }
             "stall" => FaultKind::Stall { duration_s: positive(value.unwrap_or(3.0), "a stall")? },
+            "slow" => {
+                let fraction = value.unwrap_or(0.05);
+                if !(fraction > 0.0 && fraction < 1.0) {
+                    return Err(err("a slow arm's speed fraction is above 0 and below 1"));
+                }
+                FaultKind::Slow { fraction }
+            }
             "disconnect" => FaultKind::Disconnect {
                 duration_s: positive(value.unwrap_or(1.0), "a disconnection")?,
             },
@@ -182,6 +194,7 @@ impl fmt::Display for FaultSpec {
             FaultKind::Overload => write!(f, "overload")?,
             FaultKind::ArmError { code } => write!(f, "error={code}")?,
             FaultKind::Stall { duration_s } => write!(f, "stall={duration_s}")?,
+            FaultKind::Slow { fraction } => write!(f, "slow={fraction}")?,
             FaultKind::Disconnect { duration_s } => write!(f, "disconnect={duration_s}")?,
             FaultKind::PoseError { roll_offset_deg } => write!(f, "pose={roll_offset_deg}")?,
             FaultKind::Drop => write!(f, "drop")?,

@@ -91,9 +91,11 @@ impl SimStation {
             let before = fault.injector.fired_at_s();
             if fault.injector.update(&view).is_some() && before.is_none() {
                 fault.at_fire = Some(reading);
-                if matches!(fault.injector.spec.kind, FaultKind::Stall { .. }) {
+                match fault.injector.spec.kind {
                     // A stalled arm stops where it is.
-                    self.lock().arm_mut().stop();
+                    FaultKind::Stall { .. } => self.lock().arm_mut().stop(),
+                    FaultKind::Slow { fraction } => self.lock().arm_mut().slow_to(fraction),
+                    _ => {}
                 }
             }
         }

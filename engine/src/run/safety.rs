@@ -11,7 +11,8 @@
 //!   or falling well below what it has shown (the pan only gains), an overload;
 //! - arm: a reported tilt beyond the container's safe tilt, a reported pose that jumps
 //!   further in one period than an arm can move, a position off the sphere the executor
-//!   keeps commands in, an arm that stops following its command (stall);
+//!   keeps commands in, an arm that stops following its command (stall) or follows it too
+//!   far behind for too long (tracking);
 //! - step: the pouring phase's hard time limit, and a dispensed mass past the target plus
 //!   a margin.
 //!
@@ -71,6 +72,13 @@ pub struct SafetyLimits {
     /// An arm whose reported pose stays exactly the same this long while its command is
     /// elsewhere has stalled, seconds.
     pub stall_after_s: f64,
+    /// While pouring and righting, a reported pose further than this from its command for
+    /// `tracking_after_s` is an arm that does not follow (a degraded servo, a slipping
+    /// grip), mm and degrees. Every move of those phases stays inside the pour envelope and
+    /// the safe tilt, which a sound arm (60 deg/s, 25 mm/s at least) closes well within it.
+    pub tracking_limit_mm: f64,
+    pub tracking_limit_deg: f64,
+    pub tracking_after_s: f64,
     /// Dispensed mass may pass the target by at most the larger of this and
     /// `overdispense_fraction` of the target (and three tolerances), grams.
     pub overdispense_margin_g: f64,
@@ -93,6 +101,9 @@ impl Default for SafetyLimits {
             pose_jump_mm: 40.0,
             pose_jump_deg: 25.0,
             stall_after_s: 1.5,
+            tracking_limit_mm: 10.0,
+            tracking_limit_deg: 5.0,
+            tracking_after_s: 2.0,
             overdispense_margin_g: 10.0,
             overdispense_fraction: 0.5,
         }
@@ -137,6 +148,11 @@ pub enum AbortReason {
         "arm stalled: no motion for {stalled_s:.1} s while commanded {distance_deg:.1} deg away"
     )]
     ArmStall { stalled_s: f64, distance_deg: f64 },
+    #[error(
+        "arm does not follow: {distance_mm:.1} mm / {distance_deg:.1} deg from its command \
+         for {lagging_s:.1} s"
+    )]
+    ArmTracking { lagging_s: f64, distance_mm: f64, distance_deg: f64 },
     #[error("dispensed {dispensed_g:.2} g, past the target's limit of {limit_g:.2} g")]
     Overdispensed { dispensed_g: f64, limit_g: f64 },
     #[error("pour exceeded its time limit of {limit_s:.0} s")]
@@ -177,6 +193,7 @@ impl AbortReason {
             AbortReason::ArmPoseJump { .. } => "arm_pose_jump",
             AbortReason::ArmWorkspace { .. } => "arm_workspace",
             AbortReason::ArmStall { .. } => "arm_stall",
+            AbortReason::ArmTracking { .. } => "arm_tracking",
             AbortReason::Overdispensed { .. } => "overdispensed",
             AbortReason::TimeLimit { .. } => "time_limit",
             AbortReason::Silent { device: Device::Scale, .. } => "scale_silent",
@@ -397,6 +414,8 @@ pub struct SafetyMonitor {
     unchanged_since: Option<(f64, f64)>,
     previous_pose: Option<Pose>,
     pose_unchanged_since: Option<f64>,
+    /// Since when the reported pose has been beyond the tracking limit of its command.
+    off_command_since: Option<f64>,
     /// The step's mass at this attempt's first tick.
     attempt_start_g: Option<f64>,
 }
@@ -422,6 +441,7 @@ impl SafetyMonitor {
             unchanged_since: None,
             previous_pose: None,
             pose_unchanged_since: None,
+            off_command_since: None,
             attempt_start_g: None,
         }
     }
@@ -544,12 +564,35 @@ impl SafetyMonitor {
             self.pose_unchanged_since = Some(tick.now_s);
         }
         self.previous_pose = Some(pose);
+        self.check_tracking(tick)?;
         if matches!(tick.phase, Phase::Pour) {
             let (distance_mm, _) = pose.distance(&self.pour_pose);
             let limit_mm = self.envelope_mm + 2.0 * self.limits.tilt_margin_deg + 5.0;
             if distance_mm > limit_mm {
                 return Err(AbortReason::ArmWorkspace { distance_mm, limit_mm });
             }
+        }
+        Ok(())
+    }
+
+    /// While pouring and righting: the reported pose stays near its command.
+    fn check_tracking(&mut self, tick: &TickView) -> Result<(), AbortReason> {
+        let command = tick.command.filter(|_| matches!(tick.phase, Phase::Pour | Phase::Right));
+        let Some(command) = command else {
+            self.off_command_since = None;
+            return Ok(());
+        };
+        let (distance_mm, distance_deg) = tick.pose.distance(&command);
+        if distance_mm <= self.limits.tracking_limit_mm
+            && distance_deg <= self.limits.tracking_limit_deg
+        {
+            self.off_command_since = None;
+            return Ok(());
+        }
+        let since_s = *self.off_command_since.get_or_insert(tick.now_s);
+        let lagging_s = tick.now_s - since_s;
+        if lagging_s >= self.limits.tracking_after_s {
+            return Err(AbortReason::ArmTracking { lagging_s, distance_mm, distance_deg });
         }
         Ok(())
     }
@@ -805,5 +848,47 @@ mod tests {
         }
         let (t, e) = stalled.expect("a stall was not caught");
         assert!(matches!(e, AbortReason::ArmStall { .. }) && (t - 1.5).abs() < 0.15, "{t} {e:?}");
+    }
+
+    #[test]
+    fn an_arm_that_follows_far_behind_for_long_trips_and_a_brief_gap_does_not() {
+        // Moving at 2 deg/s towards a command 5 to 12 deg ahead: tracking, after 2 s.
+        let mut m = monitor("water");
+        let mut tripped = None;
+        for i in 0..60 {
+            let t = i as f64 * 0.1;
+            let r = reading(t, 0.0, WeightStatus::Dynamic);
+            let mut view = tick(Phase::Pour, t, &r, 10.0 + 2.0 * t);
+            view.command = Some(Pose::default().with_roll_deg(22.0 + 3.0 * t));
+            if let Err(e) = m.check(&view) {
+                tripped = Some((t, e));
+                break;
+            }
+        }
+        let (t, e) = tripped.expect("a lagging arm was not caught");
+        assert!(
+            matches!(e, AbortReason::ArmTracking { .. }) && (t - 2.0).abs() < 0.15,
+            "{t} {e:?}"
+        );
+        // A 30 degree step closed at 60 deg/s: half a second off its command, no trip.
+        let mut m = monitor("water");
+        for i in 0..30 {
+            let t = i as f64 * 0.1;
+            let r = reading(t, 0.0, WeightStatus::Dynamic);
+            let mut view = tick(Phase::Right, t, &r, (30.0 - 60.0 * t).max(0.0));
+            view.command = Some(Pose::default());
+            m.check(&view).unwrap();
+        }
+        // Approaching, the pose may be far from its command for long (the stall check
+        // covers an arm that does not move at all).
+        let mut m = monitor("water");
+        for i in 0..50 {
+            let t = i as f64 * 0.1;
+            let r = reading(t, 0.0, WeightStatus::Dynamic);
+            let mut view = tick(Phase::Approach, t, &r, 0.0);
+            view.pose.x_mm = 300.0 - 20.0 * t;
+            view.command = Some(Pose::default());
+            m.check(&view).unwrap();
+        }
     }
 }

@@ -111,6 +111,8 @@ pub enum SessionError {
         path.display()
     )]
     RecipeChanged { path: PathBuf },
+    #[error(transparent)]
+    File(#[from] quama_models::files::FileError),
     #[error("cannot read {path}: {source}")]
     Io { path: PathBuf, source: std::io::Error },
     #[error(transparent)]
@@ -296,8 +298,8 @@ impl Prepared {
         controller: &dyn Controller,
     ) -> Result<RunStart, SessionError> {
         let path = &self.plan.source_path;
-        let recipe_bytes = std::fs::read(path)
-            .map_err(|source| SessionError::Io { path: path.clone(), source })?;
+        let recipe_bytes =
+            quama_models::files::read_capped(path, crate::language::yaml::MAX_FILE_BYTES)?;
         let mut profiles: Vec<FileHash> = Vec::new();
         for m in self.library.materials() {
             let json = serde_json::to_vec(m).map_err(SessionError::Encode)?;

@@ -95,6 +95,8 @@ pub enum DatasetError {
     NotEmpty { path: PathBuf },
     #[error("{}: {source}", path.display())]
     Io { path: PathBuf, source: std::io::Error },
+    #[error(transparent)]
+    File(crate::files::FileError),
     #[error("{}: missing; not a LeRobot v3.0 dataset", path.display())]
     Missing { path: PathBuf },
     #[error("{}: {source}", path.display())]

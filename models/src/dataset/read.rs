@@ -3,7 +3,7 @@
 //! error naming the file, rather than read as something else.
 
 use std::collections::HashMap;
-use std::fs::{self, File};
+use std::fs;
 use std::path::{Path, PathBuf};
 
 use arrow_array::{
@@ -18,6 +18,7 @@ use super::stats::seed_from_i64;
 use super::write::{io, parquet_err};
 use super::{DatasetError, DatasetInfo, DatasetSummary, CODEBASE_VERSION};
 use crate::demo::{Episode, Frame};
+use crate::files;
 
 /// What `meta/info.json` says, and the episode rows of `meta/episodes`.
 pub fn read_info(dir: impl AsRef<Path>) -> Result<DatasetSummary, DatasetError> {
@@ -125,7 +126,7 @@ fn array<const N: usize>(values: &[f32]) -> [f32; N] {
 
 fn read_info_json(dir: &Path) -> Result<DatasetSummary, DatasetError> {
     let path = dir.join(schema::INFO_JSON);
-    let text = fs::read_to_string(&path).map_err(|e| missing_or_io(&path, e))?;
+    let text = read_json_text(&path)?;
     let info: Value = serde_json::from_str(&text)
         .map_err(|source| DatasetError::Json { path: path.clone(), source })?;
     let bad = |problem: String| DatasetError::invalid(&path, problem);
@@ -190,7 +191,7 @@ fn read_info_json(dir: &Path) -> Result<DatasetSummary, DatasetError> {
 /// with stats for other features) is not one a policy can be normalised with.
 fn check_stats_json(dir: &Path) -> Result<(), DatasetError> {
     let path = dir.join(schema::STATS_JSON);
-    let text = fs::read_to_string(&path).map_err(|e| missing_or_io(&path, e))?;
+    let text = read_json_text(&path)?;
     let stats: Value = serde_json::from_str(&text)
         .map_err(|source| DatasetError::Json { path: path.clone(), source })?;
     for f in schema::numeric_features() {
@@ -433,13 +434,25 @@ fn column<'a, T: Array + 'static>(
 }
 
 fn read_batches(path: &Path) -> Result<Vec<RecordBatch>, DatasetError> {
-    let file = File::open(path).map_err(|e| missing_or_io(path, e))?;
+    let file = files::open_capped(path, files::MAX_PARQUET_BYTES).map_err(missing_or_file)?;
     let reader = ParquetRecordBatchReaderBuilder::try_new(file)
         .and_then(|b| b.with_batch_size(64 * 1024).build())
         .map_err(|source| parquet_err(path, source))?;
     reader
         .collect::<Result<Vec<_>, _>>()
         .map_err(|source| DatasetError::Arrow { path: path.to_path_buf(), source })
+}
+
+/// A dataset's JSON metadata, capped in size.
+fn read_json_text(path: &Path) -> Result<String, DatasetError> {
+    files::read_text_capped(path, files::MAX_JSON_BYTES).map_err(missing_or_file)
+}
+
+fn missing_or_file(e: files::FileError) -> DatasetError {
+    match e {
+        files::FileError::Io { path, source } => missing_or_io(&path, source),
+        other => DatasetError::File(other),
+    }
 }
 
 fn missing_or_io(path: &Path, e: std::io::Error) -> DatasetError {

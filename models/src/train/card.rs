@@ -107,8 +107,7 @@ impl ModelCard {
     /// Reads the JSON card of `weights`.
     pub fn read_beside(weights: &Path) -> Result<ModelCard, TrainError> {
         let (json_path, _) = card_paths(weights);
-        let text =
-            std::fs::read_to_string(&json_path).map_err(|e| TrainError::io(&json_path, e))?;
+        let text = crate::files::read_text_capped(&json_path, crate::files::MAX_JSON_BYTES)?;
         serde_json::from_str(&text)
             .map_err(|source| TrainError::Json { what: "the model card", source })
     }
@@ -186,7 +185,7 @@ impl ModelCard {
 
 /// SHA-256 (hex) of a file's bytes.
 pub fn file_sha256(path: &Path) -> Result<String, TrainError> {
-    let bytes = std::fs::read(path).map_err(|e| TrainError::io(path, e))?;
+    let bytes = crate::files::read_capped(path, crate::files::MAX_WEIGHTS_BYTES)?;
     Ok(hex::encode(Sha256::digest(&bytes)))
 }
 

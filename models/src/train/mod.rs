@@ -32,6 +32,8 @@ pub enum TrainError {
     Safetensors(#[from] safetensors::SafeTensorError),
     #[error("{path}: {source}")]
     Io { path: std::path::PathBuf, source: std::io::Error },
+    #[error(transparent)]
+    File(#[from] crate::files::FileError),
     #[error("JSON of {what}: {source}")]
     Json { what: &'static str, source: serde_json::Error },
     #[error("invalid training setting {field}: {reason}")]

@@ -56,7 +56,7 @@ pub fn read_weights(
     path: &Path,
     device: &Device,
 ) -> Result<(WeightsMeta, HashMap<String, Tensor>), TrainError> {
-    let bytes = std::fs::read(path).map_err(|e| TrainError::io(path, e))?;
+    let bytes = crate::files::read_capped(path, crate::files::MAX_WEIGHTS_BYTES)?;
     let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)?;
     let metadata = header.metadata().clone().unwrap_or_default();
     let get = |key: &'static str| metadata.get(key).ok_or(TrainError::MissingMetadata(key));

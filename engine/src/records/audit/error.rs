@@ -43,21 +43,13 @@ pub const MAX_FILE_BYTES: u64 = 1 << 30;
 
 /// Reads a whole regular file of at most `limit_bytes`.
 pub fn read_capped(path: &std::path::Path, limit_bytes: u64) -> Result<Vec<u8>> {
-    use std::io::Read;
-    let file = std::fs::File::open(path).map_err(|e| AuditError::io(path, e))?;
-    let meta = file.metadata().map_err(|e| AuditError::io(path, e))?;
-    if !meta.is_file() {
-        return Err(AuditError::NotAFile { path: path.to_path_buf() });
-    }
-    if meta.len() > limit_bytes {
-        return Err(AuditError::TooLarge { path: path.to_path_buf(), limit_bytes });
-    }
-    let mut bytes = Vec::new();
-    file.take(limit_bytes + 1).read_to_end(&mut bytes).map_err(|e| AuditError::io(path, e))?;
-    if bytes.len() as u64 > limit_bytes {
-        return Err(AuditError::TooLarge { path: path.to_path_buf(), limit_bytes });
-    }
-    Ok(bytes)
+    use quama_models::files::FileError;
+    quama_models::files::read_capped(path, limit_bytes).map_err(|e| match e {
+        FileError::Io { path, source } => AuditError::Io { path, cause: source },
+        FileError::NotAFile { path } => AuditError::NotAFile { path },
+        FileError::TooLarge { path, limit_bytes } => AuditError::TooLarge { path, limit_bytes },
+        other => AuditError::Io { path: path.to_path_buf(), cause: std::io::Error::other(other) },
+    })
 }
 
 impl AuditError {

@@ -11,6 +11,7 @@
 //!   `policy_granule_vanilla.safetensors`, plain BC, for the ablation;
 //! - `qpm_delta.safetensors` and `qpm_absolute.safetensors` (ablation).
 
+use quama_models::files::{read_capped, MAX_WEIGHTS_BYTES};
 use std::path::{Path, PathBuf};
 
 use candle_core::Device;
@@ -79,11 +80,10 @@ pub fn qpm_file(variant: QpmVariant) -> &'static str {
 
 /// Reads a weight file's bytes for its hash, with an error naming the file and the fix.
 fn hash_file(path: &Path) -> Result<WeightsHash, ControlError> {
-    let bytes = std::fs::read(path).map_err(|e| {
+    let bytes = read_capped(path, MAX_WEIGHTS_BYTES).map_err(|e| {
         ControlError::Model(format!(
-            "cannot read the weights {}: {e} (train them with `quama-dose train --data DIR`, \
-             or point --weights at a folder holding them)",
-            path.display()
+            "cannot read the weights: {e} (train them with `quama-dose train --data DIR`, \
+             or point --weights at a folder holding them)"
         ))
     })?;
     Ok(WeightsHash::of_bytes(path.display().to_string(), &bytes))

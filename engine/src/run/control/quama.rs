@@ -18,6 +18,7 @@
 //! configuration is `quama.json` beside the weights when it exists, else the paper's
 //! setting ([`QuamaConfig::default`]).
 
+use quama_models::files::{read_text_capped, MAX_JSON_BYTES};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -72,14 +73,10 @@ impl QuamaConfig {
     /// parse is an error naming the file, line and column.
     pub fn load_beside(dir: &Path) -> Result<(Self, Option<PathBuf>), ControlError> {
         let path = dir.join(CONFIG_FILE);
-        let text = match std::fs::read_to_string(&path) {
+        let text = match read_text_capped(&path, MAX_JSON_BYTES) {
             Ok(text) => text,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                return Ok((Self::default(), None))
-            }
-            Err(e) => {
-                return Err(ControlError::Model(format!("cannot read {}: {e}", path.display())))
-            }
+            Err(e) if e.is_not_found() => return Ok((Self::default(), None)),
+            Err(e) => return Err(ControlError::Model(format!("cannot read it: {e}"))),
         };
         let cfg: QuamaConfig = serde_json::from_str(&text).map_err(|e| {
             ControlError::Model(format!(
