@@ -9,7 +9,10 @@
 //! in flight (the flow before the balance last changed, over the time from then to upright
 //! and the balance's lag); and `run --resume` finishes the step (exit 0 or 1) pouring only
 //! its remainder. A case whose fault cannot harm that phase (an arm stall once the
-//! container is upright) must instead finish the step normally.
+//! container is upright) must instead finish the step normally. An arm fault that lasts
+//! (`stall=3600`, `disconnect=3600`) cannot be righted: the abort must say so with the
+//! problem, the run must tell the operator to right the container by hand, and a resume
+//! against the same dead arm must not finish the step.
 //!
 //! The measured outcomes are printed as a table (`--nocapture`) and written to
 //! `fault-matrix.md` in the test's temporary target folder.
