@@ -272,7 +272,12 @@ fn check(o: &Outcome) -> Result<(), String> {
     // On the wire the same sim-xarm serves the resume: an arm slowed for good is still
     // slow, and the resume may stop on it again (it still pours only the remainder).
     let still_degraded = c.station == Station::Wire && c.fault.starts_with("slow");
-    if !matches!(o.resume_exit, Some(0 | 1)) && !(still_degraded && o.resume_exit == Some(3)) {
+    let resume_ok = match o.resume_exit {
+        Some(0 | 1) => true,
+        Some(3) => still_degraded,
+        _ => false,
+    };
+    if !resume_ok {
         return Err(format!(
             "the resume exited {:?}, expected 0 or 1 (the step finished)",
             o.resume_exit

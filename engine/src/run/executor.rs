@@ -1338,58 +1338,60 @@ mod tests {
         assert!(sim.sim.truth().tilt_deg <= 0.5, "left tilted: {:?}", sim.sim.truth());
     }
 
-    /// The simulator's balance, dead (every read fails) once it has read `fail_above_g`.
-    struct DyingScale {
+    /// How a [`FailingScale`] fails once it has read more than its threshold.
+    #[derive(Clone, Copy)]
+    enum Failure {
+        /// Every read fails: the balance went away.
+        Disconnected,
+        /// Every read times out (the driver's own timeout).
+        TimesOut,
+        /// No read ever answers.
+        Silent,
+    }
+
+    /// The simulator's balance, failing once it has read more than `fail_above_g`; counts
+    /// the reads it is asked for after that.
+    struct FailingScale {
         inner: Box<dyn Scale>,
         fail_above_g: f64,
-        dead: bool,
+        failure: Failure,
+        failed: bool,
+        reads_after_failure: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+    }
+
+    impl FailingScale {
+        fn boxed(sim: &crate::run::sim_station::SimHandle, failure: Failure) -> Box<Self> {
+            Box::new(FailingScale {
+                inner: Box::new(sim.sim.scale()),
+                fail_above_g: 2.0,
+                failure,
+                failed: false,
+                reads_after_failure: Default::default(),
+            })
+        }
     }
 
     #[async_trait]
-    impl Scale for DyingScale {
+    impl Scale for FailingScale {
         fn info(&self) -> quama_station::ScaleInfo {
             self.inner.info()
         }
 
         async fn read(&mut self) -> Result<ScaleReading, ScaleError> {
-            if self.dead {
-                return Err(ScaleError::Disconnected("the balance went away".into()));
+            if self.failed {
+                self.reads_after_failure.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                match self.failure {
+                    Failure::Disconnected => {
+                        return Err(ScaleError::Disconnected("the balance went away".into()))
+                    }
+                    Failure::TimesOut => {
+                        return Err(ScaleError::Timeout { what: "SI".into(), timeout_ms: 2000 })
+                    }
+                    Failure::Silent => std::future::pending::<()>().await,
+                }
             }
             let reading = self.inner.read().await?;
-            self.dead = reading.grams > self.fail_above_g;
-            Ok(reading)
-        }
-
-        async fn tare(&mut self) -> Result<(), ScaleError> {
-            self.inner.tare().await
-        }
-
-        async fn zero(&mut self) -> Result<(), ScaleError> {
-            self.inner.zero().await
-        }
-    }
-
-    /// The simulator's balance, counting the reads it is asked for once it has died.
-    struct CountingDeadScale {
-        inner: Box<dyn Scale>,
-        fail_above_g: f64,
-        dead: bool,
-        reads_after_death: std::sync::Arc<std::sync::atomic::AtomicUsize>,
-    }
-
-    #[async_trait]
-    impl Scale for CountingDeadScale {
-        fn info(&self) -> quama_station::ScaleInfo {
-            self.inner.info()
-        }
-
-        async fn read(&mut self) -> Result<ScaleReading, ScaleError> {
-            if self.dead {
-                self.reads_after_death.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
-                return Err(ScaleError::Timeout { what: "SI".into(), timeout_ms: 2000 });
-            }
-            let reading = self.inner.read().await?;
-            self.dead = reading.grams > self.fail_above_g;
+            self.failed = reading.grams > self.fail_above_g;
             Ok(reading)
         }
 
@@ -1405,13 +1407,9 @@ mod tests {
     #[tokio::test]
     async fn righting_after_a_balance_fault_never_waits_on_the_balance() {
         let (sim, mut station, pour_pose) = water_cup().await;
-        let reads = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
-        station.scale = Box::new(CountingDeadScale {
-            inner: Box::new(sim.sim.scale()),
-            fail_above_g: 2.0,
-            dead: false,
-            reads_after_death: reads.clone(),
-        });
+        let scale = FailingScale::boxed(&sim, Failure::TimesOut);
+        let reads = scale.reads_after_failure.clone();
+        station.scale = scale;
         let mut executor = Executor::new(&mut station, ExecutorConfig::default());
         let baseline_g = executor.take_baseline(&mut NoObserver).await.unwrap().grams;
         let spec = water_pour(10.0, 0.5, pour_pose, baseline_g);
@@ -1466,11 +1464,7 @@ mod tests {
     #[tokio::test]
     async fn a_balance_lost_mid_pour_aborts_and_the_container_is_righted() {
         let (sim, mut station, pour_pose) = water_cup().await;
-        station.scale = Box::new(DyingScale {
-            inner: Box::new(sim.sim.scale()),
-            fail_above_g: 2.0,
-            dead: false,
-        });
+        station.scale = FailingScale::boxed(&sim, Failure::Disconnected);
         let mut executor = Executor::new(&mut station, ExecutorConfig::default());
         let baseline_g = executor.take_baseline(&mut NoObserver).await.unwrap().grams;
         let spec = water_pour(10.0, 0.5, pour_pose, baseline_g);
@@ -1488,45 +1482,10 @@ mod tests {
         assert!(result.final_g <= sim.sim.truth().landed_g + 0.05, "reported more than landed");
     }
 
-    /// The simulator's balance, silent (a read never answers) once it has read `fail_above_g`.
-    struct SilentScale {
-        inner: Box<dyn Scale>,
-        fail_above_g: f64,
-        silent: bool,
-    }
-
-    #[async_trait]
-    impl Scale for SilentScale {
-        fn info(&self) -> quama_station::ScaleInfo {
-            self.inner.info()
-        }
-
-        async fn read(&mut self) -> Result<ScaleReading, ScaleError> {
-            if self.silent {
-                std::future::pending::<()>().await;
-            }
-            let reading = self.inner.read().await?;
-            self.silent = reading.grams > self.fail_above_g;
-            Ok(reading)
-        }
-
-        async fn tare(&mut self) -> Result<(), ScaleError> {
-            self.inner.tare().await
-        }
-
-        async fn zero(&mut self) -> Result<(), ScaleError> {
-            self.inner.zero().await
-        }
-    }
-
     #[tokio::test]
     async fn a_silent_balance_trips_at_the_reply_deadline_not_the_drivers_timeout() {
         let (sim, mut station, pour_pose) = water_cup().await;
-        station.scale = Box::new(SilentScale {
-            inner: Box::new(sim.sim.scale()),
-            fail_above_g: 2.0,
-            silent: false,
-        });
+        station.scale = FailingScale::boxed(&sim, Failure::Silent);
         let config = ExecutorConfig::default();
         let mut executor = Executor::new(&mut station, config);
         let baseline_g = executor.take_baseline(&mut NoObserver).await.unwrap().grams;
