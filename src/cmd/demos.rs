@@ -11,7 +11,8 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
-use quama_engine::records::demo_record::{collect_episode, DemoGrid};
+use quama_engine::records::demo_noise::ActionNoise;
+use quama_engine::records::demo_record::{collect_noisy_episode, DemoGrid};
 use quama_engine::run::control::pd::PdController;
 use quama_engine::run::control::teleop::TeleopController;
 use quama_engine::run::control::Controller;
@@ -86,9 +87,36 @@ struct CollectArgs {
     /// Seed of the trial set (fills, simulator noise, the demonstrator's habits).
     #[arg(long, default_value_t = 2026, value_parser = super::numbers::seed)]
     seed: u64,
+    /// DART-style noise injection: the standard deviation (degrees) of a slowly wandering
+    /// offset added to the executed tilt, the recorded action staying the demonstrator's
+    /// intended one (0: no noise).
+    #[arg(long, default_value_t = 0.0)]
+    noise_deg: f64,
+    /// With noise: holds (the executed pose freezes for 0.5 to 2 s while the demonstrator's
+    /// intention goes on) start at this rate per second of pour.
+    #[arg(long, default_value_t = 0.1)]
+    noise_hold_rate: f64,
+    /// With noise: the fraction of episodes poured without it.
+    #[arg(long, default_value_t = 0.25)]
+    noise_clean: f64,
     /// No progress bar.
     #[arg(long, short)]
     quiet: bool,
+}
+
+impl CollectArgs {
+    /// The perturbation the options ask for.
+    fn noise(&self) -> ActionNoise {
+        // The holds come with the tilt noise: `--noise-deg 0` (the default) is a clean set.
+        if self.noise_deg <= 0.0 {
+            return ActionNoise::NONE;
+        }
+        ActionNoise {
+            hold_rate_per_s: self.noise_hold_rate,
+            clean_fraction: self.noise_clean,
+            ..ActionNoise::with_tilt_sd(self.noise_deg)
+        }
+    }
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
@@ -115,6 +143,8 @@ async fn collect(args: CollectArgs) -> anyhow::Result<ExitCode> {
     if args.count == 0 {
         anyhow::bail!("--count must be at least 1");
     }
+    let noise = args.noise();
+    noise.validate().context("--noise-deg, --noise-hold-rate, --noise-clean")?;
     let library = ProfileLibrary::builtin().map_err(|d| anyhow::anyhow!("{d}"))?;
     for m in &args.materials {
         library.material(m).with_context(|| format!("--materials: unknown material '{m}'"))?;
@@ -148,8 +178,8 @@ async fn collect(args: CollectArgs) -> anyhow::Result<ExitCode> {
     let mut by_material: std::collections::BTreeMap<String, (f64, usize, usize)> =
         std::collections::BTreeMap::new();
     for (i, trial) in trials.iter().enumerate() {
-        let mut controller = args.controller.build(trial.seed);
-        let (episode, result) = collect_episode(&library, trial, executor, controller.as_mut())
+        let controller = args.controller.build(trial.seed);
+        let (episode, result) = collect_noisy_episode(&library, trial, executor, controller, noise)
             .await
             .with_context(|| {
                 format!(

@@ -16,6 +16,7 @@ use rand::{Rng, SeedableRng};
 
 use crate::language::budget;
 use crate::language::profile::ProfileLibrary;
+use crate::records::demo_noise::{ActionNoise, IntendedSlot, NoisyDemonstrator};
 use crate::run::control::onset::flow_onset_tilt_deg;
 use crate::run::control::Controller;
 use crate::run::eval::{run_trial, EvalError, PourSource, Trial, TrialResult};
@@ -81,6 +82,34 @@ pub fn task_of(trial: &Trial) -> String {
     format!("pour {} g {} from {}", trial.target_g, trial.material, trial.container)
 }
 
+/// Runs `trial` on a fresh simulated station under `demonstrator` with its executed commands
+/// perturbed by `noise` (DART, [`crate::records::demo_noise`]), recording the intended
+/// commands as the episode's actions. With [`ActionNoise::NONE`] this is
+/// [`collect_episode`].
+pub async fn collect_noisy_episode(
+    library: &ProfileLibrary,
+    trial: &Trial,
+    executor: ExecutorConfig,
+    demonstrator: Box<dyn Controller>,
+    noise: ActionNoise,
+) -> Result<(Episode, TrialResult), EvalError> {
+    let mut noisy = NoisyDemonstrator::new(demonstrator, noise, trial.seed);
+    let mut recorder = DemoRecorder::new(trial.target_g, trial.source(library)?)
+        .with_intended(noisy.intended_slot());
+    let result =
+        run_trial(library, trial, &SimConfig::default(), executor, &mut noisy, &mut recorder)
+            .await?;
+    let episode = recorder.finish(
+        task_of(trial),
+        &trial.material,
+        &trial.container,
+        &result.result,
+        1.0 / executor.period_s,
+        trial.seed,
+    );
+    Ok((episode, result))
+}
+
 /// Runs `trial` on a fresh simulated station under `controller` and records it.
 pub async fn collect_episode(
     library: &ProfileLibrary,
@@ -110,11 +139,21 @@ pub struct DemoRecorder {
     start_s: Option<f64>,
     target_g: f64,
     source: PourSource,
+    /// Where a noisy demonstrator leaves its intended command (the action recorded in place
+    /// of the executed one when set).
+    intended: Option<IntendedSlot>,
 }
 
 impl DemoRecorder {
     pub fn new(target_g: f64, source: PourSource) -> Self {
-        DemoRecorder { frames: Vec::new(), start_s: None, target_g, source }
+        DemoRecorder { frames: Vec::new(), start_s: None, target_g, source, intended: None }
+    }
+
+    /// Records the intended commands a [`NoisyDemonstrator`] leaves in `slot` instead of the
+    /// executed ones, on the pour ticks it perturbed.
+    pub fn with_intended(mut self, slot: IntendedSlot) -> Self {
+        self.intended = Some(slot);
+        self
     }
 
     /// The episode, once the pour is over.
@@ -147,7 +186,11 @@ impl StepObserver for DemoRecorder {
         }
         let start_s = *self.start_s.get_or_insert(tick.time_s);
         let pose = tick.pose.to_array();
-        let action = tick.action.map_or(pose, |a| a.to_array());
+        let intended = match (&self.intended, tick.phase) {
+            (Some(slot), Phase::Pour) => slot.lock().unwrap_or_else(|e| e.into_inner()).take(),
+            _ => None,
+        };
+        let action = intended.or(tick.action).map_or(pose, |a| a.to_array());
         let q = tick.quantity_g as f32;
         self.frames.push(Frame {
             timestamp_s: (tick.time_s - start_s) as f32,

@@ -2,6 +2,7 @@
 //! metrics and demonstration episodes.
 
 pub mod audit;
+pub mod demo_noise;
 pub mod demo_record;
 pub mod metrics;
 pub mod plot;
