@@ -184,3 +184,44 @@ fn demos_train_and_a_bc_pour_through_the_binary() {
     assert!(stderr.contains("policy_liquid.safetensors"), "{stderr}");
     assert!(stderr.contains("quama-dose train"), "{stderr}");
 }
+
+#[test]
+fn noisy_collection_through_the_binary_is_seeded_and_checked() {
+    let dir = tempfile::tempdir().unwrap();
+    let collect = |name: &str, extra: &[&str]| {
+        let out = dir.path().join(name);
+        let mut args = vec![
+            "demos",
+            "collect",
+            "--quiet",
+            "--materials",
+            "water",
+            "--targets",
+            "10",
+            "--count",
+            "4",
+            "--seed",
+            "5",
+            "--out",
+        ];
+        let out_s = out.to_str().unwrap().to_string();
+        args.push(&out_s);
+        args.extend_from_slice(extra);
+        (quama(&args), out)
+    };
+    let hash = |p: &Path| {
+        quama_models::dataset::dataset_hash(&quama_models::dataset::read_dataset(p).unwrap())
+    };
+    let noise = ["--noise-deg", "1.5", "--noise-clean", "0"];
+    let (a, a_dir) = collect("a", &noise);
+    ok(&a, "noisy collect");
+    let (b, b_dir) = collect("b", &noise);
+    ok(&b, "noisy collect again");
+    assert_eq!(hash(&a_dir), hash(&b_dir), "the same seed, the same noisy data");
+    let (clean, clean_dir) = collect("clean", &[]);
+    ok(&clean, "clean collect");
+    assert_ne!(hash(&a_dir), hash(&clean_dir), "the noise changed nothing");
+    let (bad, _) = collect("bad", &["--noise-deg", "1", "--noise-clean", "2"]);
+    assert!(!bad.status.success(), "a clean fraction of 2 was accepted");
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("clean fraction"));
+}
