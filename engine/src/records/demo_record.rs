@@ -94,20 +94,9 @@ pub async fn collect_noisy_episode(
     noise: ActionNoise,
 ) -> Result<(Episode, TrialResult), EvalError> {
     let mut noisy = NoisyDemonstrator::new(demonstrator, noise, trial.seed);
-    let mut recorder = DemoRecorder::new(trial.target_g, trial.source(library)?)
+    let recorder = DemoRecorder::new(trial.target_g, trial.source(library)?)
         .with_intended(noisy.intended_slot());
-    let result =
-        run_trial(library, trial, &SimConfig::default(), executor, &mut noisy, &mut recorder)
-            .await?;
-    let episode = recorder.finish(
-        task_of(trial),
-        &trial.material,
-        &trial.container,
-        &result.result,
-        1.0 / executor.period_s,
-        trial.seed,
-    );
-    Ok((episode, result))
+    record_trial(library, trial, executor, &mut noisy, recorder).await
 }
 
 /// Runs `trial` on a fresh simulated station under `controller` and records it.
@@ -117,7 +106,18 @@ pub async fn collect_episode(
     executor: ExecutorConfig,
     controller: &mut dyn Controller,
 ) -> Result<(Episode, TrialResult), EvalError> {
-    let mut recorder = DemoRecorder::new(trial.target_g, trial.source(library)?);
+    let recorder = DemoRecorder::new(trial.target_g, trial.source(library)?);
+    record_trial(library, trial, executor, controller, recorder).await
+}
+
+/// Runs `trial` on a fresh simulated station under `controller`, every tick into `recorder`.
+async fn record_trial(
+    library: &ProfileLibrary,
+    trial: &Trial,
+    executor: ExecutorConfig,
+    controller: &mut dyn Controller,
+    mut recorder: DemoRecorder,
+) -> Result<(Episode, TrialResult), EvalError> {
     let result =
         run_trial(library, trial, &SimConfig::default(), executor, controller, &mut recorder)
             .await?;

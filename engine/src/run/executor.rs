@@ -883,34 +883,19 @@ impl<'a> Executor<'a> {
     async fn read_scale(&mut self) -> Result<ScaleReading, Fault> {
         let waited_s = self.config.safety.max_reply_s;
         let station = &mut *self.station;
-        let deadline_s = station.clock.now_s() + waited_s;
-        tokio::select! {
-            // A simulated balance answers at once; the station clock is polled only while
-            // a device keeps the read pending.
-            biased;
-            read = station.scale.read() => {
-                read.map_err(|e| AbortReason::ScaleFault { message: e.to_string() })
-            }
-            slept = station.clock.sleep_until(deadline_s) => Err(match slept {
-                Ok(()) => AbortReason::Silent { device: Device::Scale, waited_s },
-                Err(e) => AbortReason::ClockFault { message: e.to_string() },
-            }),
-        }
+        let read = station.scale.read();
+        let read =
+            async { read.await.map_err(|e| AbortReason::ScaleFault { message: e.to_string() }) };
+        within_reply_time(station.clock.as_mut(), waited_s, Device::Scale, read).await
     }
 
     /// The arm's pose, with the same deadline as [`Self::read_scale`].
     async fn read_arm(&mut self) -> Result<Pose, Fault> {
         let waited_s = self.config.safety.max_reply_s;
         let station = &mut *self.station;
-        let deadline_s = station.clock.now_s() + waited_s;
-        tokio::select! {
-            biased;
-            pose = station.arm.pose() => pose.map_err(arm_fault),
-            slept = station.clock.sleep_until(deadline_s) => Err(match slept {
-                Ok(()) => AbortReason::Silent { device: Device::Arm, waited_s },
-                Err(e) => AbortReason::ClockFault { message: e.to_string() },
-            }),
-        }
+        let read = station.arm.pose();
+        let read = async { read.await.map_err(arm_fault) };
+        within_reply_time(station.clock.as_mut(), waited_s, Device::Arm, read).await
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -1004,6 +989,27 @@ fn controller_fault(err: ControlError) -> AbortReason {
 /// true tilt is within `max_tilt_deg` (yaw, a turn about the vertical, tilts nothing). A
 /// negative roll tips the container away from its lip and is never a pour: it is 0, as
 /// before the pitch was counted.
+/// `read`'s answer, or [`AbortReason::Silent`] for `device` once `waited_s` of station time
+/// has passed without one.
+async fn within_reply_time<T>(
+    clock: &mut dyn quama_station::StationClock,
+    waited_s: f64,
+    device: Device,
+    read: impl std::future::Future<Output = Result<T, Fault>>,
+) -> Result<T, Fault> {
+    let deadline_s = clock.now_s() + waited_s;
+    tokio::select! {
+        // A simulated device answers at once; the station clock is polled only while a
+        // device keeps the read pending.
+        biased;
+        answer = read => answer,
+        slept = clock.sleep_until(deadline_s) => Err(match slept {
+            Ok(()) => AbortReason::Silent { device, waited_s },
+            Err(e) => AbortReason::ClockFault { message: e.to_string() },
+        }),
+    }
+}
+
 fn bound_command(target: Pose, context: &PourContext) -> Result<Pose, Fault> {
     if target.to_array().iter().any(|v| !v.is_finite()) {
         return Err(controller_fault(ControlError::NotFinite(format!("pose target {target:?}"))));
