@@ -26,15 +26,12 @@ use quama_hardware::xarm::{ClientConfig, XArmClient};
 /// Longest a whole `run` may take (the pour is about 30 s of real time, settling included).
 const RUN_WATCHDOG: Duration = Duration::from_secs(180);
 /// The step's tolerance, grams (the recipe's `within`). PD's 10 g water pour depends on how
-/// old its readings are: the stream starts near the onset in a surge, and a later reading
-/// means a later, bigger back-off and a stall that PD then nudges out of. In process the
-/// balance's frames fall on the control ticks (a reading 0 s old); over the wire the
-/// balance's 10 Hz frames run on their own clock, so a reading is up to 0.1 s old, plus the
-/// pan-load feed's and the balance server's 10 ms ticks. Measured on 10 g: over the wire,
-/// 30 runs, 9.36 to 12.68 g (MAE 0.8 to 1.0 g; 5 of 30 beyond 2 g, the tolerance this test
-/// had and failed in CI); in process, 30 seeds, 10.21 to 11.16 g (MAE 0.48 g); in process with every frame
-/// 0.09 s old, 20 seeds, up to 12.92 g. 3.5 g is that worst case and a half gram for the
-/// wire's extra 10 to 20 ms.
+/// old its readings are (a later reading, a later back-off, a stall, a nudge into a surge).
+/// In process the balance's frames fall on the control ticks; over the wire they run on
+/// their own clock, up to 0.1 s old, plus the feed's and the server's 10 ms ticks
+/// (docs/SIMULATOR.md, "Not modelled"). Measured on 10 g: over the wire, 30 runs, 9.36 to
+/// 12.68 g (5 beyond the 2 g this test had); in process with every frame 0.09 s old, up to
+/// 12.92 g. 3.5 g is that worst case and half a gram for the wire's extra 10 to 20 ms.
 const TOLERANCE_G: f64 = 3.5;
 
 /// The wire pours run in real time, one at a time: two at once on a loaded 2-core machine
