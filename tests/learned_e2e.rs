@@ -131,6 +131,73 @@ fn demos_train_and_a_bc_pour_through_the_binary() {
     assert!(evaluated.contains("| qpm_delta.safetensors | all |"), "{evaluated}");
     assert!(evaluated.contains("| qpm_absolute.safetensors | 10 |"), "{evaluated}");
 
+    // Choosing the kept epoch by pouring: epoch 1 is not judged, epoch 2 is, so epoch 2 is
+    // kept whatever the losses say, and the card records its closed-loop score.
+    let selected = dir.path().join("selected");
+    let trained = ok(
+        &quama(&[
+            "train",
+            "--quiet",
+            "--tiny",
+            "--data",
+            data_s,
+            "--out",
+            selected.to_str().unwrap(),
+            "--models",
+            "policy-liquid",
+            "--max-epochs",
+            "2",
+            "--validation",
+            "0.34",
+            "--select-by",
+            "pours",
+            "--select-pours",
+            "1",
+            "--select-from-epoch",
+            "2",
+            "--select-with",
+            weights_s,
+        ]),
+        "train --select-by pours",
+    );
+    assert!(trained.contains("best epoch 2/2"), "{trained}");
+    let card: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(selected.join("policy_liquid.card.json")).unwrap(),
+    )
+    .unwrap();
+    let fit = &card["fit"];
+    assert!(fit["history"][0].get("judged_score").is_none(), "{fit}");
+    let score = fit["history"][1]["judged_score"].as_f64().unwrap();
+    assert!(score.is_finite() && score >= 0.0, "{fit}");
+    assert_eq!(fit["best_judged_score"].as_f64(), Some(score));
+    assert!(fit["judge_time_s"].as_f64().unwrap() > 0.0);
+    let md = std::fs::read_to_string(selected.join("policy_liquid.card.md")).unwrap();
+    assert!(md.contains("closed-loop MAE on the tuning pours"), "{md}");
+    // Without the models the pours need, a clear error naming the missing file.
+    let empty = dir.path().join("no-companions");
+    std::fs::create_dir(&empty).unwrap();
+    let out = quama(&[
+        "train",
+        "--quiet",
+        "--tiny",
+        "--data",
+        data_s,
+        "--out",
+        selected.to_str().unwrap(),
+        "--models",
+        "policy-liquid",
+        "--max-epochs",
+        "1",
+        "--select-by",
+        "pours",
+        "--select-with",
+        empty.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("policy_granule.safetensors"), "{stderr}");
+    assert!(stderr.contains("--select-with"), "{stderr}");
+
     // A BC pour with those weights; its run start names the policy files and their hashes.
     let recipe = dir.path().join("bc.yaml");
     std::fs::write(&recipe, "recipe: bc smoke\nsteps:\n  - pour 10 g water from A\n").unwrap();

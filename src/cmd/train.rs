@@ -5,22 +5,30 @@
 //! The models: the skill policy for liquids (ACT head) and for granules (diffusion head),
 //! goal-weighted and vanilla (ablation); the delta QPM and the absolute QPM (ablation). All
 //! train through `quama_models::train::fit` (seeded episode-level split, AdamW, early
-//! stopping, a wall-clock budget per model). `--evaluate` instead measures the QPMs in the
-//! weights folder on a dataset (1-step and K-step error by target).
+//! stopping, a wall-clock budget per model). `--select-by pours` keeps the policy epoch that
+//! pours best on the tuning trials (`quama_models::train::fit_judged`), because a policy's
+//! validation loss does not tell whether it stalls. `--evaluate` instead measures the QPMs in
+//! the weights folder on a dataset (1-step and K-step error by target).
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::Context;
+use candle_nn::VarMap;
 use indicatif::{ProgressBar, ProgressStyle};
 use quama_engine::run::control::learned::{
     default_weights_dir, policy_file, qpm_file, LoadedQpm, MaterialKind, PolicyVariant,
 };
+use quama_engine::run::eval::Trial;
+use quama_engine::run::experiments::tuning::{closed_loop_mae_g, tuning_trials, TUNING_SEED};
+use quama_engine::run::experiments::Method;
 use quama_engine::ProfileLibrary;
 use quama_models::dataset::read_dataset;
 use quama_models::demo::Episode;
-use quama_models::policy::{train_policy, PolicyConfig, Weighting};
+use quama_models::policy::{
+    train_policy, train_policy_judged, PolicyConfig, SkillPolicy, Weighting,
+};
 use quama_models::qpm::{episode_windows, evaluate_qpm, train_qpm, QpmConfig, QpmVariant};
 use quama_models::train::{EpochProgress, FitConfig};
 
@@ -53,15 +61,45 @@ pub struct Args {
     /// Seeds the split, initial weights, shuffling and diffusion noise.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Validate, judge and keep an exponential moving average of the weights with this decay
+    /// per optimiser step (e.g. 0.995) instead of the last step's weights.
+    #[arg(long)]
+    ema_decay: Option<f64>,
     /// Tiny networks (width 16, one layer), for tests and smoke runs.
     #[arg(long)]
     tiny: bool,
+    /// How each policy's kept epoch is chosen: the lowest validation loss, or the lowest
+    /// closed-loop MAE on the tuning trials (`eval tune-pd`'s seeds, not the evaluation's),
+    /// poured after every epoch by QuaMa (weighted policies) or BC (vanilla ones). The QPMs
+    /// always keep their lowest validation loss.
+    #[arg(long, value_enum, default_value_t = Selection::Validation)]
+    select_by: Selection,
+    /// With `--select-by pours`: tuning pours per material and target (10, 20, 30 g).
+    #[arg(long, default_value_t = 2)]
+    select_pours: usize,
+    /// With `--select-by pours`: the first epoch to pour with (earlier ones are not kept).
+    #[arg(long, default_value_t = 1)]
+    select_from_epoch: usize,
+    /// With `--select-by pours`: where the other models the pours need come from (the other
+    /// material's policy, the delta QPM); default the repository's models/weights.
+    #[arg(long)]
+    select_with: Option<PathBuf>,
+    /// With `--select-by pours`: worker threads for the tuning pours.
+    #[arg(long, default_value_t = 1)]
+    select_threads: usize,
     /// Measure the QPMs already in the weights folder on --data instead of training.
     #[arg(long)]
     evaluate: bool,
     /// No progress bars.
     #[arg(long, short)]
     quiet: bool,
+}
+
+/// How a policy's kept epoch is chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Selection {
+    Validation,
+    Pours,
 }
 
 /// A shipped model.
@@ -117,6 +155,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         patience: args.patience,
         budget_s: Some(args.budget_s),
         seed: args.seed,
+        ema_decay: args.ema_decay,
         ..FitConfig::default()
     };
     let models = if args.models.is_empty() { ALL.to_vec() } else { args.models.clone() };
@@ -127,10 +166,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         let on_epoch = |p: &EpochProgress| {
             bar.set_position(p.epoch as u64);
             bar.set_message(format!(
-                "train {:.4} val {} best {:.4}@{}",
+                "train {:.4} val {} pours {} best @{}",
                 p.train_loss,
-                p.validation_loss.map_or("-".into(), |v| format!("{v:.4}")),
-                p.best_loss,
+                fmt_loss(p.validation_loss),
+                p.judged_score.map_or("-".into(), |v| format!("{v:.3} g")),
                 p.best_epoch
             ));
         };
@@ -166,17 +205,39 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                     cfg.diffusion.train_steps = 20;
                     cfg.diffusion.inference_steps = 4;
                 }
-                let trained = train_policy(data, cfg, &fit, args.validation, &command, on_epoch)
-                    .with_context(|| format!("training {}", model.file()))?;
+                let kind = if liquid { MaterialKind::Liquid } else { MaterialKind::Granule };
+                let variant =
+                    if vanilla { PolicyVariant::Vanilla } else { PolicyVariant::Weighted };
+                let trained = match args.select_by {
+                    Selection::Validation => {
+                        train_policy(data, cfg, &fit, args.validation, &command, on_epoch)
+                    }
+                    Selection::Pours => {
+                        let mut judge = PourJudge::new(&args, &library, kind, variant)?;
+                        let result = train_policy_judged(
+                            data,
+                            cfg,
+                            &fit,
+                            args.validation,
+                            &command,
+                            |policy, varmap, epoch| judge.score(policy, varmap, epoch),
+                            on_epoch,
+                        );
+                        judge.clean_up();
+                        result
+                    }
+                }
+                .with_context(|| format!("training {}", model.file()))?;
                 trained.save(&path).with_context(|| format!("saving {}", path.display()))?;
                 format!(
-                    "{} episodes, best epoch {}/{} ({:?}), val loss {}, roll MAE {:.2} deg \
-                     (near goal {}), {:.0} s",
+                    "{} episodes, best epoch {}/{} ({:?}), val loss {}, tuning MAE {}, roll MAE \
+                     {:.2} deg (near goal {}), {:.0} s",
                     data.len(),
                     trained.report.best_epoch,
                     trained.report.epochs_run,
                     trained.report.stop,
                     fmt_loss(trained.report.best_validation_loss),
+                    trained.report.best_judged_score.map_or("-".into(), |v| format!("{v:.3} g")),
                     trained.metrics.roll_mae_deg,
                     trained
                         .metrics
@@ -217,6 +278,98 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     println!("trained in {:.0} s", all_start.elapsed().as_secs_f64());
     Ok(ExitCode::SUCCESS)
+}
+
+/// Scores a policy's epochs by pouring with them on the tuning trials: each epoch's weights
+/// go into a scratch folder beside copies of the other models the controller needs.
+struct PourJudge<'a> {
+    library: &'a ProfileLibrary,
+    scratch: PathBuf,
+    file: &'static str,
+    method: Method,
+    trials: Vec<Trial>,
+    from_epoch: usize,
+    threads: usize,
+    quiet: bool,
+}
+
+impl<'a> PourJudge<'a> {
+    fn new(
+        args: &Args,
+        library: &'a ProfileLibrary,
+        kind: MaterialKind,
+        variant: PolicyVariant,
+    ) -> anyhow::Result<Self> {
+        let file = policy_file(kind, variant);
+        let scratch = std::env::temp_dir().join(format!(
+            "quama-select-{}-{}",
+            std::process::id(),
+            file.trim_end_matches(".safetensors")
+        ));
+        std::fs::create_dir_all(&scratch)
+            .with_context(|| format!("cannot create {}", scratch.display()))?;
+        let with = args.select_with.clone().unwrap_or_else(default_weights_dir);
+        let other = match kind {
+            MaterialKind::Liquid => MaterialKind::Granule,
+            MaterialKind::Granule => MaterialKind::Liquid,
+        };
+        for companion in [policy_file(other, variant), qpm_file(QpmVariant::Delta), "quama.json"] {
+            let from = with.join(companion);
+            if companion == "quama.json" && !from.exists() {
+                continue;
+            }
+            std::fs::copy(&from, scratch.join(companion)).with_context(|| {
+                format!(
+                    "--select-by pours needs {} (point --select-with at a folder holding it)",
+                    from.display()
+                )
+            })?;
+        }
+        let method = match variant {
+            PolicyVariant::Weighted => Method::Quama,
+            PolicyVariant::Vanilla => Method::BcVanilla,
+        };
+        Ok(PourJudge {
+            library,
+            scratch,
+            file,
+            method,
+            trials: tuning_trials(library, kind, args.select_pours, TUNING_SEED),
+            from_epoch: args.select_from_epoch,
+            threads: args.select_threads,
+            quiet: args.quiet,
+        })
+    }
+
+    fn score(
+        &mut self,
+        policy: &SkillPolicy,
+        varmap: &VarMap,
+        epoch: usize,
+    ) -> Result<Option<f64>, String> {
+        if epoch < self.from_epoch {
+            return Ok(None);
+        }
+        let path = self.scratch.join(self.file);
+        policy.save(varmap, &path).map_err(|e| e.to_string())?;
+        let mae_g =
+            closed_loop_mae_g(self.library, &self.scratch, self.method, &self.trials, self.threads)
+                .map_err(|e| e.to_string())?;
+        if self.quiet {
+            eprintln!(
+                "{} epoch {epoch}: {} MAE {mae_g:.3} g on {} tuning pours",
+                self.file,
+                self.method.name(),
+                self.trials.len()
+            );
+        }
+        Ok(Some(mae_g))
+    }
+
+    fn clean_up(&self) {
+        // Scratch copies only; a failure to remove them loses nothing.
+        let _ = std::fs::remove_dir_all(&self.scratch);
+    }
 }
 
 fn fmt_loss(v: Option<f64>) -> String {

@@ -32,7 +32,7 @@ pub use sample::{
 use crate::demo::wrap_deg;
 use crate::demo::Episode;
 use crate::train::{
-    self, fit, held_out, seeded_var_builder, split_episodes, DatasetSummary, EpochProgress,
+    self, fit_judged, held_out, seeded_var_builder, split_episodes, DatasetSummary, EpochProgress,
     FitConfig, FitReport, ModelCard, Phase, TrainError, WeightsMeta,
 };
 use net::{timestep_embedding, ChunkNet};
@@ -473,6 +473,22 @@ pub fn train_policy(
     command: &str,
     progress: impl FnMut(&EpochProgress),
 ) -> Result<TrainedPolicy, PolicyError> {
+    let no_judge = |_: &SkillPolicy, _: &VarMap, _: usize| Ok(None);
+    train_policy_judged(episodes, cfg, fit_config, validation_fraction, command, no_judge, progress)
+}
+
+/// [`train_policy`], keeping the epoch that `judge` scores best (see
+/// [`crate::train::fit_judged`]). `judge(policy, varmap, epoch)` sees the weights as they
+/// are after that epoch; it may save them (`policy.save(varmap, path)`) and pour with them.
+pub fn train_policy_judged(
+    episodes: &[Episode],
+    cfg: PolicyConfig,
+    fit_config: &FitConfig,
+    validation_fraction: f64,
+    command: &str,
+    mut judge: impl FnMut(&SkillPolicy, &VarMap, usize) -> Result<Option<f64>, String>,
+    progress: impl FnMut(&EpochProgress),
+) -> Result<TrainedPolicy, PolicyError> {
     cfg.validate()?;
     let split = split_episodes(episodes.len(), validation_fraction, fit_config.seed)?;
     let samples_of = |indices: &[usize]| -> Result<Vec<PolicySample>, PolicyError> {
@@ -493,7 +509,7 @@ pub fn train_policy(
         seeded_var_builder(&varmap, fit_config.seed, &device),
     )?;
     let mut train_rng = ChaCha8Rng::seed_from_u64(fit_config.seed ^ 0x0d1f_f051_0a5e);
-    let report = fit(
+    let report = fit_judged(
         &varmap,
         &train_samples,
         &validation_samples,
@@ -508,6 +524,9 @@ pub fn train_policy(
             }
             .map_err(candle_core::Error::wrap)?;
             policy.loss(&batch)
+        },
+        |epoch| {
+            judge(&policy, &varmap, epoch).map_err(|reason| TrainError::Judge { epoch, reason })
         },
         progress,
     )?;

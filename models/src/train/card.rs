@@ -160,6 +160,13 @@ impl ModelCard {
                 let _ = writeln!(md, "| validation loss | none (no validation set) |");
             }
         }
+        if let Some(score) = fit.best_judged_score {
+            let _ = writeln!(
+                md,
+                "| epoch chosen by | closed-loop MAE on the tuning pours, {score:.3} g ({:.0} s of pouring) |",
+                fit.judge_time_s
+            );
+        }
         if let Some(metrics) = self.metrics.as_object() {
             for (name, value) in metrics {
                 match value.as_f64() {

@@ -29,6 +29,10 @@ pub struct FitConfig {
     pub budget_s: Option<f64>,
     /// Seeds the split, the initial weights and the shuffling.
     pub seed: u64,
+    /// Keep an exponential moving average of the weights with this decay per step (0.999 =
+    /// a memory of about a thousand steps), and validate, judge and keep the average
+    /// rather than the last step's weights; `None` keeps the raw weights.
+    pub ema_decay: Option<f64>,
 }
 
 impl Default for FitConfig {
@@ -42,6 +46,7 @@ impl Default for FitConfig {
             min_relative_improvement: 1e-3,
             budget_s: Some(900.0),
             seed: 0,
+            ema_decay: None,
         }
     }
 }
@@ -63,6 +68,9 @@ impl FitConfig {
         }
         if !(self.min_relative_improvement.is_finite() && self.min_relative_improvement >= 0.0) {
             return bad("min_relative_improvement", "must be zero or positive");
+        }
+        if self.ema_decay.is_some_and(|d| !(d.is_finite() && (0.0..1.0).contains(&d))) {
+            return bad("ema_decay", "must be at least 0 and below 1");
         }
         if let Some(b) = self.budget_s {
             if !(b.is_finite() && b > 0.0) {
@@ -101,7 +109,9 @@ pub struct EpochProgress {
     pub train_loss: f64,
     /// Validation loss after this epoch; `None` without a validation set.
     pub validation_loss: Option<f64>,
-    /// Best monitored loss so far and its epoch.
+    /// The judge's score of this epoch's weights (lower is better), when it judged them.
+    pub judged_score: Option<f64>,
+    /// The monitored loss of the selected epoch so far, and that epoch.
     pub best_loss: f64,
     pub best_epoch: usize,
     pub epochs_without_improvement: usize,
@@ -114,6 +124,8 @@ pub struct EpochLosses {
     pub epoch: usize,
     pub train_loss: f64,
     pub validation_loss: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub judged_score: Option<f64>,
 }
 
 /// Why the fit ended.
@@ -129,9 +141,17 @@ pub enum StopReason {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FitReport {
     pub epochs_run: usize,
+    /// The epoch whose weights were kept: the best judged one when a judge scored any
+    /// epoch, otherwise the one with the lowest monitored loss.
     pub best_epoch: usize,
     /// The monitored loss (validation, or training without a validation set) at `best_epoch`.
     pub best_loss: f64,
+    /// The judge's score at `best_epoch`; `None` when nothing was judged.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub best_judged_score: Option<f64>,
+    /// Seconds spent judging, which the budget does not count.
+    #[serde(default)]
+    pub judge_time_s: f64,
     pub best_train_loss: f64,
     pub best_validation_loss: Option<f64>,
     pub stop: StopReason,
@@ -157,11 +177,36 @@ pub fn fit<T, L, P>(
     train: &[T],
     validation: &[T],
     cfg: &FitConfig,
+    loss: L,
+    progress: P,
+) -> Result<FitReport, TrainError>
+where
+    L: FnMut(&[&T], BatchContext) -> candle_core::Result<Tensor>,
+    P: FnMut(&EpochProgress),
+{
+    fit_judged(varmap, train, validation, cfg, loss, |_| Ok(None), progress)
+}
+
+/// [`fit`], with the kept epoch chosen by `judge` rather than by the monitored loss.
+///
+/// After each epoch's validation, `judge(epoch)` may score the variables as they are then
+/// (lower is better; `None` leaves the epoch unjudged). The weights kept are those of the
+/// best-scored epoch, or, until an epoch is scored, those of the lowest monitored loss.
+/// Early stopping still follows the monitored loss, so a judge changes which epoch is kept,
+/// not how long training runs; the time it takes is not charged to `cfg.budget_s`. This is
+/// for scores that the loss does not predict, such as closed-loop pours.
+pub fn fit_judged<T, L, J, P>(
+    varmap: &VarMap,
+    train: &[T],
+    validation: &[T],
+    cfg: &FitConfig,
     mut loss: L,
+    mut judge: J,
     mut progress: P,
 ) -> Result<FitReport, TrainError>
 where
     L: FnMut(&[&T], BatchContext) -> candle_core::Result<Tensor>,
+    J: FnMut(usize) -> Result<Option<f64>, TrainError>,
     P: FnMut(&EpochProgress),
 {
     cfg.validate()?;
@@ -175,22 +220,27 @@ where
         weight_decay: cfg.weight_decay,
         ..ParamsAdamW::default()
     };
+    let mut average = match cfg.ema_decay {
+        Some(_) => Some(Average { weights: snapshot(&vars)? }),
+        None => None,
+    };
     let mut optimiser = AdamW::new(vars.iter().map(|(_, v)| v.clone()).collect(), params)?;
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let mut order: Vec<usize> = (0..train.len()).collect();
 
-    let mut best_loss = f64::INFINITY;
-    let mut best_epoch = 0;
-    let mut best_train = f64::NAN;
-    let mut best_validation = None;
-    let mut best_weights = snapshot(&vars)?;
+    // The lowest monitored loss drives early stopping; the selected epoch is what is kept.
+    let mut lowest_loss = f64::INFINITY;
     let mut since_best = 0;
+    let mut selected: Option<Selected> = None;
+    let mut best_weights = snapshot(&vars)?;
     let mut history = Vec::new();
     let mut steps = 0usize;
     let mut step_time_s = 0.0;
+    let mut judge_time_s = 0.0;
     let mut stop = StopReason::MaxEpochs;
-    let over_budget =
-        |start: &Instant| cfg.budget_s.is_some_and(|b| start.elapsed().as_secs_f64() >= b);
+    let over_budget = |start: &Instant, judge_time_s: f64| {
+        cfg.budget_s.is_some_and(|b| start.elapsed().as_secs_f64() - judge_time_s >= b)
+    };
 
     for epoch in 1..=cfg.max_epochs {
         order.shuffle(&mut rng);
@@ -205,39 +255,75 @@ where
                 return Err(TrainError::NonFiniteLoss { epoch, batch, value: scalar });
             }
             optimiser.backward_step(&value)?;
-            step_time_s += step_start.elapsed().as_secs_f64();
             steps += 1;
+            if let (Some(ema), Some(decay)) = (average.as_mut(), cfg.ema_decay) {
+                ema.update(&vars, decay, steps)?;
+            }
+            step_time_s += step_start.elapsed().as_secs_f64();
             sum += scalar * samples.len() as f64;
             count += samples.len();
-            if over_budget(&start) {
+            if over_budget(&start, judge_time_s) {
                 stop = StopReason::Budget;
                 break;
             }
         }
         let train_loss = sum / count.max(1) as f64;
+        // With an average, the epoch is judged on it; training resumes from the raw weights.
+        let raw = match &average {
+            Some(ema) => Some(ema.swap_in(&vars)?),
+            None => None,
+        };
         let validation_loss = evaluate(validation, cfg.batch_size, epoch, &mut loss)?;
         let monitored = validation_loss.unwrap_or(train_loss);
         if !monitored.is_finite() {
             return Err(TrainError::NonFiniteLoss { epoch, batch: 0, value: monitored });
         }
-        history.push(EpochLosses { epoch, train_loss, validation_loss });
-        if monitored < best_loss * (1.0 - cfg.min_relative_improvement) || best_epoch == 0 {
-            best_loss = monitored;
-            best_epoch = epoch;
-            best_train = train_loss;
-            best_validation = validation_loss;
-            best_weights = snapshot(&vars)?;
+        let judge_start = Instant::now();
+        let judged_score = judge(epoch)?;
+        judge_time_s += judge_start.elapsed().as_secs_f64();
+        history.push(EpochLosses { epoch, train_loss, validation_loss, judged_score });
+        let improved = monitored < lowest_loss * (1.0 - cfg.min_relative_improvement)
+            || lowest_loss.is_infinite();
+        if improved {
+            lowest_loss = monitored;
             since_best = 0;
         } else {
             since_best += 1;
         }
+        let select = match (judged_score, selected.and_then(|s| s.judged_score)) {
+            (Some(score), Some(best)) => score < best,
+            (Some(_), None) => true,
+            (None, Some(_)) => false,
+            (None, None) => improved,
+        };
+        if select {
+            selected = Some(Selected {
+                epoch,
+                loss: monitored,
+                train_loss,
+                validation_loss,
+                judged_score,
+            });
+            best_weights = snapshot(&vars)?;
+        }
+        if let Some(raw) = raw {
+            restore(&vars, &raw)?;
+        }
+        let kept = selected.unwrap_or(Selected {
+            epoch,
+            loss: monitored,
+            train_loss,
+            validation_loss,
+            judged_score,
+        });
         progress(&EpochProgress {
             epoch,
             max_epochs: cfg.max_epochs,
             train_loss,
             validation_loss,
-            best_loss,
-            best_epoch,
+            judged_score,
+            best_loss: kept.loss,
+            best_epoch: kept.epoch,
             epochs_without_improvement: since_best,
             elapsed_s: start.elapsed().as_secs_f64(),
         });
@@ -248,20 +334,22 @@ where
             stop = StopReason::EarlyStopped;
             break;
         }
-        if over_budget(&start) {
+        if over_budget(&start, judge_time_s) {
             stop = StopReason::Budget;
             break;
         }
     }
-    for ((_, var), saved) in vars.iter().zip(&best_weights) {
-        var.set(saved)?;
-    }
+    restore(&vars, &best_weights)?;
+    // The first epoch always improves on an infinite loss, so one is selected.
+    let kept = selected.ok_or(TrainError::EmptyTrainingSet)?;
     Ok(FitReport {
         epochs_run: history.len(),
-        best_epoch,
-        best_loss,
-        best_train_loss: best_train,
-        best_validation_loss: best_validation,
+        best_epoch: kept.epoch,
+        best_loss: kept.loss,
+        best_judged_score: kept.judged_score,
+        judge_time_s,
+        best_train_loss: kept.train_loss,
+        best_validation_loss: kept.validation_loss,
         stop,
         steps,
         mean_step_ms: 1e3 * step_time_s / steps.max(1) as f64,
@@ -270,6 +358,16 @@ where
         train_samples: train.len(),
         validation_samples: validation.len(),
     })
+}
+
+/// The epoch whose weights are kept, with its losses.
+#[derive(Debug, Clone, Copy)]
+struct Selected {
+    epoch: usize,
+    loss: f64,
+    train_loss: f64,
+    validation_loss: Option<f64>,
+    judged_score: Option<f64>,
 }
 
 /// Mean loss per sample over `samples` in fixed-order batches; `None` when empty.
@@ -300,6 +398,44 @@ pub(crate) fn sorted_vars(varmap: &VarMap) -> Result<Vec<(String, Var)>, TrainEr
     let mut vars: Vec<(String, Var)> = data.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
     vars.sort_by(|a, b| a.0.cmp(&b.0));
     Ok(vars)
+}
+
+/// An exponential moving average of the weights (Polyak averaging): the last step's weights
+/// carry that step's gradient noise, and a policy's closed-loop pours swing with it from
+/// epoch to epoch (`models/weights/README.md`).
+struct Average {
+    weights: Vec<Tensor>,
+}
+
+impl Average {
+    /// Folds in the weights after optimiser step `step` (1-based). The decay ramps up as
+    /// (1 + step) / (10 + step) so the first steps are not averaged with the initial weights.
+    fn update(
+        &mut self,
+        vars: &[(String, Var)],
+        decay: f64,
+        step: usize,
+    ) -> Result<(), TrainError> {
+        let d = decay.min((1.0 + step as f64) / (10.0 + step as f64));
+        for (avg, (_, var)) in self.weights.iter_mut().zip(vars) {
+            *avg = ((&*avg * d)? + (var.as_tensor() * (1.0 - d))?)?.detach();
+        }
+        Ok(())
+    }
+
+    /// Sets the variables to the average; returns the raw weights they held.
+    fn swap_in(&self, vars: &[(String, Var)]) -> Result<Vec<Tensor>, TrainError> {
+        let raw = snapshot(vars)?;
+        restore(vars, &self.weights)?;
+        Ok(raw)
+    }
+}
+
+fn restore(vars: &[(String, Var)], weights: &[Tensor]) -> Result<(), TrainError> {
+    for ((_, var), saved) in vars.iter().zip(weights) {
+        var.set(saved)?;
+    }
+    Ok(())
 }
 
 fn snapshot(vars: &[(String, Var)]) -> Result<Vec<Tensor>, TrainError> {

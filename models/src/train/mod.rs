@@ -16,7 +16,8 @@ mod weights;
 
 pub use card::{card_paths, file_sha256, held_out, DatasetSummary, ModelCard};
 pub use fit::{
-    fit, BatchContext, EpochLosses, EpochProgress, FitConfig, FitReport, Phase, StopReason,
+    fit, fit_judged, BatchContext, EpochLosses, EpochProgress, FitConfig, FitReport, Phase,
+    StopReason,
 };
 pub use init::seeded_var_builder;
 pub use split::{split_episodes, EpisodeSplit};
@@ -56,6 +57,8 @@ pub enum TrainError {
     ShapeMismatch { name: String, expected: Vec<usize>, found: Vec<usize> },
     #[error("weights {path} do not match their card (sha256 {found}, card says {expected})")]
     CardMismatch { path: std::path::PathBuf, expected: String, found: String },
+    #[error("judging the weights of epoch {epoch}: {reason}")]
+    Judge { epoch: usize, reason: String },
     #[error("the variable store's lock was poisoned by a panic elsewhere")]
     Poisoned,
 }

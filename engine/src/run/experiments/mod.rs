@@ -9,6 +9,7 @@
 
 pub mod figures;
 pub mod tables;
+pub mod tuning;
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
