@@ -221,7 +221,7 @@ fn judging_time_is_not_charged_to_the_budget_and_judge_errors_stop_the_fit() {
         &train,
         &cfg,
         |b, _| squared_distance(&w, b),
-        |epoch| Err(TrainError::Judge { epoch, reason: "no station".into() }),
+        |epoch| Err(TrainError::Judge { epoch, source: "no station".into() }),
         |_| {},
     )
     .unwrap_err();

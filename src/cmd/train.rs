@@ -27,7 +27,7 @@ use quama_engine::ProfileLibrary;
 use quama_models::dataset::read_dataset;
 use quama_models::demo::Episode;
 use quama_models::policy::{
-    train_policy, train_policy_judged, PolicyConfig, SkillPolicy, Weighting,
+    train_policy, train_policy_judged, JudgeError, PolicyConfig, SkillPolicy, Weighting,
 };
 use quama_models::qpm::{episode_windows, evaluate_qpm, train_qpm, QpmConfig, QpmVariant};
 use quama_models::train::{EpochProgress, FitConfig};
@@ -346,15 +346,19 @@ impl<'a> PourJudge<'a> {
         policy: &SkillPolicy,
         varmap: &VarMap,
         epoch: usize,
-    ) -> Result<Option<f64>, String> {
+    ) -> Result<Option<f64>, JudgeError> {
         if epoch < self.from_epoch {
             return Ok(None);
         }
         let path = self.scratch.join(self.file);
-        policy.save(varmap, &path).map_err(|e| e.to_string())?;
-        let mae_g =
-            closed_loop_mae_g(self.library, &self.scratch, self.method, &self.trials, self.threads)
-                .map_err(|e| e.to_string())?;
+        policy.save(varmap, &path)?;
+        let mae_g = closed_loop_mae_g(
+            self.library,
+            &self.scratch,
+            self.method,
+            &self.trials,
+            self.threads,
+        )?;
         if self.quiet {
             eprintln!(
                 "{} epoch {epoch}: {} MAE {mae_g:.3} g on {} tuning pours",

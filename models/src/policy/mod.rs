@@ -477,6 +477,10 @@ pub fn train_policy(
     train_policy_judged(episodes, cfg, fit_config, validation_fraction, command, no_judge, progress)
 }
 
+/// Why a judge could not score an epoch (it pours on a simulator the models crate does not
+/// know, so its errors come as they are).
+pub type JudgeError = Box<dyn std::error::Error + Send + Sync>;
+
 /// [`train_policy`], keeping the epoch that `judge` scores best (see
 /// [`crate::train::fit_judged`]). `judge(policy, varmap, epoch)` sees the weights as they
 /// are after that epoch; it may save them (`policy.save(varmap, path)`) and pour with them.
@@ -486,7 +490,7 @@ pub fn train_policy_judged(
     fit_config: &FitConfig,
     validation_fraction: f64,
     command: &str,
-    mut judge: impl FnMut(&SkillPolicy, &VarMap, usize) -> Result<Option<f64>, String>,
+    mut judge: impl FnMut(&SkillPolicy, &VarMap, usize) -> Result<Option<f64>, JudgeError>,
     progress: impl FnMut(&EpochProgress),
 ) -> Result<TrainedPolicy, PolicyError> {
     cfg.validate()?;
@@ -526,7 +530,7 @@ pub fn train_policy_judged(
             policy.loss(&batch)
         },
         |epoch| {
-            judge(&policy, &varmap, epoch).map_err(|reason| TrainError::Judge { epoch, reason })
+            judge(&policy, &varmap, epoch).map_err(|source| TrainError::Judge { epoch, source })
         },
         progress,
     )?;

@@ -57,8 +57,8 @@ pub enum TrainError {
     ShapeMismatch { name: String, expected: Vec<usize>, found: Vec<usize> },
     #[error("weights {path} do not match their card (sha256 {found}, card says {expected})")]
     CardMismatch { path: std::path::PathBuf, expected: String, found: String },
-    #[error("judging the weights of epoch {epoch}: {reason}")]
-    Judge { epoch: usize, reason: String },
+    #[error("judging the weights of epoch {epoch}: {source}")]
+    Judge { epoch: usize, source: Box<dyn std::error::Error + Send + Sync> },
     #[error("the variable store's lock was poisoned by a panic elsewhere")]
     Poisoned,
 }
