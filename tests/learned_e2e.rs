@@ -134,8 +134,8 @@ fn demos_train_and_a_bc_pour_through_the_binary() {
     // Choosing the kept epoch by pouring: epoch 1 is not judged, epoch 2 is, so epoch 2 is
     // kept whatever the losses say, and the card records its closed-loop score.
     let selected = dir.path().join("selected");
-    let trained = ok(
-        &quama(&[
+    let select_by_pours = |extra: &[&str]| {
+        let mut args = vec![
             "train",
             "--quiet",
             "--tiny",
@@ -145,12 +145,18 @@ fn demos_train_and_a_bc_pour_through_the_binary() {
             selected.to_str().unwrap(),
             "--models",
             "policy-liquid",
+            "--select-by",
+            "pours",
+        ];
+        args.extend_from_slice(extra);
+        quama(&args)
+    };
+    let trained = ok(
+        &select_by_pours(&[
             "--max-epochs",
             "2",
             "--validation",
             "0.34",
-            "--select-by",
-            "pours",
             "--select-pours",
             "1",
             "--select-from-epoch",
@@ -176,23 +182,7 @@ fn demos_train_and_a_bc_pour_through_the_binary() {
     // Without the models the pours need, a clear error naming the missing file.
     let empty = dir.path().join("no-companions");
     std::fs::create_dir(&empty).unwrap();
-    let out = quama(&[
-        "train",
-        "--quiet",
-        "--tiny",
-        "--data",
-        data_s,
-        "--out",
-        selected.to_str().unwrap(),
-        "--models",
-        "policy-liquid",
-        "--max-epochs",
-        "1",
-        "--select-by",
-        "pours",
-        "--select-with",
-        empty.to_str().unwrap(),
-    ]);
+    let out = select_by_pours(&["--max-epochs", "1", "--select-with", empty.to_str().unwrap()]);
     assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("policy_granule.safetensors"), "{stderr}");

@@ -169,7 +169,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 "train {:.4} val {} pours {} best @{}",
                 p.train_loss,
                 fmt_loss(p.validation_loss),
-                p.judged_score.map_or("-".into(), |v| format!("{v:.3} g")),
+                fmt_grams(p.judged_score),
                 p.best_epoch
             ));
         };
@@ -213,8 +213,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                         train_policy(data, cfg, &fit, args.validation, &command, on_epoch)
                     }
                     Selection::Pours => {
-                        let mut judge = PourJudge::new(&args, &library, kind, variant)?;
-                        let result = train_policy_judged(
+                        let judge = PourJudge::new(&args, &library, kind, variant)?;
+                        train_policy_judged(
                             data,
                             cfg,
                             &fit,
@@ -222,9 +222,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                             &command,
                             |policy, varmap, epoch| judge.score(policy, varmap, epoch),
                             on_epoch,
-                        );
-                        judge.clean_up();
-                        result
+                        )
                     }
                 }
                 .with_context(|| format!("training {}", model.file()))?;
@@ -237,7 +235,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                     trained.report.epochs_run,
                     trained.report.stop,
                     fmt_loss(trained.report.best_validation_loss),
-                    trained.report.best_judged_score.map_or("-".into(), |v| format!("{v:.3} g")),
+                    fmt_grams(trained.report.best_judged_score),
                     trained.metrics.roll_mae_deg,
                     trained
                         .metrics
@@ -284,7 +282,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 /// go into a scratch folder beside copies of the other models the controller needs.
 struct PourJudge<'a> {
     library: &'a ProfileLibrary,
-    scratch: PathBuf,
+    /// Removed when the judge is dropped, whether training succeeded or not.
+    scratch: tempfile::TempDir,
     file: &'static str,
     method: Method,
     trials: Vec<Trial>,
@@ -301,13 +300,10 @@ impl<'a> PourJudge<'a> {
         variant: PolicyVariant,
     ) -> anyhow::Result<Self> {
         let file = policy_file(kind, variant);
-        let scratch = std::env::temp_dir().join(format!(
-            "quama-select-{}-{}",
-            std::process::id(),
-            file.trim_end_matches(".safetensors")
-        ));
-        std::fs::create_dir_all(&scratch)
-            .with_context(|| format!("cannot create {}", scratch.display()))?;
+        let scratch = tempfile::Builder::new()
+            .prefix("quama-select-")
+            .tempdir()
+            .context("cannot create a scratch folder for the tuning pours")?;
         let with = args.select_with.clone().unwrap_or_else(default_weights_dir);
         let other = match kind {
             MaterialKind::Liquid => MaterialKind::Granule,
@@ -318,7 +314,7 @@ impl<'a> PourJudge<'a> {
             if companion == "quama.json" && !from.exists() {
                 continue;
             }
-            std::fs::copy(&from, scratch.join(companion)).with_context(|| {
+            std::fs::copy(&from, scratch.path().join(companion)).with_context(|| {
                 format!(
                     "--select-by pours needs {} (point --select-with at a folder holding it)",
                     from.display()
@@ -342,7 +338,7 @@ impl<'a> PourJudge<'a> {
     }
 
     fn score(
-        &mut self,
+        &self,
         policy: &SkillPolicy,
         varmap: &VarMap,
         epoch: usize,
@@ -350,11 +346,10 @@ impl<'a> PourJudge<'a> {
         if epoch < self.from_epoch {
             return Ok(None);
         }
-        let path = self.scratch.join(self.file);
-        policy.save(varmap, &path)?;
+        policy.save(varmap, &self.scratch.path().join(self.file))?;
         let mae_g = closed_loop_mae_g(
             self.library,
-            &self.scratch,
+            self.scratch.path(),
             self.method,
             &self.trials,
             self.threads,
@@ -369,15 +364,14 @@ impl<'a> PourJudge<'a> {
         }
         Ok(Some(mae_g))
     }
-
-    fn clean_up(&self) {
-        // Scratch copies only; a failure to remove them loses nothing.
-        let _ = std::fs::remove_dir_all(&self.scratch);
-    }
 }
 
 fn fmt_loss(v: Option<f64>) -> String {
     v.map_or("-".into(), |v| format!("{v:.4}"))
+}
+
+fn fmt_grams(v: Option<f64>) -> String {
+    v.map_or("-".into(), |v| format!("{v:.3} g"))
 }
 
 fn progress_bar(quiet: bool, model: ModelName, max_epochs: usize) -> ProgressBar {

@@ -221,7 +221,7 @@ where
         ..ParamsAdamW::default()
     };
     let mut average = match cfg.ema_decay {
-        Some(_) => Some(Average { weights: snapshot(&vars)? }),
+        Some(decay) => Some(Average { decay, weights: snapshot(&vars)? }),
         None => None,
     };
     let mut optimiser = AdamW::new(vars.iter().map(|(_, v)| v.clone()).collect(), params)?;
@@ -256,8 +256,8 @@ where
             }
             optimiser.backward_step(&value)?;
             steps += 1;
-            if let (Some(ema), Some(decay)) = (average.as_mut(), cfg.ema_decay) {
-                ema.update(&vars, decay, steps)?;
+            if let Some(ema) = average.as_mut() {
+                ema.update(&vars, steps)?;
             }
             step_time_s += step_start.elapsed().as_secs_f64();
             sum += scalar * samples.len() as f64;
@@ -269,10 +269,7 @@ where
         }
         let train_loss = sum / count.max(1) as f64;
         // With an average, the epoch is judged on it; training resumes from the raw weights.
-        let raw = match &average {
-            Some(ema) => Some(ema.swap_in(&vars)?),
-            None => None,
-        };
+        let raw = average.as_ref().map(|ema| ema.swap_in(&vars)).transpose()?;
         let validation_loss = evaluate(validation, cfg.batch_size, epoch, &mut loss)?;
         let monitored = validation_loss.unwrap_or(train_loss);
         if !monitored.is_finite() {
@@ -296,26 +293,15 @@ where
             (None, Some(_)) => false,
             (None, None) => improved,
         };
+        let this = Selected { epoch, loss: monitored, train_loss, validation_loss, judged_score };
         if select {
-            selected = Some(Selected {
-                epoch,
-                loss: monitored,
-                train_loss,
-                validation_loss,
-                judged_score,
-            });
+            selected = Some(this);
             best_weights = snapshot(&vars)?;
         }
         if let Some(raw) = raw {
             restore(&vars, &raw)?;
         }
-        let kept = selected.unwrap_or(Selected {
-            epoch,
-            loss: monitored,
-            train_loss,
-            validation_loss,
-            judged_score,
-        });
+        let kept = selected.unwrap_or(this);
         progress(&EpochProgress {
             epoch,
             max_epochs: cfg.max_epochs,
@@ -404,19 +390,16 @@ pub(crate) fn sorted_vars(varmap: &VarMap) -> Result<Vec<(String, Var)>, TrainEr
 /// carry that step's gradient noise, and a policy's closed-loop pours swing with it from
 /// epoch to epoch (`models/weights/README.md`).
 struct Average {
+    /// Per optimiser step, as `FitConfig::ema_decay`.
+    decay: f64,
     weights: Vec<Tensor>,
 }
 
 impl Average {
     /// Folds in the weights after optimiser step `step` (1-based). The decay ramps up as
     /// (1 + step) / (10 + step) so the first steps are not averaged with the initial weights.
-    fn update(
-        &mut self,
-        vars: &[(String, Var)],
-        decay: f64,
-        step: usize,
-    ) -> Result<(), TrainError> {
-        let d = decay.min((1.0 + step as f64) / (10.0 + step as f64));
+    fn update(&mut self, vars: &[(String, Var)], step: usize) -> Result<(), TrainError> {
+        let d = self.decay.min((1.0 + step as f64) / (10.0 + step as f64));
         for (avg, (_, var)) in self.weights.iter_mut().zip(vars) {
             *avg = ((&*avg * d)? + (var.as_tensor() * (1.0 - d))?)?.detach();
         }
