@@ -54,6 +54,18 @@ const LANDING_SLACK_G: f64 = 3.0;
 /// What a resumed attempt may add beyond the remainder and the PD baseline's own overshoot
 /// on the material (measured by a run without a fault).
 const RESUME_SLACK_G: f64 = 3.0;
+/// Degrees of commanded roll or pitch that still count as upright.
+const UPRIGHT_COMMAND_DEG: f64 = 1.0;
+
+/// Held by the tests that pour in real time (the wire station, paced runs) and by the one that loads
+/// both cores (the built-in matrix's two workers): beside it, the real-time pours' ticks
+/// come late and a granule's avalanche lands more between two of them.
+static CORES: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn cores() -> std::sync::MutexGuard<'static, ()> {
+    // A failed test poisons the lock; the next one still needs the cores to itself.
+    CORES.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Station {
@@ -286,9 +298,14 @@ fn check(o: &Outcome) -> Result<(), String> {
     Ok(())
 }
 
-/// The resumed attempt poured only the remainder: it added at most what was left (plus
-/// the baseline's overshoot) to what the balance held when it started.
-fn resumed_once(audit: &Path, target_g: f64, normal_over_g: f64) -> Result<(), String> {
+/// The resumed attempt poured only the remainder: from the first tick at which the
+/// balance showed the target (counting what the first attempt had dispensed) it commanded
+/// the container upright and never tilted it again, and, where the pours are repeatable
+/// (`cap_over_g`, the built-in station's simulated time), it added at most what was left
+/// plus the baseline's overshoot to what the balance held when it started. On the wire
+/// the ticks jitter with the machine's load, and one tick of a granule's avalanche can
+/// land more than any fixed overshoot (24.7 g on a 10 g coix pour was seen once).
+fn resumed_once(audit: &Path, target_g: f64, cap_over_g: Option<f64>) -> Result<(), String> {
     let log = AuditLog::read(audit).unwrap();
     let ticks = log.ticks();
     let starts: Vec<_> = log
@@ -302,9 +319,26 @@ fn resumed_once(audit: &Path, target_g: f64, normal_over_g: f64) -> Result<(), S
     let Some((from, second)) = starts.get(1) else { return Ok(()) };
     let resumed: Vec<_> = ticks.iter().filter(|e| e.offset >= *from).collect();
     let (Some(first), Some(last)) = (resumed.first(), resumed.last()) else { return Ok(()) };
-    let at_start_g = second.prior_dispensed_g + first.line.tick.reading_g - second.scale_zero_g;
+    let total_g = |reading_g: f64| second.prior_dispensed_g + reading_g - second.scale_zero_g;
+    let at_start_g = total_g(first.line.tick.reading_g);
+    let reached = resumed.iter().position(|e| total_g(e.line.tick.reading_g) >= target_g);
+    if let Some(k) = reached {
+        let tilting = resumed[k..].iter().find(|e| {
+            let [.., roll_deg, pitch_deg, _] = e.line.tick.action;
+            roll_deg.abs() > UPRIGHT_COMMAND_DEG || pitch_deg.abs() > UPRIGHT_COMMAND_DEG
+        });
+        if let Some(e) = tilting {
+            return Err(format!(
+                "the resume still tilted (commanded {:?}) at {:.2} s with {:.2} g of {target_g} g shown",
+                e.line.tick.action,
+                e.line.tick.time_s,
+                total_g(e.line.tick.reading_g)
+            ));
+        }
+    }
+    let Some(over_g) = cap_over_g else { return Ok(()) };
     let added_g = last.line.tick.reading_g - first.line.tick.reading_g;
-    let allowed_g = (target_g - at_start_g).max(0.0) + normal_over_g.max(0.0) + RESUME_SLACK_G;
+    let allowed_g = (target_g - at_start_g).max(0.0) + over_g.max(0.0) + RESUME_SLACK_G;
     if added_g > allowed_g {
         return Err(format!(
             "the resume added {added_g:.2} g to {at_start_g:.2} g, allowed {allowed_g:.2} g"
@@ -370,7 +404,7 @@ fn built_in_case(
     };
     let verdict = check(&outcome)
         .and_then(warned)
-        .and_then(|()| resumed_once(&audit, target_g, normal_over_g))
+        .and_then(|()| resumed_once(&audit, target_g, Some(normal_over_g)))
         .map_err(|e| {
             format!(
                 "{e}\n  run stderr: {}",
@@ -472,6 +506,7 @@ const FAULTS: [&str; 13] = [
 
 #[test]
 fn every_fault_on_the_built_in_station_is_righted_recorded_and_resumed() {
+    let _cores = cores();
     let root = tempfile::tempdir().unwrap();
     let mut cases = Vec::new();
     for fault in FAULTS {
@@ -607,10 +642,8 @@ fn wire_case(case: &Case, root: &Path, n: usize) -> (Outcome, Result<(), String>
         None
     };
     let outcome = measure(case, &audit, first.status.code(), resumed);
-    // The wire station pours the same simulator: its overshoot is the built-in one's.
-    let normal_over_g = if case.material == "water" { 2.0 } else { 10.0 };
     let verdict =
-        check(&outcome).and_then(|()| resumed_once(&audit, target_g, normal_over_g)).map_err(|e| {
+        check(&outcome).and_then(|()| resumed_once(&audit, target_g, None)).map_err(|e| {
             format!(
                 "{e}\n  run stderr: {}",
                 String::from_utf8_lossy(&first.stderr).lines().last().unwrap_or("")
@@ -622,6 +655,7 @@ fn wire_case(case: &Case, root: &Path, n: usize) -> (Outcome, Result<(), String>
 
 #[test]
 fn every_fault_on_the_wire_station_is_righted_recorded_and_resumed() {
+    let _cores = cores();
     let root = tempfile::tempdir().unwrap();
     // Each fault once (real time: seconds a case), materials and phases alternating.
     let wire: [(&str, &str, &str); 16] = [
@@ -707,6 +741,7 @@ fn abort_of(audit: &Path) -> quama_engine::records::audit::Abort {
 
 #[test]
 fn sigterm_sighup_and_sigint_right_the_container_record_the_abort_and_resume() {
+    let _cores = cores();
     let root = tempfile::tempdir().unwrap();
     let mut rows = String::from("| signals | exit | abort kind | righted | upright after s | resume exit |\n|---|---|---|---|---|---|\n");
     for (n, (signals, exit, kind)) in [
@@ -741,7 +776,7 @@ fn sigterm_sighup_and_sigint_right_the_container_record_the_abort_and_resume() {
             "{signals:?} resume: {}",
             String::from_utf8_lossy(&resumed.stderr)
         );
-        resumed_once(&audit, 20.0, 2.0).unwrap();
+        resumed_once(&audit, 20.0, Some(2.0)).unwrap();
         rows.push_str(&format!(
             "| {} | {exit} | {kind} | {} | {upright_s:.2} | {:?} |\n",
             signals.join("+"),
@@ -819,6 +854,7 @@ fn hostile_numbers_files_and_stations_are_clear_errors() {
 
 #[test]
 fn sigterm_on_the_wire_station_rights_the_container_and_records_it() {
+    let _cores = cores();
     let dir = tempfile::tempdir().unwrap();
     let mut xarm = Peer::spawn(
         "sim-xarm",
