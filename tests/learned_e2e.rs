@@ -151,6 +151,11 @@ fn demos_train_and_a_bc_pour_through_the_binary() {
         args.extend_from_slice(extra);
         quama(&args)
     };
+    // The judge pours with the policy it trains, even where the folder's QuaMa
+    // configuration names the other variant (whose files are not there).
+    let config = Path::new(weights_s).join("quama.json");
+    std::fs::write(&config, r#"{"policies": {"liquid": "vanilla", "granule": "vanilla"}}"#)
+        .unwrap();
     let trained = ok(
         &select_by_pours(&[
             "--max-epochs",
@@ -167,6 +172,7 @@ fn demos_train_and_a_bc_pour_through_the_binary() {
         "train --select-by pours",
     );
     assert!(trained.contains("best epoch 2/2"), "{trained}");
+    std::fs::remove_file(&config).unwrap();
     let card: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(selected.join("policy_liquid.card.json")).unwrap(),
     )

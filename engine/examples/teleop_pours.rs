@@ -53,8 +53,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 seed,
             )?),
             Ok(q @ ("quama" | "quama-vanilla")) => {
-                let variant =
-                    if q == "quama" { PolicyVariant::Weighted } else { PolicyVariant::Vanilla };
+                // `quama` takes the policies its configuration names.
+                let variant = (q == "quama-vanilla").then_some(PolicyVariant::Vanilla);
                 let models = QuamaModels::load_variant(
                     &std::env::var_os("POUR_WEIGHTS")
                         .map_or_else(default_weights_dir, std::path::PathBuf::from),

@@ -19,7 +19,9 @@ use candle_nn::VarMap;
 use indicatif::{ProgressBar, ProgressStyle};
 use quama_engine::run::control::learned::{
     default_weights_dir, policy_file, qpm_file, LoadedQpm, MaterialKind, PolicyVariant,
+    PolicyVariants,
 };
+use quama_engine::run::control::quama::{QuamaConfig, CONFIG_FILE as QUAMA_CONFIG_FILE};
 use quama_engine::run::eval::Trial;
 use quama_engine::run::experiments::tuning::{closed_loop_mae_g, tuning_trials, TUNING_SEED};
 use quama_engine::run::experiments::Method;
@@ -309,11 +311,8 @@ impl<'a> PourJudge<'a> {
             MaterialKind::Liquid => MaterialKind::Granule,
             MaterialKind::Granule => MaterialKind::Liquid,
         };
-        for companion in [policy_file(other, variant), qpm_file(QpmVariant::Delta), "quama.json"] {
+        for companion in [policy_file(other, variant), qpm_file(QpmVariant::Delta)] {
             let from = with.join(companion);
-            if companion == "quama.json" && !from.exists() {
-                continue;
-            }
             std::fs::copy(&from, scratch.path().join(companion)).with_context(|| {
                 format!(
                     "--select-by pours needs {} (point --select-with at a folder holding it)",
@@ -321,6 +320,13 @@ impl<'a> PourJudge<'a> {
                 )
             })?;
         }
+        // QuaMa's configuration comes along, but its proposals must be the policy judged,
+        // whichever ones the shipped configuration names.
+        let (mut config, _) =
+            QuamaConfig::load_beside(&with).map_err(|e| anyhow::anyhow!("{e}"))?;
+        config.policies = PolicyVariants::both(variant);
+        std::fs::write(scratch.path().join(QUAMA_CONFIG_FILE), serde_json::to_string(&config)?)
+            .context("cannot write QuaMa's configuration into the scratch folder")?;
         let method = match variant {
             PolicyVariant::Weighted => Method::Quama,
             PolicyVariant::Vanilla => Method::BcVanilla,

@@ -67,7 +67,7 @@ impl Controller for BcController {
 
     fn provenance(&self) -> Provenance {
         let parameters = serde_json::json!({
-            "variant": self.policies.variant,
+            "policies": self.policies.variants,
             "weights_dir": self.weights_dir.display().to_string(),
             "seed": self.seed,
             "near_goal": NEAR_GOAL,

@@ -9,7 +9,9 @@
 //! - `policy_liquid.safetensors` (ACT head) and `policy_granule.safetensors` (diffusion
 //!   head), goal-weighted; `policy_liquid_vanilla.safetensors` and
 //!   `policy_granule_vanilla.safetensors`, plain BC, for the ablation;
-//! - `qpm_delta.safetensors` and `qpm_absolute.safetensors` (ablation).
+//! - `qpm_delta.safetensors` and `qpm_absolute.safetensors` (ablation);
+//! - `quama.json`, the QuaMa controller's configuration (`super::quama::QuamaConfig`),
+//!   optional.
 
 use quama_models::files::{read_capped, MAX_WEIGHTS_BYTES};
 use std::path::{Path, PathBuf};
@@ -41,6 +43,34 @@ pub enum PolicyVariant {
     Weighted,
     /// Plain BC, for the ablation.
     Vanilla,
+}
+
+/// Which training each material class's skill policy comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PolicyVariants {
+    #[serde(default = "weighted")]
+    pub liquid: PolicyVariant,
+    #[serde(default = "weighted")]
+    pub granule: PolicyVariant,
+}
+
+fn weighted() -> PolicyVariant {
+    PolicyVariant::Weighted
+}
+
+impl PolicyVariants {
+    /// The same variant for liquids and granules.
+    pub fn both(variant: PolicyVariant) -> Self {
+        PolicyVariants { liquid: variant, granule: variant }
+    }
+}
+
+impl Default for PolicyVariants {
+    /// The paper's: goal-weighted for both.
+    fn default() -> Self {
+        Self::both(PolicyVariant::Weighted)
+    }
 }
 
 /// Whether the policy pours a liquid (ACT head) or a granule (diffusion head).
@@ -115,9 +145,9 @@ impl LoadedPolicy {
     }
 }
 
-/// The liquid and granule skill policies of one variant.
+/// The liquid and granule skill policies.
 pub struct LearnedPolicies {
-    pub variant: PolicyVariant,
+    pub variants: PolicyVariants,
     pub liquid: LoadedPolicy,
     pub granule: LoadedPolicy,
 }
@@ -125,10 +155,16 @@ pub struct LearnedPolicies {
 impl LearnedPolicies {
     /// Loads both policies of `variant` from `dir`.
     pub fn load(dir: &Path, variant: PolicyVariant) -> Result<Self, ControlError> {
+        Self::load_each(dir, PolicyVariants::both(variant))
+    }
+
+    /// Loads each material class's policy of its own variant from `dir`.
+    pub fn load_each(dir: &Path, variants: PolicyVariants) -> Result<Self, ControlError> {
+        let file = |kind, variant| dir.join(policy_file(kind, variant));
         Ok(LearnedPolicies {
-            variant,
-            liquid: LoadedPolicy::load(&dir.join(policy_file(MaterialKind::Liquid, variant)))?,
-            granule: LoadedPolicy::load(&dir.join(policy_file(MaterialKind::Granule, variant)))?,
+            variants,
+            liquid: LoadedPolicy::load(&file(MaterialKind::Liquid, variants.liquid))?,
+            granule: LoadedPolicy::load(&file(MaterialKind::Granule, variants.granule))?,
         })
     }
 

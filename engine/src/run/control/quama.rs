@@ -16,7 +16,9 @@
 //!
 //! Ties among MPAR's candidates go to the unrefined proposal (`mpar::select`). The
 //! configuration is `quama.json` beside the weights when it exists, else the paper's
-//! setting ([`QuamaConfig::default`]).
+//! setting ([`QuamaConfig::default`]). It also names which skill policy proposes for each
+//! material class: the shipped one has liquids proposed by the vanilla policy, which
+//! poured better under MPAR on the tuning trials (`models/weights/README.md`).
 
 use quama_models::files::{read_text_capped, MAX_JSON_BYTES};
 use std::path::{Path, PathBuf};
@@ -32,6 +34,7 @@ use serde::{Deserialize, Serialize};
 
 use super::learned::{
     at_station, gate, in_pour_frame, Gate, LearnedPolicies, LoadedQpm, PolicyVariant,
+    PolicyVariants,
 };
 use super::{ControlError, Controller, Decision, PourContext, PourHistory, Provenance};
 
@@ -54,6 +57,10 @@ pub struct QuamaConfig {
     /// liquid keeps giving for seconds after the container is righted.
     #[serde(default = "one")]
     pub righting_horizons: usize,
+    /// Which skill policy proposes for each material class (default: the goal-weighted
+    /// ones, as in the paper).
+    #[serde(default)]
+    pub policies: PolicyVariants,
 }
 
 fn one() -> usize {
@@ -64,7 +71,12 @@ impl Default for QuamaConfig {
     /// The paper's MPAR (roll deltas -0.5, 0, +0.5 deg over K = 8, two threads) and the
     /// stop at the predicted target.
     fn default() -> Self {
-        QuamaConfig { mpar: MparConfig::default(), stop_margin_g: 0.0, righting_horizons: 1 }
+        QuamaConfig {
+            mpar: MparConfig::default(),
+            stop_margin_g: 0.0,
+            righting_horizons: 1,
+            policies: PolicyVariants::default(),
+        }
     }
 }
 
@@ -81,7 +93,8 @@ impl QuamaConfig {
         let cfg: QuamaConfig = serde_json::from_str(&text).map_err(|e| {
             ControlError::Model(format!(
                 "{}:{}:{}: {e} (fields: mpar {{deltas, horizon, dimension, threads}}, \
-                 stop_margin_g, righting_horizons; delete the file for the defaults)",
+                 stop_margin_g, righting_horizons, policies {{liquid, granule}}: weighted or \
+                 vanilla; delete the file for the defaults)",
                 path.display(),
                 e.line(),
                 e.column()
@@ -115,20 +128,22 @@ pub struct QuamaModels {
 }
 
 impl QuamaModels {
-    /// The weighted skill policies and the delta QPM from `dir`, with `quama.json` beside
-    /// them if there is one.
+    /// The skill policies `quama.json` beside them names (else the weighted ones) and
+    /// the delta QPM from `dir`.
     pub fn load(dir: &Path) -> Result<Self, ControlError> {
-        Self::load_variant(dir, PolicyVariant::Weighted, QpmVariant::Delta)
+        Self::load_variant(dir, None, QpmVariant::Delta)
     }
 
-    /// Any combination of policy and QPM variant (the ablations).
+    /// Any combination of policy and QPM variant (the ablations); `policy` overrides the
+    /// configuration's for both material classes.
     pub fn load_variant(
         dir: &Path,
-        policy: PolicyVariant,
+        policy: Option<PolicyVariant>,
         qpm: QpmVariant,
     ) -> Result<Self, ControlError> {
-        let policies = Arc::new(LearnedPolicies::load(dir, policy)?);
         let (config, config_file) = QuamaConfig::load_beside(dir)?;
+        let variants = policy.map_or(config.policies, PolicyVariants::both);
+        let policies = Arc::new(LearnedPolicies::load_each(dir, variants)?);
         let qpm = LoadedQpm::load(dir, qpm)?;
         Self::new(policies, qpm, config, config_file, dir)
     }
@@ -293,7 +308,7 @@ impl Controller for QuamaController {
         let mut weights = m.policies.weights();
         weights.push(m.qpm.hash.clone());
         let parameters = serde_json::json!({
-            "policy_variant": m.policies.variant,
+            "policies": m.policies.variants,
             "qpm_variant": m.qpm_weights.config.variant,
             "weights_dir": m.weights_dir.display().to_string(),
             "config_file": m.config_file.as_ref().map(|p| p.display().to_string()),
@@ -346,5 +361,55 @@ impl Controller for QuamaController {
         let action = at_station(&refinement.action, context);
         self.last_plan = Some(TickPlan { proposed_roll_deg, refinement, righting_final_g });
         Ok(if stop { Decision::Stop } else { Decision::Move(action) })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::run::control::learned::default_weights_dir;
+
+    fn config_in(text: &str) -> (tempfile::TempDir, Result<QuamaConfig, ControlError>) {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join(CONFIG_FILE), text).unwrap();
+        let loaded = QuamaConfig::load_beside(dir.path()).map(|(c, _)| c);
+        (dir, loaded)
+    }
+
+    #[test]
+    fn each_material_class_may_name_its_policy_and_the_rest_stay_weighted() {
+        let (_dir, cfg) = config_in(r#"{"policies": {"liquid": "vanilla"}}"#);
+        let cfg = cfg.unwrap();
+        assert_eq!(cfg.policies.liquid, PolicyVariant::Vanilla);
+        assert_eq!(cfg.policies.granule, PolicyVariant::Weighted);
+        assert_eq!(cfg.mpar, MparConfig::default());
+        let (_dir, cfg) = config_in("{}");
+        assert_eq!(cfg.unwrap().policies, PolicyVariants::both(PolicyVariant::Weighted));
+    }
+
+    #[test]
+    fn a_policy_the_config_cannot_name_is_an_error_with_its_place() {
+        let (dir, cfg) = config_in("{\n  \"policies\": {\"liquid\": \"plain\"}\n}\n");
+        let e = cfg.unwrap_err().to_string();
+        let file = dir.path().join(CONFIG_FILE);
+        assert!(e.contains(&format!("{}:2:", file.display())), "{e}");
+        assert!(e.contains("weighted or vanilla"), "{e}");
+    }
+
+    #[test]
+    fn the_shipped_quama_proposes_with_the_policies_its_config_names() {
+        let dir = default_weights_dir();
+        let (cfg, file) = QuamaConfig::load_beside(&dir).unwrap();
+        assert!(file.is_some(), "models/weights ships a {CONFIG_FILE}");
+        let models = QuamaModels::load(&dir).unwrap();
+        assert_eq!(models.policies.variants, cfg.policies);
+        let controller = QuamaController::with_models(Arc::new(models), 0).unwrap();
+        let parameters = controller.provenance().parameters;
+        assert_eq!(parameters["policies"], serde_json::to_value(cfg.policies).unwrap());
+        // The ablations override the configuration for both classes.
+        let weighted =
+            QuamaModels::load_variant(&dir, Some(PolicyVariant::Weighted), QpmVariant::Delta)
+                .unwrap();
+        assert_eq!(weighted.policies.variants, PolicyVariants::both(PolicyVariant::Weighted));
     }
 }

@@ -102,8 +102,7 @@ impl Models {
     /// Loads from `dir` what `methods` need (PD and teleop need nothing).
     pub fn load(dir: &Path, methods: &[Method]) -> Result<Self, ExperimentError> {
         let needs = |m: Method| methods.contains(&m);
-        let weighted = if needs(Method::Bc) || needs(Method::Quama) || needs(Method::QuamaAbsolute)
-        {
+        let weighted = if needs(Method::Bc) {
             Some(Arc::new(LearnedPolicies::load(dir, PolicyVariant::Weighted)?))
         } else {
             None
@@ -114,9 +113,16 @@ impl Models {
             None
         };
         let (config, config_file) = QuamaConfig::load_beside(dir)?;
+        let quama_policies = match &weighted {
+            Some(w) if w.variants == config.policies => Some(w.clone()),
+            _ if needs(Method::Quama) || needs(Method::QuamaAbsolute) => {
+                Some(Arc::new(LearnedPolicies::load_each(dir, config.policies)?))
+            }
+            _ => None,
+        };
         let quama_of = |variant: QpmVariant| -> Result<Arc<QuamaModels>, ExperimentError> {
             let policies =
-                weighted.clone().ok_or(ExperimentError::Invalid("no policies".into()))?;
+                quama_policies.clone().ok_or(ExperimentError::Invalid("no policies".into()))?;
             let qpm = LoadedQpm::load(dir, variant)?;
             Ok(Arc::new(QuamaModels::new(policies, qpm, config.clone(), config_file.clone(), dir)?))
         };
