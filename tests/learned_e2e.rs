@@ -134,7 +134,7 @@ fn demos_train_and_a_bc_pour_through_the_binary() {
     // Choosing the kept epoch by pouring: epoch 1 is not judged, epoch 2 is, so epoch 2 is
     // kept whatever the losses say, and the card records its closed-loop score.
     let selected = dir.path().join("selected");
-    let select_by_pours = |extra: &[&str]| {
+    let select_by_pours = |model: &str, extra: &[&str]| {
         let mut args = vec![
             "train",
             "--quiet",
@@ -144,7 +144,7 @@ fn demos_train_and_a_bc_pour_through_the_binary() {
             "--out",
             selected.to_str().unwrap(),
             "--models",
-            "policy-liquid",
+            model,
             "--select-by",
             "pours",
         ];
@@ -152,27 +152,35 @@ fn demos_train_and_a_bc_pour_through_the_binary() {
         quama(&args)
     };
     // The judge pours with the policy it trains, even where the folder's QuaMa
-    // configuration names the other variant (whose files are not there).
+    // configuration names the other variant (the judge's scratch folder holds only the
+    // judged variant's policies).
     let config = Path::new(weights_s).join("quama.json");
     std::fs::write(&config, r#"{"policies": {"liquid": "vanilla", "granule": "vanilla"}}"#)
         .unwrap();
-    let trained = ok(
-        &select_by_pours(&[
-            "--max-epochs",
-            "2",
-            "--validation",
-            "0.34",
-            "--select-pours",
-            "1",
-            "--select-from-epoch",
-            "2",
-            "--select-with",
-            weights_s,
-        ]),
-        "train --select-by pours",
-    );
+    // Two epochs, the second judged on one pour per material and target.
+    let second_judged = [
+        "--max-epochs",
+        "2",
+        "--validation",
+        "0.34",
+        "--select-pours",
+        "1",
+        "--select-from-epoch",
+        "2",
+        "--select-with",
+        weights_s,
+    ];
+    let trained = ok(&select_by_pours("policy-liquid", &second_judged), "train --select-by pours");
     assert!(trained.contains("best epoch 2/2"), "{trained}");
     std::fs::remove_file(&config).unwrap();
+    // A vanilla policy may be judged under QuaMa instead of BC, it proposing.
+    let under_quama = select_by_pours(
+        "policy-liquid-vanilla",
+        &[&second_judged[..], &["--select-under", "quama"]].concat(),
+    );
+    ok(&under_quama, "train --select-under quama");
+    let stderr = String::from_utf8_lossy(&under_quama.stderr);
+    assert!(stderr.contains("policy_liquid_vanilla.safetensors epoch 2: quama MAE"), "{stderr}");
     let card: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(selected.join("policy_liquid.card.json")).unwrap(),
     )
@@ -188,7 +196,10 @@ fn demos_train_and_a_bc_pour_through_the_binary() {
     // Without the models the pours need, a clear error naming the missing file.
     let empty = dir.path().join("no-companions");
     std::fs::create_dir(&empty).unwrap();
-    let out = select_by_pours(&["--max-epochs", "1", "--select-with", empty.to_str().unwrap()]);
+    let out = select_by_pours(
+        "policy-liquid",
+        &["--max-epochs", "1", "--select-with", empty.to_str().unwrap()],
+    );
     assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("policy_granule.safetensors"), "{stderr}");

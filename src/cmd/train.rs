@@ -72,7 +72,7 @@ pub struct Args {
     tiny: bool,
     /// How each policy's kept epoch is chosen: the lowest validation loss, or the lowest
     /// closed-loop MAE on the tuning trials (`eval tune-pd`'s seeds, not the evaluation's),
-    /// poured after every epoch by QuaMa (weighted policies) or BC (vanilla ones). The QPMs
+    /// poured after every epoch (see `--select-under`). The QPMs
     /// always keep their lowest validation loss.
     #[arg(long, value_enum, default_value_t = Selection::Validation)]
     select_by: Selection,
@@ -89,6 +89,11 @@ pub struct Args {
     /// With `--select-by pours`: worker threads for the tuning pours.
     #[arg(long, default_value_t = 1)]
     select_threads: usize,
+    /// With `--select-by pours`: the controller that pours with each epoch (default QuaMa
+    /// for a weighted policy, BC for a vanilla one). QuaMa pours with the judged policy
+    /// proposing, whichever policies `quama.json` names.
+    #[arg(long, value_enum)]
+    select_under: Option<Judging>,
     /// Measure the QPMs already in the weights folder on --data instead of training.
     #[arg(long)]
     evaluate: bool,
@@ -102,6 +107,13 @@ pub struct Args {
 pub enum Selection {
     Validation,
     Pours,
+}
+
+/// The controller that pours a judged epoch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Judging {
+    Quama,
+    Bc,
 }
 
 /// A shipped model.
@@ -327,9 +339,12 @@ impl<'a> PourJudge<'a> {
         config.policies = PolicyVariants::both(variant);
         std::fs::write(scratch.path().join(QUAMA_CONFIG_FILE), serde_json::to_string(&config)?)
             .context("cannot write QuaMa's configuration into the scratch folder")?;
-        let method = match variant {
-            PolicyVariant::Weighted => Method::Quama,
-            PolicyVariant::Vanilla => Method::BcVanilla,
+        let method = match (args.select_under, variant) {
+            (Some(Judging::Quama), _) | (None, PolicyVariant::Weighted) => Method::Quama,
+            (Some(Judging::Bc), PolicyVariant::Weighted) => Method::Bc,
+            (Some(Judging::Bc), PolicyVariant::Vanilla) | (None, PolicyVariant::Vanilla) => {
+                Method::BcVanilla
+            }
         };
         Ok(PourJudge {
             library,
