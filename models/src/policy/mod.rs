@@ -154,6 +154,11 @@ impl SkillPolicy {
         &self.normalisation
     }
 
+    /// The largest target it was trained on, grams ([`PolicyNormalisation::largest_target_g`]).
+    pub fn largest_target_g(&self) -> f32 {
+        self.normalisation.largest_target_g(&self.cfg)
+    }
+
     /// Normalised features (B, F) of observations.
     fn feature_tensor<'a>(
         &self,

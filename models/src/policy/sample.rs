@@ -277,6 +277,12 @@ impl PolicyNormalisation {
         })
     }
 
+    /// The largest target of the training set, recovered from the scale [`Self::fit`]
+    /// derived from it: how far the policy's goal inputs were ever seen.
+    pub fn largest_target_g(&self, cfg: &PolicyConfig) -> f32 {
+        self.quantity_scale_g / (cfg.alpha / START_WEIGHT_LOG).max(1.0)
+    }
+
     pub(crate) fn check(&self, cfg: &PolicyConfig) -> Result<(), PolicyError> {
         let f = cfg.feature_dim();
         let a = cfg.chunk_len * POSE_DIM;

@@ -6,10 +6,12 @@
 //! goal weighting is there to sharpen). The pour ends, and the executor rights the
 //! container, when
 //!
-//! - the policy itself turns back to upright near the target: the reading is within
+//! - the policy itself turns back to upright near the target (the reading is within
 //!   [`NEAR_GOAL`] of the target and the chunk's last pose has given back at least half of
-//!   the tilt from the start pose (what the demonstrator does once it judges the target
-//!   reached), or
+//!   the tilt from the start pose: what the demonstrator does once it judges the target
+//!   reached) and, righted, the reading has stood still within a few tenths of a gram of
+//!   the target ([`super::learned::Finish`]; further short, the pour goes on, and a policy
+//!   that stalls below the onset is tilted back to it, as QuaMa's is), or
 //! - the reading has reached the target (any more flow only overshoots), or
 //! - the time budget is one control period from its end (righting then ends the pour
 //!   cleanly instead of an abort).
@@ -21,7 +23,9 @@ use quama_models::policy::NEAR_GOAL;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use super::learned::{at_station, gate, Gate, LearnedPolicies, PolicyVariant};
+use super::learned::{
+    at_station, gate, restart_if_stalled, Finish, Gate, LearnedPolicies, PolicyVariant,
+};
 use super::{ControlError, Controller, Decision, PourContext, PourHistory, Provenance};
 
 /// Fraction of the tilt (from the start pose) the chunk's last pose must give back for the
@@ -35,6 +39,7 @@ pub struct BcController {
     seed: u64,
     rng: ChaCha8Rng,
     start_s: Option<f64>,
+    finish: Finish,
 }
 
 impl BcController {
@@ -52,6 +57,7 @@ impl BcController {
             seed,
             rng: ChaCha8Rng::seed_from_u64(seed),
             start_s: None,
+            finish: Finish::default(),
         }
     }
 }
@@ -79,6 +85,7 @@ impl Controller for BcController {
     fn reset(&mut self, _context: &PourContext) -> Result<(), ControlError> {
         self.rng = ChaCha8Rng::seed_from_u64(self.seed);
         self.start_s = None;
+        self.finish.reset();
         Ok(())
     }
 
@@ -93,7 +100,7 @@ impl Controller for BcController {
         };
         let loaded = self.policies.for_pour(context);
         let obs = loaded.observation(history, context)?;
-        let chunk = loaded
+        let mut chunk = loaded
             .policy
             .propose(&obs, &mut self.rng)
             .map_err(|e| ControlError::Model(e.to_string()))?;
@@ -107,9 +114,11 @@ impl Controller for BcController {
         let tilt_now = latest.pose.roll_deg - context.start_pose.roll_deg;
         let tilt_end = f64::from(last[3]);
         let near = obs.goal_distance() < NEAR_GOAL;
-        if near && tilt_now > 1.0 && tilt_end <= (1.0 - RIGHTING_FRACTION) * tilt_now {
-            return Ok(Decision::Stop);
+        let righting = near && tilt_now > 1.0 && tilt_end <= (1.0 - RIGHTING_FRACTION) * tilt_now;
+        if let Some(decision) = self.finish.decide(righting, history, context) {
+            return Ok(decision);
         }
-        Ok(Decision::Move(at_station(first, context)))
+        restart_if_stalled(&mut chunk, &obs, history, context);
+        Ok(Decision::Move(at_station(&chunk[0], context)))
     }
 }

@@ -141,7 +141,12 @@ impl LoadedPolicy {
         history: &PourHistory,
         context: &PourContext,
     ) -> Result<PolicyObservation, ControlError> {
-        policy_observation(history, context, self.policy.config().history_deltas)
+        policy_observation(
+            history,
+            context,
+            self.policy.config().history_deltas,
+            self.policy.largest_target_g(),
+        )
     }
 }
 
@@ -218,16 +223,19 @@ pub fn at_station(relative: &[f32; POSE_DIM], context: &PourContext) -> quama_st
 
 /// The skill policy's observation at the latest tick: pose, quantity, target, the last
 /// `history_deltas` quantity changes and the last two commands, as the demonstrations were
-/// recorded.
+/// recorded, seen through the goal window ([`GoalWindow`]).
 pub fn policy_observation(
     history: &PourHistory,
     context: &PourContext,
     history_deltas: usize,
+    largest_target_g: f32,
 ) -> Result<PolicyObservation, ControlError> {
     let latest = history
         .latest()
         .ok_or_else(|| ControlError::Unsupported("an empty pour history".into()))?;
-    let quantities: Vec<f32> = history.observations.iter().map(|o| o.quantity_g as f32).collect();
+    let window = GoalWindow::new(context.target_g, f64::from(largest_target_g));
+    let quantities: Vec<f32> =
+        history.observations.iter().map(|o| window.quantity_g(o.quantity_g) as f32).collect();
     let remaining_g = context.fill_g - latest.quantity_g;
     let onset_deg = flow_onset_tilt_deg(&context.material, &context.container, remaining_g);
     let mut commands = history.actions.iter().rev().map(pose_f32);
@@ -235,13 +243,44 @@ pub fn policy_observation(
     let hand = Hand::from_commands(&pose_f32(&latest.pose), last.as_ref(), before.as_ref());
     PolicyObservation::from_history(
         in_pour_frame(&latest.pose, context),
-        context.target_g as f32,
+        window.target_g as f32,
         &quantities,
         history_deltas,
         onset_deg as f32,
         hand,
     )
     .map_err(|e| ControlError::Model(e.to_string()))
+}
+
+/// How a pour larger than any the policy was trained on looks to it: as its largest
+/// trained pour, whose first grams are held back until only that much is left. Quantity
+/// and its changes read 0 g until the remainder is the largest target, then climb as in
+/// a pour it knows. Without it, the policy given a target outside its training (200 g of
+/// milk, trained on 10 to 30 g) holds the container upright and pours nothing; the delta
+/// QPM needs no window, as it sees only changes of the quantity.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GoalWindow {
+    /// Grams held back before the policy sees any.
+    pub offset_g: f64,
+    /// The target the policy sees, g.
+    pub target_g: f64,
+}
+
+impl GoalWindow {
+    pub fn new(target_g: f64, largest_target_g: f64) -> Self {
+        // Under a balance digit it is the stored scale's rounding, not a larger pour.
+        let offset_g = Some(target_g - largest_target_g).filter(|g| *g >= 0.01).unwrap_or(0.0);
+        GoalWindow { offset_g, target_g: target_g - offset_g }
+    }
+
+    /// A quantity as the policy sees it, g (unchanged when nothing is held back).
+    pub fn quantity_g(&self, quantity_g: f64) -> f64 {
+        if self.offset_g > 0.0 {
+            (quantity_g - self.offset_g).max(0.0)
+        } else {
+            quantity_g
+        }
+    }
 }
 
 /// What a learned controller does before it asks its models.
@@ -269,4 +308,254 @@ pub(crate) fn gate(
         return Gate::Decided(Decision::Stop);
     }
     Gate::Ask(latest)
+}
+
+/// How long the reading must have stood still for a pour to count as settled or stalled, s.
+const STALL_WINDOW_S: f64 = 1.0;
+/// What "stood still" allows over that window, g (a few balance steps of noise).
+const STALL_RISE_G: f64 = 0.05;
+/// A pour settled this close below its target ends; further below, it pours again, g.
+/// Chosen on the tuning trials (seed 1000): 0.3 and 0.5 g gave the same Table I.
+pub const RESTART_SHORT_G: f64 = 0.3;
+/// How far the chunk must climb over its length for the policy to count as still
+/// approaching, deg.
+const STALL_CLIMB_DEG: f32 = 1.0;
+/// The tilt rate of a restart, deg/s: the PD baseline's approach rate (30 deg/s, to
+/// 2 deg short of the onset, did worse on the tuning trials: liquids 2.216 g against
+/// 1.878 g).
+const RESTART_RATE_DEG_PER_S: f32 = 10.0;
+
+/// The end of a learned pour. The controllers' own stop rules (QuaMa's predicted
+/// righting, BC's righting chunk near the goal) fire while liquid is still on its way,
+/// and the QPM's drain-down prediction errs both ways, so a stop rule rights the container
+/// and waits for the reading to stand still before the pour ends: within
+/// [`RESTART_SHORT_G`] of the target (or over it) it ends; further short, the pour goes
+/// on, and [`restart_if_stalled`] tilts it back to the onset. Measured on Table I's
+/// tuning trials (seed 1000) with QuaMa: liquids 2.097 -> 1.804 g, water 10 g
+/// 0.897 -> 0.440 g, 30 g 2.141 -> 0.969 g; mean pour 10.8 -> 13.2 s.
+#[derive(Debug, Default, Clone)]
+pub(crate) struct Finish {
+    settling: bool,
+}
+
+impl Finish {
+    pub fn reset(&mut self) {
+        self.settling = false;
+    }
+
+    /// What the end of the pour decides this tick, given the controller's own stop rule,
+    /// or `None` to let the controller pour.
+    pub fn decide(
+        &mut self,
+        stop_rule: bool,
+        history: &PourHistory,
+        context: &PourContext,
+    ) -> Option<Decision> {
+        self.settling |= stop_rule;
+        if !self.settling {
+            return None;
+        }
+        if !reading_still(history, context) {
+            return Some(Decision::Move(context.start_pose));
+        }
+        let quantity_g = history.latest().map_or(0.0, |o| o.quantity_g);
+        if context.target_g - quantity_g <= RESTART_SHORT_G {
+            return Some(Decision::Stop);
+        }
+        self.settling = false;
+        None
+    }
+}
+
+/// Restarts a stalled liquid pour: a learned policy that rights the container short of
+/// the target often holds it there until the budget runs out, because no demonstration
+/// shows a second approach and a refinement a few degrees wide cannot reach the onset from
+/// there. When the reading has stood still for [`STALL_WINDOW_S`], the pour is more than
+/// [`RESTART_SHORT_G`] short and the chunk stays below the onset without climbing, its tilt
+/// becomes a climb at [`RESTART_RATE_DEG_PER_S`] up to the onset (MPAR refines it like any
+/// proposal). Granules are left alone: tipping a resting pile back to its onset sets off an
+/// avalanche, or a frozen-scale trip when it holds. Returns whether it restarted.
+pub fn restart_if_stalled(
+    chunk: &mut [[f32; POSE_DIM]],
+    obs: &PolicyObservation,
+    history: &PourHistory,
+    context: &PourContext,
+) -> bool {
+    let Some(latest) = history.latest() else { return false };
+    if context.granular()
+        || context.target_g - latest.quantity_g <= RESTART_SHORT_G
+        || !reading_still(history, context)
+    {
+        return false;
+    }
+    let (roll_now, onset) = (obs.pose[3], obs.onset_tilt_deg);
+    let highest = chunk.iter().map(|a| a[3]).fold(roll_now, f32::max);
+    let climb = chunk.last().map_or(0.0, |a| a[3] - roll_now);
+    if highest >= onset || climb >= STALL_CLIMB_DEG {
+        return false;
+    }
+    let step = RESTART_RATE_DEG_PER_S * context.period_s as f32;
+    for (k, action) in chunk.iter_mut().enumerate() {
+        action[3] = (roll_now + step * (k + 1) as f32).min(onset);
+    }
+    true
+}
+
+/// Whether the reading has risen by at most [`STALL_RISE_G`] over the last
+/// [`STALL_WINDOW_S`].
+pub fn reading_still(history: &PourHistory, context: &PourContext) -> bool {
+    let window_ticks = (STALL_WINDOW_S / context.period_s).round() as usize;
+    let n = history.observations.len();
+    let (Some(latest), Some(then)) =
+        (history.latest(), n.checked_sub(window_ticks + 1).map(|i| &history.observations[i]))
+    else {
+        return false;
+    };
+    latest.quantity_g - then.quantity_g <= STALL_RISE_G
+}
+
+#[cfg(test)]
+mod tests {
+    use quama_station::{Pose, ScaleInfo};
+
+    use super::*;
+    use crate::language::budget::default_time_limit_s;
+    use crate::run::control::quama::QuamaController;
+    use crate::run::control::Controller;
+    use crate::run::eval::{run_trial, Trial};
+    use crate::run::executor::{ExecutorConfig, TickRecord};
+    use crate::ProfileLibrary;
+
+    fn context(material: &str) -> PourContext {
+        let library = ProfileLibrary::builtin().unwrap();
+        PourContext {
+            target_g: 20.0,
+            tolerance_g: 1.0,
+            start_pose: Pose::new(400.0, 0.0, 140.0, 0.0, 0.0, 0.0),
+            max_tilt_deg: 110.0,
+            envelope_mm: 50.0,
+            period_s: 0.1,
+            time_budget_s: 15.0,
+            material: library.material(material).unwrap().clone(),
+            container: library.container("A").unwrap().clone(),
+            fill_g: 150.0,
+            scale: ScaleInfo::UNDECLARED,
+        }
+    }
+
+    /// A history of `quantities_g`, one a tick, at `roll_deg`.
+    fn history(quantities_g: &[f64], roll_deg: f64) -> PourHistory {
+        let pose = Pose::new(400.0, 0.0, 140.0, roll_deg, 0.0, 0.0);
+        let mut h = PourHistory::default();
+        for (i, q) in quantities_g.iter().enumerate() {
+            let time_s = i as f64 * 0.1;
+            h.observations.push(Observation {
+                time_s,
+                reading_time_s: time_s,
+                quantity_g: *q,
+                stable: true,
+                pose,
+            });
+            h.actions.push(pose);
+        }
+        h
+    }
+
+    fn observation(h: &PourHistory, ctx: &PourContext) -> PolicyObservation {
+        policy_observation(h, ctx, 5, 30.0).unwrap()
+    }
+
+    #[test]
+    fn a_pour_larger_than_any_trained_shows_the_policy_its_last_part_only() {
+        let window = GoalWindow::new(200.0, 30.0);
+        assert_eq!((window.offset_g, window.target_g), (170.0, 30.0));
+        assert_eq!(window.quantity_g(100.0), 0.0);
+        assert_eq!(window.quantity_g(185.0), 15.0);
+        // Within the training, and at its largest target up to the stored scale's rounding,
+        // the policy sees the pour as it is (a reading a hair below zero included).
+        for (target, largest) in [(20.0, 30.0), (30.0, 29.999_998)] {
+            let window = GoalWindow::new(target, largest);
+            assert_eq!((window.offset_g, window.target_g), (0.0, target));
+            assert_eq!(window.quantity_g(-0.01), -0.01);
+        }
+        let mut ctx = context("water");
+        ctx.target_g = 100.0;
+        let obs = observation(&history(&[69.0, 70.0, 72.0], 40.0), &ctx);
+        assert_eq!((obs.target_g, obs.quantity_g), (30.0, 2.0));
+        assert_eq!(&obs.quantity_deltas_g[..3], &[2.0, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn a_still_short_liquid_pour_below_the_onset_is_tilted_back_towards_it() {
+        let ctx = context("water");
+        let still = history(&[15.0; 12], 10.0);
+        let obs = observation(&still, &ctx);
+        assert!(obs.onset_tilt_deg > 20.0, "{}", obs.onset_tilt_deg);
+        let holding = vec![obs.pose; 8];
+        let mut chunk = holding.clone();
+        assert!(restart_if_stalled(&mut chunk, &obs, &still, &ctx));
+        let rolls: Vec<f32> = chunk.iter().map(|a| a[3]).collect();
+        assert!((rolls[0] - 11.0).abs() < 1e-4 && (rolls[7] - 18.0).abs() < 1e-4, "{rolls:?}");
+        // Not while the reading still rises, nor within RESTART_SHORT_G of the target,
+        // nor while the policy climbs by itself, nor for granules.
+        let mut rising: Vec<f64> = vec![15.0; 12];
+        rising[11] = 15.2;
+        let mut chunk = holding.clone();
+        assert!(!restart_if_stalled(&mut chunk, &obs, &history(&rising, 10.0), &ctx));
+        let near = history(&[19.8; 12], 10.0);
+        assert!(!restart_if_stalled(&mut chunk, &observation(&near, &ctx), &near, &ctx));
+        let mut climbing = holding.clone();
+        climbing[7][3] += 2.0;
+        assert!(!restart_if_stalled(&mut climbing, &obs, &still, &ctx));
+        let coix = context("coix");
+        let grains = observation(&still, &coix);
+        assert!(!restart_if_stalled(&mut chunk, &grains, &still, &coix));
+        assert_eq!(chunk, holding);
+    }
+
+    #[test]
+    fn a_stop_rule_rights_the_container_and_ends_the_pour_only_once_it_settles_near_the_target() {
+        let ctx = context("water");
+        let mut finish = Finish::default();
+        let mut draining: Vec<f64> = (0..12).map(|i| 18.0 + 0.1 * f64::from(i)).collect();
+        let h = history(&draining, 5.0);
+        assert_eq!(finish.decide(true, &h, &ctx), Some(Decision::Move(ctx.start_pose)));
+        // It keeps righting, stop rule or not, until the reading stands still.
+        assert_eq!(finish.decide(false, &h, &ctx), Some(Decision::Move(ctx.start_pose)));
+        draining.extend([19.8; 11]);
+        assert_eq!(finish.decide(false, &history(&draining, 0.0), &ctx), Some(Decision::Stop));
+        // Settled too far short, the pour goes on.
+        let mut finish = Finish::default();
+        assert_eq!(finish.decide(true, &history(&[17.0; 12], 0.0), &ctx), None);
+        assert_eq!(finish.decide(false, &history(&[17.0; 12], 0.0), &ctx), None);
+    }
+
+    #[tokio::test]
+    async fn quama_pours_a_target_five_times_its_largest_trained_one() {
+        let library = ProfileLibrary::builtin().unwrap();
+        let trial = Trial {
+            material: "water".into(),
+            container: "A".into(),
+            target_g: 100.0,
+            fill_fraction: 0.8,
+            seed: 3,
+            time_limit_s: default_time_limit_s(100.0),
+        };
+        let mut quama = QuamaController::load(&default_weights_dir(), 3).unwrap();
+        let config = ExecutorConfig::default();
+        let r = run_trial(
+            &library,
+            &trial,
+            &Default::default(),
+            config,
+            &mut quama,
+            &mut |_: &TickRecord| {},
+        )
+        .await
+        .unwrap();
+        // Without the goal window the policy held the cup upright: 0 g.
+        let error_g = r.result.signed_error_g;
+        assert!(error_g.abs() < 5.0, "{error_g:+.2} g of 100 g ({:?})", r.result.outcome);
+        assert_eq!(quama.name(), "quama");
+    }
 }

@@ -33,8 +33,8 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::learned::{
-    at_station, gate, in_pour_frame, Gate, LearnedPolicies, LoadedQpm, PolicyVariant,
-    PolicyVariants,
+    at_station, gate, in_pour_frame, restart_if_stalled, Finish, Gate, LearnedPolicies, LoadedQpm,
+    PolicyVariant, PolicyVariants,
 };
 use super::{ControlError, Controller, Decision, PourContext, PourHistory, Provenance};
 
@@ -214,6 +214,7 @@ pub struct QuamaController {
     rng: ChaCha8Rng,
     start_s: Option<f64>,
     last_plan: Option<TickPlan>,
+    finish: Finish,
 }
 
 impl QuamaController {
@@ -247,6 +248,7 @@ impl QuamaController {
             rng: ChaCha8Rng::seed_from_u64(seed),
             start_s: None,
             last_plan: None,
+            finish: Finish::default(),
         })
     }
 
@@ -324,6 +326,7 @@ impl Controller for QuamaController {
         self.rng = ChaCha8Rng::seed_from_u64(self.seed);
         self.start_s = None;
         self.last_plan = None;
+        self.finish.reset();
         Ok(())
     }
 
@@ -342,10 +345,14 @@ impl Controller for QuamaController {
 
         let loaded = self.models.policies.for_pour(context);
         let obs = loaded.observation(history, context)?;
-        let chunk = loaded
+        let mut chunk = loaded
             .policy
             .propose(&obs, &mut self.rng)
             .map_err(|e| ControlError::Model(e.to_string()))?;
+        if let Some(decision) = self.finish.decide(stop, history, context) {
+            return Ok(decision);
+        }
+        restart_if_stalled(&mut chunk, &obs, history, context);
         let proposed_roll_deg =
             chunk.first().map(|a| a[3]).ok_or_else(|| ControlError::Model("empty chunk".into()))?;
         let query = MparQuery {
@@ -360,7 +367,7 @@ impl Controller for QuamaController {
         }
         let action = at_station(&refinement.action, context);
         self.last_plan = Some(TickPlan { proposed_roll_deg, refinement, righting_final_g });
-        Ok(if stop { Decision::Stop } else { Decision::Move(action) })
+        Ok(Decision::Move(action))
     }
 }
 
