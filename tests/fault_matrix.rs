@@ -54,6 +54,12 @@ const LANDING_SLACK_G: f64 = 3.0;
 /// What a resumed attempt may add beyond the remainder and the PD baseline's own overshoot
 /// on the material (measured by a run without a fault).
 const RESUME_SLACK_G: f64 = 3.0;
+/// The controller of the built-in matrix: its cases inject each fault in a phase
+/// (pour, righting, settle) at times set for the PD baseline's repeatable pours, and cap a
+/// resume by PD's own overshoot. The righting, the record and the resume are the
+/// executor's, whatever the controller; the wire matrix and the signal tests run `run`'s
+/// default, QuaMa.
+const BUILT_IN_CONTROLLER: &str = "pd";
 /// Degrees of commanded roll or pitch that still count as upright.
 const UPRIGHT_COMMAND_DEG: f64 = 1.0;
 
@@ -355,6 +361,8 @@ fn normal_overshoot_g(root: &Path, material: &str, target_g: f64) -> f64 {
     let out = run(&[
         "run".as_ref(),
         "--quiet".as_ref(),
+        "--controller".as_ref(),
+        BUILT_IN_CONTROLLER.as_ref(),
         "--format".as_ref(),
         "json".as_ref(),
         "--audit-dir".as_ref(),
@@ -380,6 +388,8 @@ fn built_in_case(
     let first = run(&[
         "run".as_ref(),
         "--quiet".as_ref(),
+        "--controller".as_ref(),
+        BUILT_IN_CONTROLLER.as_ref(),
         "--audit-dir".as_ref(),
         audit_dir.as_os_str(),
         "--inject".as_ref(),
@@ -520,7 +530,7 @@ fn every_fault_on_the_built_in_station_is_righted_recorded_and_resumed() {
         .into_iter()
         .map(|m| (m, normal_overshoot_g(root.path(), m, 20.0)))
         .collect();
-    println!("PD overshoot without a fault: {over_g:?}");
+    println!("{BUILT_IN_CONTROLLER} overshoot without a fault: {over_g:?}");
     let outcomes =
         run_all(cases, 2, |case, n| built_in_case(case, root.path(), n, over_g[case.material]));
     report("fault-matrix-built-in.md", &outcomes);

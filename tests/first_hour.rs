@@ -461,7 +461,7 @@ fn run_exit_statuses_are_distinct_documented_and_agree_with_validate() {
     );
     assert_eq!(status(&[s(&ok), "--set", "servings"]).0, Some(2), "a bad --set");
     assert_eq!(status(&[s(&ok)]).0, Some(0));
-    // Honey drains off the lip after the PD baseline rights the cup (see the README).
+    // Honey misses a 0.1 g tolerance under the default controller (see the README).
     let honey = write(
         dir.path(),
         "honey.yaml",

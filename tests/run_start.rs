@@ -6,13 +6,15 @@ use std::process::Command;
 
 use quama_engine::records::audit::AuditLog;
 
-#[test]
-fn the_run_start_records_the_controllers_provenance() {
+/// The run start of `run --quiet --format json [extra] calibration-series.yaml`.
+fn run_start(extra: &[&str]) -> quama_engine::records::audit::RunStart {
     let dir = tempfile::tempdir().unwrap();
     let audit_dir = dir.path().join("audit");
     let recipe = Path::new(env!("CARGO_MANIFEST_DIR")).join("recipes/calibration-series.yaml");
     let out = Command::new(env!("CARGO_BIN_EXE_quama-dose"))
-        .args(["run", "--quiet", "--format", "json", "--audit-dir"])
+        .args(["run", "--quiet", "--format", "json"])
+        .args(extra)
+        .arg("--audit-dir")
         .arg(&audit_dir)
         .arg(&recipe)
         .output()
@@ -22,7 +24,22 @@ fn the_run_start_records_the_controllers_provenance() {
         serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("no JSON ({e}): {stderr}"));
     let audit = json["audit"].as_str().expect("an audit path");
     let log = AuditLog::read(Path::new(audit)).unwrap();
-    let start = log.run_start().expect("a run_start");
+    log.run_start().expect("a run_start").clone()
+}
+
+#[test]
+fn the_default_controller_is_quama_and_the_run_start_names_its_weights() {
+    let start = run_start(&[]);
+    let controller = start.controller.as_ref().expect("the controller's provenance");
+    assert_eq!(controller.name, "quama");
+    assert!(controller.parameters["mpar"].is_object(), "{:?}", controller.parameters);
+    // Two skill policies and the delta QPM, each with its SHA-256.
+    assert_eq!(start.model_weights.len(), 3, "{:?}", start.model_weights);
+}
+
+#[test]
+fn the_run_start_records_the_controllers_provenance() {
+    let start = run_start(&["--controller", "pd"]);
     let controller = start.controller.as_ref().expect("the controller's provenance");
     assert_eq!(controller.name, "pd");
     assert_eq!(controller.version, env!("CARGO_PKG_VERSION"));

@@ -54,7 +54,7 @@ pub struct Args {
     #[arg(long)]
     station: Option<PathBuf>,
     /// The controller that pours.
-    #[arg(long, default_value = "pd", value_parser = controller_names())]
+    #[arg(long, default_value = "quama", value_parser = controller_names())]
     controller: String,
     /// The learned controllers' weights folder (default: the repository's models/weights).
     #[arg(long, value_name = "DIR")]

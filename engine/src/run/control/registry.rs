@@ -90,14 +90,13 @@ macro_rules! registry {
 }
 
 registry! {
-    /// QuaMa: the skill policy refined every tick by the delta QPM through MPAR
-    /// (weights of --weights).
+    /// QuaMa, `run`'s default: the skill policy refined every tick by the delta QPM through
+    /// MPAR (weights of --weights).
     Quama = "quama" => |setup| Ok(Box::new(QuamaController::load(
         &setup.weights_dir(),
         setup.seed,
     )?));
-    /// The paper's PD baseline, the default until the learned weights are trained on the full
-    /// demonstration set: tilt only, stops when the reading reaches the target.
+    /// The paper's PD baseline: tilt only, stops when the reading reaches the target.
     Pd = "pd" => |_| Ok(Box::new(PdController::default()));
     /// A scripted demonstrator pouring like a careful person (seeded by --seed).
     Teleop = "teleop" => |setup| Ok(Box::new(TeleopController::new(setup.seed)));
