@@ -10,7 +10,7 @@
 //!   [`NEAR_GOAL`] of the target and the chunk's last pose has given back at least half of
 //!   the tilt from the start pose: what the demonstrator does once it judges the target
 //!   reached) and, righted, the reading has stood still within a few tenths of a gram of
-//!   the target ([`super::learned::Finish`]; further short, the pour goes on, and a policy
+//!   the target (`learned::Finish`; further short, the pour goes on, and a policy
 //!   that stalls below the onset is tilted back to it, as QuaMa's is), or
 //! - the reading has reached the target (any more flow only overshoots), or
 //! - the time budget is one control period from its end (righting then ends the pour

@@ -6,13 +6,15 @@
 //! so none of them is "right the container now", yet the stop is the decision that sets
 //! the final error (flow goes on while the container rights and the balance lags). The QPM
 //! is asked about that plan too: the executor's righting (the upright pose commanded for K
-//! ticks, what the demonstrations record after a stop). The pour stops at the first tick
-//! where the QPM predicts that righting now still reaches the target,
+//! ticks, what the demonstrations record after a stop). The container is righted at the
+//! first tick where the QPM predicts that righting now still reaches the target,
 //! `q_hat_{t+nK}(right now) >= q* - stop_margin_g` (the prediction rolled over n =
 //! `righting_horizons` QPM horizons): from then on every tick of tilt only
-//! adds to what is in flight. Two guards stay whatever the model says: the reading has
-//! reached the target (more flow can only overshoot), and the time budget is one period
-//! from its end (righting then ends the pour cleanly instead of an abort).
+//! adds to what is in flight. The pour ends once the reading stands still near the target,
+//! or goes on when it settled short (`learned::Finish`). Two guards stay whatever the
+//! model says: the reading has reached the target (more flow can only overshoot), and the
+//! time budget is one period from its end (righting then ends the pour cleanly instead of
+//! an abort).
 //!
 //! Ties among MPAR's candidates go to the unrefined proposal (`mpar::select`). The
 //! configuration is `quama.json` beside the weights when it exists, else the paper's
