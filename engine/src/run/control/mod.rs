@@ -208,3 +208,23 @@ pub trait Controller: Send {
         context: &PourContext,
     ) -> Result<Decision, ControlError>;
 }
+
+/// For tests: a pour of 20 g (1 g tolerance, 15 s budget) from container A holding 150 g
+/// of `material`, at 10 Hz, on an undeclared scale.
+#[cfg(test)]
+pub(crate) fn test_context(material: &str) -> PourContext {
+    let library = crate::ProfileLibrary::builtin().unwrap();
+    PourContext {
+        target_g: 20.0,
+        tolerance_g: 1.0,
+        start_pose: Pose::new(400.0, 0.0, 140.0, 0.0, 0.0, 0.0),
+        max_tilt_deg: 110.0,
+        envelope_mm: 50.0,
+        period_s: 0.1,
+        time_budget_s: 15.0,
+        material: library.material(material).unwrap().clone(),
+        container: library.container("A").unwrap().clone(),
+        fill_g: 150.0,
+        scale: ScaleInfo::UNDECLARED,
+    }
+}

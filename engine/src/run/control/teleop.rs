@@ -417,30 +417,14 @@ fn normal(rng: &mut ChaCha8Rng) -> f64 {
 
 #[cfg(test)]
 mod tests {
-    use quama_station::{Pose, ScaleInfo};
+    use quama_station::Pose;
 
     use super::*;
     use crate::language::budget::default_time_limit_s;
+    use crate::run::control::test_context as context;
     use crate::run::eval::{run_trial, Trial};
     use crate::run::executor::{ExecutorConfig, Phase, PourOutcome, TickRecord};
     use crate::ProfileLibrary;
-
-    fn context(material: &str) -> PourContext {
-        let library = ProfileLibrary::builtin().unwrap();
-        PourContext {
-            target_g: 20.0,
-            tolerance_g: 1.0,
-            start_pose: Pose::new(400.0, 0.0, 140.0, 0.0, 0.0, 0.0),
-            max_tilt_deg: 110.0,
-            envelope_mm: 50.0,
-            period_s: 0.1,
-            time_budget_s: 15.0,
-            material: library.material(material).unwrap().clone(),
-            container: library.container("A").unwrap().clone(),
-            fill_g: 150.0,
-            scale: ScaleInfo::UNDECLARED,
-        }
-    }
 
     fn observe(history: &mut PourHistory, time_s: f64, quantity_g: f64, roll_deg: f64) {
         history.observations.push(Observation {
