@@ -413,17 +413,10 @@ mod tests {
         let library = ProfileLibrary::builtin().unwrap();
         let source = trial("water", 0).source(&library).unwrap();
         let context = PourContext {
-            target_g: 20.0,
-            tolerance_g: 1.0,
-            start_pose: Pose::new(400.0, 0.0, 140.0, 0.0, 0.0, 0.0),
-            max_tilt_deg: 110.0,
-            envelope_mm: 50.0,
-            period_s: 0.1,
-            time_budget_s: 15.0,
             material: source.material.clone(),
             container: source.container.clone(),
             fill_g: source.fill_g,
-            scale: quama_station::ScaleInfo::UNDECLARED,
+            ..crate::run::control::test_context("water")
         };
         let noise = ActionNoise::with_tilt_sd(1.5);
         let active = (0..400u64)
