@@ -11,7 +11,7 @@
 //!   the tilt from the start pose: what the demonstrator does once it judges the target
 //!   reached) and, righted, the reading has stood still within a few tenths of a gram of
 //!   the target (`learned::Finish`; further short, the pour goes on, and a policy
-//!   that stalls below the onset is tilted back to it, as QuaMa's is), or
+//!   that stalls is tilted back to the onset, or on past it, as QuaMa's is), or
 //! - the reading has reached the target (any more flow only overshoots), or
 //! - the time budget is one control period from its end (righting then ends the pour
 //!   cleanly instead of an abort).

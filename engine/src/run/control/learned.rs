@@ -324,6 +324,10 @@ const STALL_CLIMB_DEG: f32 = 1.0;
 /// 2 deg short of the onset, did worse on the tuning trials: liquids 2.216 g against
 /// 1.878 g).
 const RESTART_RATE_DEG_PER_S: f32 = 10.0;
+/// The tilt rate of a restart past the estimated onset, deg/s: the demonstrator's creep
+/// towards a flow that has not yet come (the estimate errs with the fill, and honey's
+/// surface arrives late).
+const RESTART_CREEP_DEG_PER_S: f32 = 3.0;
 
 /// The end of a learned pour. The controllers' own stop rules (QuaMa's predicted
 /// righting, BC's righting chunk near the goal) fire while liquid is still on its way,
@@ -371,9 +375,9 @@ impl Finish {
 /// the target often holds it there until the budget runs out, because no demonstration
 /// shows a second approach and a refinement a few degrees wide cannot reach the onset from
 /// there. When the reading has stood still for [`STALL_WINDOW_S`], the pour is more than
-/// [`RESTART_SHORT_G`] short and the chunk stays below the onset without climbing, its tilt
-/// becomes a climb at [`RESTART_RATE_DEG_PER_S`] up to the onset (MPAR refines it like any
-/// proposal). Granules are left alone: tipping a resting pile back to its onset sets off an
+/// [`RESTART_SHORT_G`] short and the chunk does not climb, its tilt becomes a climb at
+/// [`RESTART_RATE_DEG_PER_S`] up to the onset, or, at the onset already, a creep at
+/// [`RESTART_CREEP_DEG_PER_S`] beyond it (MPAR refines it like any proposal). Granules are left alone: tipping a resting pile back to its onset sets off an
 /// avalanche, or a frozen-scale trip when it holds. Returns whether it restarted.
 pub fn restart_if_stalled(
     chunk: &mut [[f32; POSE_DIM]],
@@ -389,14 +393,20 @@ pub fn restart_if_stalled(
         return false;
     }
     let (roll_now, onset) = (obs.pose[3], obs.onset_tilt_deg);
-    let highest = chunk.iter().map(|a| a[3]).fold(roll_now, f32::max);
     let climb = chunk.last().map_or(0.0, |a| a[3] - roll_now);
-    if highest >= onset || climb >= STALL_CLIMB_DEG {
+    if climb >= STALL_CLIMB_DEG {
         return false;
     }
-    let step = RESTART_RATE_DEG_PER_S * context.period_s as f32;
+    // Below the onset, climb to it; at it with nothing flowing, the estimate was low:
+    // creep on until the flow comes.
+    let (rate_deg_per_s, ceiling_deg) = if roll_now < onset - STALL_CLIMB_DEG {
+        (RESTART_RATE_DEG_PER_S, onset)
+    } else {
+        (RESTART_CREEP_DEG_PER_S, context.max_tilt_deg as f32)
+    };
+    let step = rate_deg_per_s * context.period_s as f32;
     for (k, action) in chunk.iter_mut().enumerate() {
-        action[3] = (roll_now + step * (k + 1) as f32).min(onset);
+        action[3] = (roll_now + step * (k + 1) as f32).min(ceiling_deg).max(action[3]);
     }
     true
 }
@@ -495,6 +505,26 @@ mod tests {
         let grains = observation(&still, &coix);
         assert!(!restart_if_stalled(&mut chunk, &grains, &still, &coix));
         assert_eq!(chunk, holding);
+    }
+
+    #[test]
+    fn a_still_short_liquid_pour_held_at_its_estimated_onset_creeps_past_it() {
+        let ctx = context("water");
+        let onset = observation(&history(&[15.0; 12], 10.0), &ctx).onset_tilt_deg;
+        // Held at the estimated onset, nothing flows: the estimate was low.
+        let at_onset = history(&[15.0; 12], f64::from(onset));
+        let obs = observation(&at_onset, &ctx);
+        let mut chunk = vec![obs.pose; 8];
+        assert!(restart_if_stalled(&mut chunk, &obs, &at_onset, &ctx));
+        let climb: Vec<f32> = chunk.iter().map(|a| a[3] - obs.pose[3]).collect();
+        // The demonstrator's creep, 3 deg/s, beyond the onset.
+        assert!((climb[0] - 0.3).abs() < 1e-4 && (climb[7] - 2.4).abs() < 1e-4, "{climb:?}");
+        // Never past the container's largest tilt.
+        let steep = history(&[15.0; 12], ctx.max_tilt_deg - 0.5);
+        let obs = observation(&steep, &ctx);
+        let mut chunk = vec![obs.pose; 8];
+        assert!(restart_if_stalled(&mut chunk, &obs, &steep, &ctx));
+        assert!(chunk.iter().all(|a| a[3] <= ctx.max_tilt_deg as f32), "{chunk:?}");
     }
 
     #[test]
