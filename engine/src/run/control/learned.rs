@@ -320,6 +320,8 @@ pub const RESTART_SHORT_G: f64 = 0.3;
 /// How far the chunk must climb over its length for the policy to count as still
 /// approaching, deg.
 const STALL_CLIMB_DEG: f32 = 1.0;
+/// A stalled pour within this of the estimated onset counts as at it, deg.
+const AT_ONSET_DEG: f32 = 1.0;
 /// The tilt rate of a restart, deg/s: the PD baseline's approach rate (30 deg/s, to
 /// 2 deg short of the onset, did worse on the tuning trials: liquids 2.216 g against
 /// 1.878 g).
@@ -377,8 +379,9 @@ impl Finish {
 /// there. When the reading has stood still for [`STALL_WINDOW_S`], the pour is more than
 /// [`RESTART_SHORT_G`] short and the chunk does not climb, its tilt becomes a climb at
 /// [`RESTART_RATE_DEG_PER_S`] up to the onset, or, at the onset already, a creep at
-/// [`RESTART_CREEP_DEG_PER_S`] beyond it (MPAR refines it like any proposal). Granules are left alone: tipping a resting pile back to its onset sets off an
-/// avalanche, or a frozen-scale trip when it holds. Returns whether it restarted.
+/// [`RESTART_CREEP_DEG_PER_S`] beyond it (MPAR refines it like any proposal). Granules are
+/// left alone: tipping a resting pile back to its onset sets off an avalanche, or a
+/// frozen-scale trip when it holds. Returns whether it restarted.
 pub fn restart_if_stalled(
     chunk: &mut [[f32; POSE_DIM]],
     obs: &PolicyObservation,
@@ -399,12 +402,13 @@ pub fn restart_if_stalled(
     }
     // Below the onset, climb to it; at it with nothing flowing, the estimate was low:
     // creep on until the flow comes.
-    let (rate_deg_per_s, ceiling_deg) = if roll_now < onset - STALL_CLIMB_DEG {
+    let (rate_deg_per_s, ceiling_deg) = if roll_now < onset - AT_ONSET_DEG {
         (RESTART_RATE_DEG_PER_S, onset)
     } else {
         (RESTART_CREEP_DEG_PER_S, context.max_tilt_deg as f32)
     };
     let step = rate_deg_per_s * context.period_s as f32;
+    // Never below the policy's own tilt at a step.
     for (k, action) in chunk.iter_mut().enumerate() {
         action[3] = (roll_now + step * (k + 1) as f32).min(ceiling_deg).max(action[3]);
     }
