@@ -484,3 +484,38 @@ fn run_exit_statuses_are_distinct_documented_and_agree_with_validate() {
     // 3 (a step aborted by a fault) is asserted where a fault can be made: tests/wire_e2e.rs
     // kills the balance mid-pour.
 }
+
+#[test]
+fn tune_pd_searches_the_grid_and_materials_it_is_given_and_names_a_bad_material() {
+    let out = run(&[
+        "eval",
+        "tune-pd",
+        "--trials",
+        "1",
+        "--materials",
+        "honey",
+        "--kp",
+        "0.5",
+        "--kd",
+        "1,8",
+        "--approach-rate",
+        "10",
+        "--max-rate",
+        "20",
+    ]);
+    let (stdout, stderr) = text(&out);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stdout.contains("container A, honey at 10/20/30 g"), "{stdout}");
+    // Two settings, each scored on honey alone (no granule column) over its 3 pours.
+    assert!(stdout.contains("| 0.5 | 1 | 10 | 20 |"), "{stdout}");
+    assert!(stdout.contains("| 0.5 | 8 | 10 | 20 |"), "{stdout}");
+    assert_eq!(stdout.matches(" | - | ").count(), 2, "{stdout}");
+    assert_eq!(stdout.matches("/3 |").count(), 2, "{stdout}");
+    assert!(stdout.contains("lowest error of any setting: kp 0.5"), "{stdout}");
+
+    let out = run(&["eval", "tune-pd", "--materials", "glycerol"]);
+    let (_, stderr) = text(&out);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("--materials: 'glycerol'"), "{stderr}");
+    assert!(stderr.contains("pick from water, honey, coix"), "{stderr}");
+}

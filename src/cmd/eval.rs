@@ -7,7 +7,8 @@
 //! mass per cell. With `--out DIR` it also sweeps the budget (5, 10, 15, 20, 30 s) and
 //! writes the accuracy-speed frontier as a Markdown table and an SVG plot. `eval tune-pd`
 //! grid-searches the PD gains under the same budget on trials seeded apart from the
-//! evaluation's, which is how the PD default was chosen.
+//! evaluation's, which is how the PD default was chosen; its flags narrow the materials and
+//! widen the grid.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -26,6 +27,7 @@ use quama_engine::run::eval::{
     baseline_trials, cells, run_trials, summarize_by_kind, with_budget, Trial, TrialResult,
 };
 use quama_engine::run::executor::ExecutorConfig;
+use quama_engine::run::experiments::tuning::{best_finishing, of_materials, GainScore, PdGrid};
 use quama_engine::ProfileLibrary;
 use quama_sim::SimConfig;
 
@@ -119,6 +121,22 @@ struct TuneArgs {
     /// Seed of the tuning trials (apart from `baseline`'s, so tuning does not see them).
     #[arg(long, default_value_t = 1000, value_parser = super::numbers::seed)]
     seed: u64,
+    /// Tune on these materials of the protocol only (water, honey, coix; comma-separated;
+    /// default all three), pouring the same trials the whole search pours of them.
+    #[arg(long, value_delimiter = ',')]
+    materials: Vec<String>,
+    /// The grid: proportional gains, deg/s per g (comma-separated).
+    #[arg(long, value_delimiter = ',', default_value = "0.25,0.5,1,2", value_parser = super::numbers::positive)]
+    kp: Vec<f64>,
+    /// Derivative gains, deg/s per g/s.
+    #[arg(long, value_delimiter = ',', default_value = "0.5,1,2,4", value_parser = super::numbers::non_negative)]
+    kd: Vec<f64>,
+    /// Approach rates (the least tilt rate while no flow is seen), deg/s.
+    #[arg(long, value_delimiter = ',', default_value = "5,10", value_parser = super::numbers::positive)]
+    approach_rate: Vec<f64>,
+    /// Largest tilt rates, deg/s.
+    #[arg(long, value_delimiter = ',', default_value = "20", value_parser = super::numbers::positive)]
+    max_rate: Vec<f64>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -438,57 +456,77 @@ fn sweep_svg(points: &[SweepPoint]) -> anyhow::Result<String> {
 }
 
 async fn tune(library: &ProfileLibrary, args: TuneArgs) -> anyhow::Result<ExitCode> {
+    let all = baseline_trials(args.trials, args.seed);
+    let trials = of_materials(&all, &args.materials).map_err(|missing| {
+        anyhow::anyhow!(
+            "--materials: '{missing}' is not a material of the tuning trials; \
+             pick from water, honey, coix"
+        )
+    })?;
+    let names = if args.materials.is_empty() {
+        "water, honey, coix".to_string()
+    } else {
+        args.materials.join(", ")
+    };
     println!(
-        "PD gain search: container A, water, honey, coix at 10/20/30 g, {} trials per cell, \
-         seed {} (the evaluation uses seed 1), time budget {BUDGET_RULE}\n",
+        "PD gain search: container A, {names} at 10/20/30 g, {} trials per cell, seed {} (the \
+         evaluation uses seed 1), time budget {BUDGET_RULE}\n",
         args.trials, args.seed
     );
     println!(
-        "| kp | kd | approach rate | liquid MAE g | granule MAE g | mean MAE g | budget reached |"
+        "| kp | kd | approach rate | max rate | liquid MAE g | granule MAE g | mean MAE g | budget reached |"
     );
-    println!("|---|---|---|---|---|---|---|");
-    let trials = baseline_trials(args.trials, args.seed);
-    let mut best: Option<(f64, PdGains)> = None;
-    for kp in [0.25, 0.5, 1.0, 2.0] {
-        for kd in [0.5, 1.0, 2.0, 4.0] {
-            for approach in [5.0, 10.0] {
-                let gains = PdGains {
-                    kp_deg_per_s_per_g: kp,
-                    kd_deg_per_g: kd,
-                    approach_rate_deg_per_s: approach,
-                    ..PdGains::default()
-                };
-                let results = evaluate(library, &trials, Which::Pd, gains, None).await?;
-                let (l, g) = summarize_by_kind(&results);
-                let (l, g) = (l.map_or(f64::NAN, |s| s.mae_g), g.map_or(f64::NAN, |s| s.mae_g));
-                let mean = (l + g) / 2.0;
-                let out_of_time = results
-                    .iter()
-                    .filter(|r| {
-                        matches!(
-                            r.result.outcome,
-                            quama_engine::run::executor::PourOutcome::BudgetReached { .. }
-                        )
-                    })
-                    .count();
-                println!(
-                    "| {kp} | {kd} | {approach} | {l:.3} | {g:.3} | {mean:.3} | {out_of_time}/{} |",
-                    results.len()
-                );
-                // A setting that runs out of time on more than one pour in ten does not pour
-                // within the budget; it only stops short.
-                let finishes = 10 * out_of_time <= results.len();
-                if finishes && best.is_none_or(|(b, _)| mean < b) {
-                    best = Some((mean, gains));
-                }
-            }
-        }
-    }
-    if let Some((mae, gains)) = best {
+    println!("|---|---|---|---|---|---|---|---|");
+    let grid = PdGrid {
+        kp_deg_per_s_per_g: args.kp,
+        kd_deg_per_g: args.kd,
+        approach_rate_deg_per_s: args.approach_rate,
+        max_rate_deg_per_s: args.max_rate,
+    };
+    let mae = |v: Option<f64>| v.map_or("-".to_string(), |g| format!("{g:.3}"));
+    let mut scores = Vec::new();
+    for gains in grid.settings() {
+        let results = evaluate(library, &trials, Which::Pd, gains, None).await?;
+        let score = GainScore::of(gains, &results);
         println!(
-            "\nbest of those ending at most 1 pour in 10 on the budget: kp {} kd {} approach rate {} (mean MAE {mae:.3} g)",
-            gains.kp_deg_per_s_per_g, gains.kd_deg_per_g, gains.approach_rate_deg_per_s
+            "| {} | {} | {} | {} | {} | {} | {:.3} | {}/{} |",
+            gains.kp_deg_per_s_per_g,
+            gains.kd_deg_per_g,
+            gains.approach_rate_deg_per_s,
+            gains.max_rate_deg_per_s,
+            mae(score.liquid_mae_g),
+            mae(score.granule_mae_g),
+            score.mean_mae_g(),
+            score.budget_reached,
+            score.pours
         );
+        scores.push(score);
+    }
+    let describe = |s: &GainScore| {
+        format!(
+            "kp {} kd {} approach rate {} max rate {} (mean MAE {:.3} g, {}/{} on the budget)",
+            s.gains.kp_deg_per_s_per_g,
+            s.gains.kd_deg_per_g,
+            s.gains.approach_rate_deg_per_s,
+            s.gains.max_rate_deg_per_s,
+            s.mean_mae_g(),
+            s.budget_reached,
+            s.pours
+        )
+    };
+    match best_finishing(&scores) {
+        Some(best) => {
+            println!(
+                "\nbest of those ending at most 1 pour in 10 on the budget: {}",
+                describe(best)
+            )
+        }
+        None => println!("\nno setting ends at most 1 pour in 10 on the budget"),
+    }
+    // The lowest error of any setting, for comparison: one that runs out of time scores
+    // by stopping short, so it is not chosen.
+    if let Some(lowest) = scores.iter().min_by(|a, b| a.mean_mae_g().total_cmp(&b.mean_mae_g())) {
+        println!("lowest error of any setting: {}", describe(lowest));
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -45,7 +45,8 @@ impl Default for PdGains {
     /// on the budget, these gave the lowest mean of the liquid and granular MAE (5.44 g).
     /// (Slower ones, kd 2, do better on granules but run out of time on most liquid pours.)
     /// Re-run on the merged low-flow physics (drops, levelling), the search chose the same
-    /// gains (mean MAE 5.75 g).
+    /// gains (mean MAE 5.75 g). Wider searches (docs/SIMULATOR.md, "How PD was tuned") found
+    /// none that pours honey near the paper's liquid MAE within the budget.
     fn default() -> Self {
         PdGains {
             kp_deg_per_s_per_g: 0.5,
