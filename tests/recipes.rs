@@ -349,12 +349,18 @@ fn every_example_recipe_runs_on_the_built_in_station_and_the_readme_says_why_any
         let out = quama(&["run", "--quiet", "--audit-dir", audit_dir, recipe.to_str().unwrap()]);
         let name = recipe.file_name().unwrap().to_string_lossy().into_owned();
         let text = format!("{}{}", stdout(&out), String::from_utf8_lossy(&out.stderr));
+        // A safety trip the README explains is the monitor doing its job; any other abort
+        // is a defect.
+        let abort_explained = why.contains(&format!("`{name}`, which ends aborted (exit 3)"));
         match out.status.code() {
             Some(0) => {}
             Some(1) if recipe != readme_recipe && why.contains(&format!("`{name}`")) => {}
             Some(1) if recipe == readme_recipe && why.contains("Writing a recipe") => {}
+            Some(3) if abort_explained && text.contains("righting the container") => {}
             code => panic!("{name}: exit {code:?}, and the README does not say why\n{text}"),
         }
-        assert!(!text.contains("aborted"), "{name}\n{text}");
+        if !abort_explained {
+            assert!(!text.contains("aborted"), "{name}\n{text}");
+        }
     }
 }

@@ -14,7 +14,9 @@
 //! or goes on when it settled short (`learned::Finish`). Two guards stay whatever the
 //! model says: the reading has reached the target (more flow can only overshoot), and the
 //! time budget is one period from its end (righting then ends the pour cleanly instead of
-//! an abort).
+//! an abort). The QPM, not the policy, decides when a liquid pour rights: a chunk that
+//! rights the container from the flowing range while the QPM says righting now ends short
+//! is held at the current tilt for MPAR to refine (`hold_early_righting`).
 //!
 //! Ties among MPAR's candidates go to the unrefined proposal (`mpar::select`). The
 //! configuration is `quama.json` beside the weights when it exists, else the paper's
@@ -28,6 +30,7 @@ use std::sync::Arc;
 
 use candle_core::Device;
 use quama_models::mpar::{MparConfig, MparQuery, Refinement, TreeMpar};
+use quama_models::policy::{PolicyObservation, POSE_DIM};
 use quama_models::qpm::{QpmBatch, QpmHistory, QpmVariant, QpmWeights, ACTION_DIM};
 use quama_station::Pose;
 use rand::SeedableRng;
@@ -302,6 +305,40 @@ impl QuamaController {
     }
 }
 
+/// How far below the estimated flow onset a liquid chunk must head for it to count as
+/// the policy righting the container, deg. Chosen on the tuning trials (seed 1000, QuaMa
+/// liquids MAE): 5 deg 1.047 g, 10 deg 0.945 g, 15 deg 1.084 g, 25 deg 1.390 g; without
+/// the hold 1.743 g.
+const RIGHTING_BELOW_ONSET_DEG: f32 = 10.0;
+
+/// Holds a liquid chunk that rights the container while the QPM says righting now ends
+/// short (a stop would have ended the tick before): the policy learned to right early for
+/// liquids that drain on, and a refinement of 0.5 deg a step cannot undo a proposal that
+/// falls by 20 deg a tick, so the pour ended grams short, with too little budget left to
+/// climb back to the onset (honey at 30 g: 4.90 g short on the tuning trials). Held at the
+/// current tilt, MPAR refines from there, and the QPM's righting prediction decides when
+/// to right, as [`QuamaConfig::stop_margin_g`] says. Below the band (a first approach, a
+/// restart) the chunk is left alone; granules too, where the policy's tilting back meters
+/// avalanches. Returns whether it held the chunk.
+fn hold_early_righting(
+    chunk: &mut [[f32; POSE_DIM]],
+    obs: &PolicyObservation,
+    context: &PourContext,
+) -> bool {
+    if context.granular() {
+        return false;
+    }
+    let (roll_now, band_deg) = (obs.pose[3], obs.onset_tilt_deg - RIGHTING_BELOW_ONSET_DEG);
+    let rights = chunk.last().is_some_and(|a| a[3] < band_deg);
+    if !rights || roll_now < band_deg {
+        return false;
+    }
+    for action in chunk.iter_mut() {
+        action[3] = action[3].max(roll_now);
+    }
+    true
+}
+
 impl Controller for QuamaController {
     fn name(&self) -> &str {
         "quama"
@@ -355,6 +392,7 @@ impl Controller for QuamaController {
             return Ok(decision);
         }
         restart_if_stalled(&mut chunk, &obs, history, context);
+        hold_early_righting(&mut chunk, &obs, context);
         let proposed_roll_deg =
             chunk.first().map(|a| a[3]).ok_or_else(|| ControlError::Model("empty chunk".into()))?;
         let query = MparQuery {
@@ -383,6 +421,63 @@ mod tests {
         std::fs::write(dir.path().join(CONFIG_FILE), text).unwrap();
         let loaded = QuamaConfig::load_beside(dir.path()).map(|(c, _)| c);
         (dir, loaded)
+    }
+
+    /// The observation after a still second at `roll_deg`, 12 g poured.
+    fn held_at(roll_deg: f64, ctx: &PourContext) -> PolicyObservation {
+        let pose = Pose::new(400.0, 0.0, 140.0, roll_deg, 0.0, 0.0);
+        let mut h = PourHistory::default();
+        for i in 0..12 {
+            let time_s = f64::from(i) * 0.1;
+            h.observations.push(crate::run::control::Observation {
+                time_s,
+                reading_time_s: time_s,
+                quantity_g: 12.0,
+                stable: true,
+                pose,
+            });
+            h.actions.push(pose);
+        }
+        crate::run::control::learned::policy_observation(&h, ctx, 5, 30.0).unwrap()
+    }
+
+    /// A chunk from the observation's tilt to `to_deg` in equal steps.
+    fn chunk_to(obs: &PolicyObservation, to_deg: f32) -> Vec<[f32; POSE_DIM]> {
+        let from = obs.pose[3];
+        (1..=8)
+            .map(|k| {
+                let mut a = obs.pose;
+                a[3] = from + (to_deg - from) * k as f32 / 8.0;
+                a
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_liquid_chunk_that_rights_the_container_early_is_held_at_the_current_tilt() {
+        let ctx = crate::run::control::test_context("water");
+        let onset = held_at(0.0, &ctx).onset_tilt_deg;
+        // Pouring just past the onset, the policy rights the container: held.
+        let pouring = held_at(f64::from(onset) + 2.0, &ctx);
+        let mut chunk = chunk_to(&pouring, 5.0);
+        assert!(hold_early_righting(&mut chunk, &pouring, &ctx));
+        assert!(chunk.iter().all(|a| a[3] == pouring.pose[3]), "{chunk:?}");
+        // Easing off within the band, climbing, or righting from below it: left alone.
+        for (obs, to_deg) in [
+            (&pouring, onset - 5.0),
+            (&pouring, onset + 6.0),
+            (&held_at(f64::from(onset) - 15.0, &ctx), 0.0),
+        ] {
+            let before = chunk_to(obs, to_deg);
+            let mut chunk = before.clone();
+            assert!(!hold_early_righting(&mut chunk, obs, &ctx), "to {to_deg}");
+            assert_eq!(chunk, before);
+        }
+        // Granules tilt back to meter avalanches: never held.
+        let coix = crate::run::control::test_context("coix");
+        let grains = held_at(f64::from(held_at(0.0, &coix).onset_tilt_deg) + 2.0, &coix);
+        let mut chunk = chunk_to(&grains, 5.0);
+        assert!(!hold_early_righting(&mut chunk, &grains, &coix));
     }
 
     #[test]
