@@ -146,6 +146,14 @@ pub fn percentile(values: &[f64], p: f64) -> Option<f64> {
     Some(sorted[rank.clamp(1, sorted.len()) - 1])
 }
 
+/// How many of these pours ended on their time budget.
+pub fn budget_reached<'r>(results: impl IntoIterator<Item = &'r TrialResult>) -> usize {
+    results
+        .into_iter()
+        .filter(|r| matches!(r.result.outcome, PourOutcome::BudgetReached { .. }))
+        .count()
+}
+
 /// Summaries per material and target, in the order the trials first name them.
 pub fn cells(results: &[TrialResult]) -> Vec<Cell> {
     let mut keys: Vec<(String, f64)> = Vec::new();
@@ -169,10 +177,7 @@ pub fn cells(results: &[TrialResult]) -> Vec<Cell> {
                 mean_pour_s: times.iter().sum::<f64>() / n,
                 p90_pour_s: percentile(&times, 90.0)?,
                 mean_spilled_g: cell.iter().map(|r| r.spilled_g).sum::<f64>() / n,
-                budget_reached: cell
-                    .iter()
-                    .filter(|r| matches!(r.result.outcome, PourOutcome::BudgetReached { .. }))
-                    .count(),
+                budget_reached: budget_reached(cell.iter().copied()),
                 aborted: cell
                     .iter()
                     .filter(|r| matches!(r.result.outcome, PourOutcome::Aborted { .. }))

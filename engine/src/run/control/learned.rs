@@ -430,34 +430,15 @@ pub fn reading_still(history: &PourHistory, context: &PourContext) -> bool {
 
 #[cfg(test)]
 mod tests {
-    use quama_station::Pose;
-
     use super::*;
     use crate::language::budget::default_time_limit_s;
     use crate::run::control::quama::QuamaController;
     use crate::run::control::test_context as context;
+    use crate::run::control::test_history as history;
     use crate::run::control::Controller;
     use crate::run::eval::{run_trial, Trial};
     use crate::run::executor::{ExecutorConfig, TickRecord};
     use crate::ProfileLibrary;
-
-    /// A history of `quantities_g`, one a tick, at `roll_deg`.
-    fn history(quantities_g: &[f64], roll_deg: f64) -> PourHistory {
-        let pose = Pose::new(400.0, 0.0, 140.0, roll_deg, 0.0, 0.0);
-        let mut h = PourHistory::default();
-        for (i, q) in quantities_g.iter().enumerate() {
-            let time_s = i as f64 * 0.1;
-            h.observations.push(Observation {
-                time_s,
-                reading_time_s: time_s,
-                quantity_g: *q,
-                stable: true,
-                pose,
-            });
-            h.actions.push(pose);
-        }
-        h
-    }
 
     fn observation(h: &PourHistory, ctx: &PourContext) -> PolicyObservation {
         policy_observation(h, ctx, 5, 30.0).unwrap()

@@ -209,6 +209,25 @@ pub trait Controller: Send {
     ) -> Result<Decision, ControlError>;
 }
 
+/// For tests: a history of `quantities_g`, one a tick (10 Hz), held at `roll_deg`.
+#[cfg(test)]
+pub(crate) fn test_history(quantities_g: &[f64], roll_deg: f64) -> PourHistory {
+    let pose = Pose::new(400.0, 0.0, 140.0, roll_deg, 0.0, 0.0);
+    let mut h = PourHistory::default();
+    for (i, q) in quantities_g.iter().enumerate() {
+        let time_s = i as f64 * 0.1;
+        h.observations.push(Observation {
+            time_s,
+            reading_time_s: time_s,
+            quantity_g: *q,
+            stable: true,
+            pose,
+        });
+        h.actions.push(pose);
+    }
+    h
+}
+
 /// For tests: a pour of 20 g (1 g tolerance, 15 s budget) from container A holding 150 g
 /// of `material`, at 10 Hz, on an undeclared scale.
 #[cfg(test)]

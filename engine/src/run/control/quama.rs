@@ -425,19 +425,7 @@ mod tests {
 
     /// The observation after a still second at `roll_deg`, 12 g poured.
     fn held_at(roll_deg: f64, ctx: &PourContext) -> PolicyObservation {
-        let pose = Pose::new(400.0, 0.0, 140.0, roll_deg, 0.0, 0.0);
-        let mut h = PourHistory::default();
-        for i in 0..12 {
-            let time_s = f64::from(i) * 0.1;
-            h.observations.push(crate::run::control::Observation {
-                time_s,
-                reading_time_s: time_s,
-                quantity_g: 12.0,
-                stable: true,
-                pose,
-            });
-            h.actions.push(pose);
-        }
+        let h = crate::run::control::test_history(&[12.0; 12], roll_deg);
         crate::run::control::learned::policy_observation(&h, ctx, 5, 30.0).unwrap()
     }
 

@@ -14,8 +14,7 @@ use std::path::Path;
 use crate::language::profile::ProfileLibrary;
 use crate::run::control::learned::MaterialKind;
 use crate::run::control::pd::PdGains;
-use crate::run::eval::{baseline_trials, summarize_by_kind, Trial, TrialResult};
-use crate::run::executor::PourOutcome;
+use crate::run::eval::{baseline_trials, budget_reached, summarize_by_kind, Trial, TrialResult};
 use crate::run::experiments::{jobs, run_jobs, ExperimentError, Method, Models, Runner};
 
 /// The seed of the tuning trials (`eval tune-pd`'s default; the evaluation uses 1).
@@ -132,10 +131,7 @@ pub struct GainScore {
 impl GainScore {
     pub fn of(gains: PdGains, results: &[TrialResult]) -> Self {
         let (liquids, granules) = summarize_by_kind(results);
-        let budget_reached = results
-            .iter()
-            .filter(|r| matches!(r.result.outcome, PourOutcome::BudgetReached { .. }))
-            .count();
+        let budget_reached = budget_reached(results);
         GainScore {
             gains,
             liquid_mae_g: liquids.map(|s| s.mae_g),
@@ -165,19 +161,16 @@ impl GainScore {
 
 /// Of the settings that finish, the one with the lowest mean MAE (the first of equals).
 pub fn best_finishing(scores: &[GainScore]) -> Option<&GainScore> {
-    scores.iter().filter(|s| s.finishes() && !s.mean_mae_g().is_nan()).fold(
-        None,
-        |best: Option<&GainScore>, s| match best {
-            Some(b) if b.mean_mae_g() <= s.mean_mae_g() => Some(b),
-            _ => Some(s),
-        },
-    )
+    scores
+        .iter()
+        .filter(|s| s.finishes() && !s.mean_mae_g().is_nan())
+        .min_by(|a, b| a.mean_mae_g().total_cmp(&b.mean_mae_g()))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::run::executor::PourResult;
+    use crate::run::executor::{PourOutcome, PourResult};
 
     fn result(material: &str, granular: bool, error_g: f64, on_budget: bool) -> TrialResult {
         let trial = Trial {
