@@ -66,7 +66,10 @@ pub struct SafetyLimits {
     pub fall_margin_g: f64,
     /// A reported tilt this far past the container's safe tilt trips, degrees.
     pub tilt_margin_deg: f64,
-    /// Largest change of the reported pose in one period, mm and degrees.
+    /// Largest change of the reported pose in one period, mm and degrees. A report that
+    /// comes later than a period after the last may have moved as much further as the time
+    /// between them allows: the arm rights at 180 deg/s, so one late tick on a loaded
+    /// machine would otherwise read as a jump.
     pub pose_jump_mm: f64,
     pub pose_jump_deg: f64,
     /// An arm whose reported pose stays exactly the same this long while its command is
@@ -412,7 +415,8 @@ pub struct SafetyMonitor {
     max_net_g: f64,
     /// Since when the reading has held its value (and the value).
     unchanged_since: Option<(f64, f64)>,
-    previous_pose: Option<Pose>,
+    /// The last reported pose, with the station time it was checked at.
+    previous_pose: Option<(f64, Pose)>,
     pose_unchanged_since: Option<f64>,
     /// Since when the reported pose has been beyond the tracking limit of its command.
     off_command_since: Option<f64>,
@@ -541,9 +545,12 @@ impl SafetyMonitor {
         if tilt_deg > limit_deg + self.limits.tilt_margin_deg {
             return Err(AbortReason::ArmTilt { tilt_deg, limit_deg });
         }
-        if let Some(previous) = self.previous_pose {
+        if let Some((previous_s, previous)) = self.previous_pose {
             let (distance_mm, distance_deg) = pose.distance(&previous);
-            if distance_mm > self.limits.pose_jump_mm || distance_deg > self.limits.pose_jump_deg {
+            let periods = ((tick.now_s - previous_s) / self.period_s).max(1.0);
+            if distance_mm > self.limits.pose_jump_mm * periods
+                || distance_deg > self.limits.pose_jump_deg * periods
+            {
                 return Err(AbortReason::ArmPoseJump { distance_mm, distance_deg });
             }
             let still = pose == previous;
@@ -563,7 +570,7 @@ impl SafetyMonitor {
         } else {
             self.pose_unchanged_since = Some(tick.now_s);
         }
-        self.previous_pose = Some(pose);
+        self.previous_pose = Some((tick.now_s, pose));
         self.check_tracking(tick)?;
         if matches!(tick.phase, Phase::Pour) {
             let (distance_mm, _) = pose.distance(&self.pour_pose);
@@ -816,6 +823,34 @@ mod tests {
         }
         let t = tripped.expect("never tripped");
         assert!((t - 5.5).abs() < 0.15, "tripped at {t}");
+    }
+
+    #[test]
+    fn a_late_report_may_have_moved_as_far_as_its_time_allows() {
+        // Righting at 180 deg/s: 27 degrees is 0.15 s of it, a jump only within 0.1 s.
+        let from = |m: &mut SafetyMonitor| {
+            let r = reading(0.0, 0.0, WeightStatus::Dynamic);
+            m.check(&tick(Phase::Right, 0.0, &r, 40.0)).unwrap();
+        };
+        let mut m = monitor("water");
+        from(&mut m);
+        let r = reading(0.15, 0.0, WeightStatus::Dynamic);
+        m.check(&tick(Phase::Right, 0.15, &r, 13.0)).unwrap();
+        let mut m = monitor("water");
+        from(&mut m);
+        let r = reading(0.1, 0.0, WeightStatus::Dynamic);
+        assert!(matches!(
+            m.check(&tick(Phase::Right, 0.1, &r, 13.0)),
+            Err(AbortReason::ArmPoseJump { .. })
+        ));
+        // Late or not, a report past what the time allows is still a jump.
+        let mut m = monitor("water");
+        from(&mut m);
+        let r = reading(0.15, 0.0, WeightStatus::Dynamic);
+        assert!(matches!(
+            m.check(&tick(Phase::Right, 0.15, &r, -5.0)),
+            Err(AbortReason::ArmPoseJump { .. })
+        ));
     }
 
     #[test]
