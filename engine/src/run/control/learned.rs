@@ -376,7 +376,8 @@ impl Finish {
 /// Restarts a stalled liquid pour: a learned policy that rights the container short of
 /// the target often holds it there until the budget runs out, because no demonstration
 /// shows a second approach and a refinement a few degrees wide cannot reach the onset from
-/// there. When the reading has stood still for [`STALL_WINDOW_S`], the pour is more than
+/// there. When the reading has stood still for [`STALL_WINDOW_S`], or risen too slowly to
+/// finish within the budget ([`too_slow_to_finish`]), the pour is more than
 /// [`RESTART_SHORT_G`] short and the chunk does not climb, its tilt becomes a climb at
 /// [`RESTART_RATE_DEG_PER_S`] up to the onset, or, at the onset already, a creep at
 /// [`RESTART_CREEP_DEG_PER_S`] beyond it (MPAR refines it like any proposal). Granules are
@@ -389,10 +390,11 @@ pub fn restart_if_stalled(
     context: &PourContext,
 ) -> bool {
     let Some(latest) = history.latest() else { return false };
-    if context.granular()
-        || context.target_g - latest.quantity_g <= RESTART_SHORT_G
-        || !reading_still(history, context)
-    {
+    if context.granular() || context.target_g - latest.quantity_g <= RESTART_SHORT_G {
+        return false;
+    }
+    let still = reading_still(history, context);
+    if !(still || too_slow_to_finish(history, context)) {
         return false;
     }
     let (roll_now, onset) = (obs.pose[3], obs.onset_tilt_deg);
@@ -401,8 +403,9 @@ pub fn restart_if_stalled(
         return false;
     }
     // Below the onset, climb to it; at it with nothing flowing, the estimate was low:
-    // creep on until the flow comes.
-    let (rate_deg_per_s, ceiling_deg) = if roll_now < onset - AT_ONSET_DEG {
+    // creep on until the flow comes. A flow that is only too slow creeps on from where it
+    // is: it flows already, and a fast climb into a lagging liquid overshoots.
+    let (rate_deg_per_s, ceiling_deg) = if still && roll_now < onset - AT_ONSET_DEG {
         (RESTART_RATE_DEG_PER_S, onset)
     } else {
         (RESTART_CREEP_DEG_PER_S, context.max_tilt_deg as f32)
@@ -426,6 +429,29 @@ pub fn reading_still(history: &PourHistory, context: &PourContext) -> bool {
         return false;
     };
     latest.quantity_g - then.quantity_g <= STALL_RISE_G
+}
+
+/// Whether the flow of the last [`STALL_WINDOW_S`], no faster than the one before it and
+/// kept up for the rest of the time budget, would not reach the target: a policy that eased a viscous pour back to a
+/// trickle (honey from jar D: 0.3 g/s, 4.9 g short with 5 s left) would otherwise run out
+/// of time as surely as one that stopped.
+pub fn too_slow_to_finish(history: &PourHistory, context: &PourContext) -> bool {
+    let window_ticks = (STALL_WINDOW_S / context.period_s).round() as usize;
+    let n = history.observations.len();
+    let at = |back: usize| n.checked_sub(back + 1).map(|i| &history.observations[i]);
+    let (Some(first), Some(latest), Some(then), Some(before)) =
+        (history.observations.first(), at(0), at(window_ticks), at(2 * window_ticks))
+    else {
+        return false;
+    };
+    let rise_g = latest.quantity_g - then.quantity_g;
+    // A flow still gathering pace (it has just begun) is not judged on its first second.
+    if rise_g > then.quantity_g - before.quantity_g {
+        return false;
+    }
+    let rate_g_per_s = rise_g / (latest.time_s - then.time_s);
+    let left_s = context.time_budget_s - (latest.time_s - first.time_s);
+    rate_g_per_s * left_s < context.target_g - latest.quantity_g
 }
 
 #[cfg(test)]
@@ -475,10 +501,11 @@ mod tests {
         assert!(restart_if_stalled(&mut chunk, &obs, &still, &ctx));
         let rolls: Vec<f32> = chunk.iter().map(|a| a[3]).collect();
         assert!((rolls[0] - 11.0).abs() < 1e-4 && (rolls[7] - 18.0).abs() < 1e-4, "{rolls:?}");
-        // Not while the reading still rises, nor within RESTART_SHORT_G of the target,
+        // Not while the reading rises fast enough to finish in the budget (0.6 g in the
+        // last second, 13.9 s left, 4.4 g to go), nor within RESTART_SHORT_G of the target,
         // nor while the policy climbs by itself, nor for granules.
         let mut rising: Vec<f64> = vec![15.0; 12];
-        rising[11] = 15.2;
+        rising[11] = 15.6;
         let mut chunk = holding.clone();
         assert!(!restart_if_stalled(&mut chunk, &obs, &history(&rising, 10.0), &ctx));
         let near = history(&[19.8; 12], 10.0);
@@ -490,6 +517,37 @@ mod tests {
         let grains = observation(&still, &coix);
         assert!(!restart_if_stalled(&mut chunk, &grains, &still, &coix));
         assert_eq!(chunk, holding);
+    }
+
+    /// 22 readings a tick apart: `rise_before_g` over the second before last, then
+    /// `rise_last_g` over the last, ending at `end_g`.
+    fn two_seconds(end_g: f64, rise_before_g: f64, rise_last_g: f64) -> Vec<f64> {
+        let mut q = vec![end_g - rise_last_g - rise_before_g; 11];
+        q.extend(vec![end_g - rise_last_g; 10]);
+        q.push(end_g);
+        q
+    }
+
+    #[test]
+    fn a_pour_too_slow_to_finish_in_its_budget_restarts_like_a_stalled_one() {
+        let ctx = context("water");
+        // 0.2 g in the last second, as in the one before: with 12.9 s left, 2.6 g more of
+        // the 4.8 g missing.
+        let h = history(&two_seconds(15.2, 0.2, 0.2), 10.0);
+        assert!(too_slow_to_finish(&h, &ctx) && !reading_still(&h, &ctx));
+        let obs = observation(&h, &ctx);
+        let mut chunk = vec![obs.pose; 8];
+        assert!(restart_if_stalled(&mut chunk, &obs, &h, &ctx));
+        // It flows already: the creep (3 deg/s) from the tilt it is at, not the climb.
+        let climb: Vec<f32> = chunk.iter().map(|a| a[3] - obs.pose[3]).collect();
+        assert!((climb[0] - 0.3).abs() < 1e-4 && (climb[7] - 2.4).abs() < 1e-4, "{climb:?}");
+        // Not a flow that has just begun (faster than the second before), nor one fast
+        // enough (0.6 g/s: 7.7 g more).
+        assert!(!too_slow_to_finish(&history(&two_seconds(15.2, 0.0, 0.2), 10.0), &ctx));
+        assert!(!too_slow_to_finish(&history(&two_seconds(15.6, 0.6, 0.6), 10.0), &ctx));
+        // The fast one is too slow with a budget nearly spent (1.9 s left of 4 s).
+        let short = PourContext { time_budget_s: 4.0, ..context("water") };
+        assert!(too_slow_to_finish(&history(&two_seconds(15.6, 0.6, 0.6), 10.0), &short));
     }
 
     #[test]
