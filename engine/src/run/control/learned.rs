@@ -376,11 +376,12 @@ impl Finish {
 /// Restarts a stalled liquid pour: a learned policy that rights the container short of
 /// the target often holds it there until the budget runs out, because no demonstration
 /// shows a second approach and a refinement a few degrees wide cannot reach the onset from
-/// there. When the reading has stood still for [`STALL_WINDOW_S`], or risen too slowly to
-/// finish within the budget ([`too_slow_to_finish`]), the pour is more than
+/// there. When the reading has stood still for [`STALL_WINDOW_S`], the pour is more than
 /// [`RESTART_SHORT_G`] short and the chunk does not climb, its tilt becomes a climb at
 /// [`RESTART_RATE_DEG_PER_S`] up to the onset, or, at the onset already, a creep at
-/// [`RESTART_CREEP_DEG_PER_S`] beyond it (MPAR refines it like any proposal). Granules are
+/// [`RESTART_CREEP_DEG_PER_S`] beyond it (MPAR refines it like any proposal). A reading
+/// that rises, but too slowly to finish within the budget ([`too_slow_to_finish`]), gets
+/// that creep from the tilt it is at, as the least the chunk climbs. Granules are
 /// left alone: tipping a resting pile back to its onset sets off an avalanche, or a
 /// frozen-scale trip when it holds. Returns whether it restarted.
 pub fn restart_if_stalled(
@@ -399,7 +400,7 @@ pub fn restart_if_stalled(
     }
     let (roll_now, onset) = (obs.pose[3], obs.onset_tilt_deg);
     let climb = chunk.last().map_or(0.0, |a| a[3] - roll_now);
-    if climb >= STALL_CLIMB_DEG {
+    if still && climb >= STALL_CLIMB_DEG {
         return false;
     }
     // Below the onset, climb to it; at it with nothing flowing, the estimate was low:
@@ -541,6 +542,16 @@ mod tests {
         // It flows already: the creep (3 deg/s) from the tilt it is at, not the climb.
         let climb: Vec<f32> = chunk.iter().map(|a| a[3] - obs.pose[3]).collect();
         assert!((climb[0] - 0.3).abs() < 1e-4 && (climb[7] - 2.4).abs() < 1e-4, "{climb:?}");
+        // A policy that climbs, but slower than the creep, is brought up to it.
+        let mut slow_climb: Vec<_> = (1..=8)
+            .map(|k| {
+                let mut a = obs.pose;
+                a[3] += 0.2 * k as f32;
+                a
+            })
+            .collect();
+        assert!(restart_if_stalled(&mut slow_climb, &obs, &h, &ctx));
+        assert!((slow_climb[7][3] - obs.pose[3] - 2.4).abs() < 1e-4, "{slow_climb:?}");
         // Not a flow that has just begun (faster than the second before), nor one fast
         // enough (0.6 g/s: 7.7 g more).
         assert!(!too_slow_to_finish(&history(&two_seconds(15.2, 0.0, 0.2), 10.0), &ctx));
