@@ -457,7 +457,7 @@ fn run_exit_statuses_are_distinct_documented_and_agree_with_validate() {
     let ok = write(
         dir.path(),
         "ok.yaml",
-        "recipe: t\nsteps:\n  - pour 10 g water from A within 0.5 g\n",
+        "recipe: t\nsteps:\n  - pour 10 g water from A within 1 g\n",
     );
     assert_eq!(status(&[s(&ok), "--set", "servings"]).0, Some(2), "a bad --set");
     assert_eq!(status(&[s(&ok)]).0, Some(0));
