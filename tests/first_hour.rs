@@ -454,11 +454,8 @@ fn run_exit_statuses_are_distinct_documented_and_agree_with_validate() {
     assert_eq!(run(&["validate", missing]).status.code(), Some(2), "the same status");
     let bad = write(dir.path(), "bad.yaml", "recipe: t\nsteps:\n  - pour 15 g mlik from B\n");
     assert_eq!(status(&[s(&bad)]).0, Some(2));
-    let ok = write(
-        dir.path(),
-        "ok.yaml",
-        "recipe: t\nsteps:\n  - pour 10 g water from A within 1 g\n",
-    );
+    let ok =
+        write(dir.path(), "ok.yaml", "recipe: t\nsteps:\n  - pour 10 g water from A within 1 g\n");
     assert_eq!(status(&[s(&ok), "--set", "servings"]).0, Some(2), "a bad --set");
     assert_eq!(status(&[s(&ok)]).0, Some(0));
     // Honey misses a 0.1 g tolerance under the default controller (see the README).
