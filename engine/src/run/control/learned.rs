@@ -419,40 +419,46 @@ pub fn restart_if_stalled(
     true
 }
 
-/// Whether the reading has risen by at most [`STALL_RISE_G`] over the last
-/// [`STALL_WINDOW_S`].
-pub fn reading_still(history: &PourHistory, context: &PourContext) -> bool {
-    let window_ticks = (STALL_WINDOW_S / context.period_s).round() as usize;
-    let n = history.observations.len();
-    let (Some(latest), Some(then)) =
-        (history.latest(), n.checked_sub(window_ticks + 1).map(|i| &history.observations[i]))
-    else {
-        return false;
-    };
-    latest.quantity_g - then.quantity_g <= STALL_RISE_G
-}
-
-/// Whether the flow of the last [`STALL_WINDOW_S`], no faster than the one before it and
-/// kept up for the rest of the time budget, would not reach the target: a policy that eased a viscous pour back to a
-/// trickle (honey from jar D: 0.3 g/s, 4.9 g short with 5 s left) would otherwise run out
-/// of time as surely as one that stopped.
-pub fn too_slow_to_finish(history: &PourHistory, context: &PourContext) -> bool {
+/// The reading's rise over the [`STALL_WINDOW_S`] that ended `windows_back` windows ago,
+/// grams, and how long that window lasted, seconds; `None` before the history is that long.
+fn window_rise(
+    history: &PourHistory,
+    context: &PourContext,
+    windows_back: usize,
+) -> Option<(f64, f64)> {
     let window_ticks = (STALL_WINDOW_S / context.period_s).round() as usize;
     let n = history.observations.len();
     let at = |back: usize| n.checked_sub(back + 1).map(|i| &history.observations[i]);
-    let (Some(first), Some(latest), Some(then), Some(before)) =
-        (history.observations.first(), at(0), at(window_ticks), at(2 * window_ticks))
-    else {
+    let end = at(windows_back * window_ticks)?;
+    let start = at((windows_back + 1) * window_ticks)?;
+    Some((end.quantity_g - start.quantity_g, end.time_s - start.time_s))
+}
+
+/// Whether the reading has risen by at most [`STALL_RISE_G`] over the last
+/// [`STALL_WINDOW_S`].
+pub fn reading_still(history: &PourHistory, context: &PourContext) -> bool {
+    window_rise(history, context, 0).is_some_and(|(rise_g, _)| rise_g <= STALL_RISE_G)
+}
+
+/// Whether the flow of the last [`STALL_WINDOW_S`], no faster than the one before it and
+/// kept up for the rest of the time budget, would not reach the target: a policy that
+/// eased a viscous pour back to a trickle (honey from jar D: 0.3 g/s, 4.9 g short with 5 s
+/// left) would otherwise run out of time as surely as one that stopped.
+fn too_slow_to_finish(history: &PourHistory, context: &PourContext) -> bool {
+    let (Some(first), Some(latest), Some((rise_g, window_s)), Some((rise_before_g, _))) = (
+        history.observations.first(),
+        history.latest(),
+        window_rise(history, context, 0),
+        window_rise(history, context, 1),
+    ) else {
         return false;
     };
-    let rise_g = latest.quantity_g - then.quantity_g;
     // A flow still gathering pace (it has just begun) is not judged on its first second.
-    if rise_g > then.quantity_g - before.quantity_g {
+    if rise_g > rise_before_g {
         return false;
     }
-    let rate_g_per_s = rise_g / (latest.time_s - then.time_s);
     let left_s = context.time_budget_s - (latest.time_s - first.time_s);
-    rate_g_per_s * left_s < context.target_g - latest.quantity_g
+    rise_g / window_s * left_s < context.target_g - latest.quantity_g
 }
 
 #[cfg(test)]
