@@ -385,6 +385,15 @@ impl PourBounds {
     }
 }
 
+/// Whether the arm reports the pose it reported last while its command is more than
+/// 2 mm or 2 degrees away: the makings of a stall.
+fn held_off_command(pose: &Pose, previous: &Pose, command: Option<Pose>) -> bool {
+    command.is_some_and(|command| {
+        let (away_mm, away_deg) = pose.distance(&command);
+        pose == previous && (away_mm > 2.0 || away_deg > 2.0)
+    })
+}
+
 /// One observation of a tick, as the monitor judges it.
 #[derive(Debug, Clone, Copy)]
 pub struct TickView<'a> {
@@ -522,7 +531,13 @@ impl SafetyMonitor {
         // towards no lip the profile describes), never more than the true tilt.
         let tilt_deg = tick.pose.tilt_deg().min(tick.pose.roll_deg.abs());
         let flow_certain = tilt_deg >= self.bounds.flow_certain_tilt_deg(dispensed_g);
-        if !flow_certain {
+        // An arm standing still off its command holds the contents still too (a resting
+        // pile of granules does not flow at a tilt it has reached): the still reading is
+        // the arm's fault, which the stall check names.
+        let arm_held = self
+            .previous_pose
+            .is_some_and(|(_, previous)| held_off_command(&tick.pose, &previous, tick.command));
+        if !flow_certain || arm_held {
             // The clock starts when flow becomes certain, not when the value last changed.
             self.unchanged_since = Some((tick.now_s, reading.grams));
         } else if let Some((since_s, grams)) = self.unchanged_since {
@@ -553,18 +568,16 @@ impl SafetyMonitor {
             {
                 return Err(AbortReason::ArmPoseJump { distance_mm, distance_deg });
             }
-            let still = pose == previous;
-            if !still {
+            if pose != previous {
                 self.pose_unchanged_since = Some(tick.now_s);
             }
             if let (Some(command), Some(since_s)) = (tick.command, self.pose_unchanged_since) {
-                let (away_mm, away_deg) = pose.distance(&command);
                 let stalled_s = tick.now_s - since_s;
-                if still
-                    && (away_mm > 2.0 || away_deg > 2.0)
+                if held_off_command(&pose, &previous, tick.command)
                     && stalled_s >= self.limits.stall_after_s
                 {
-                    return Err(AbortReason::ArmStall { stalled_s, distance_deg: away_deg });
+                    let (_, distance_deg) = pose.distance(&command);
+                    return Err(AbortReason::ArmStall { stalled_s, distance_deg });
                 }
             }
         } else {
@@ -783,6 +796,30 @@ mod tests {
         let (t, e) = tripped.expect("never tripped");
         assert!(matches!(e, AbortReason::FrozenScale { .. }), "{e:?}");
         assert!((t - 6.5).abs() < 0.15, "tripped at {t}");
+    }
+
+    #[test]
+    fn a_still_reading_under_an_arm_stalled_tilted_is_the_arms_fault() {
+        // Stalled far past the onset on the way upright (a resting pile does not flow
+        // there): the stall names it after 1.5 s, not the balance after 0.5 s.
+        for material in ["coix", "water"] {
+            let mut m = monitor(material);
+            let tilt = (m.bounds().flow_certain_tilt_deg(5.0) + 5.0).min(85.0);
+            let mut tripped = None;
+            for i in 0..40 {
+                let t = i as f64 * 0.1;
+                let r = reading(t, 5.0, WeightStatus::Dynamic);
+                let mut view = tick(Phase::Right, t, &r, tilt);
+                view.command = Some(Pose::default());
+                if let Err(e) = m.check(&view) {
+                    tripped = Some((t, e));
+                    break;
+                }
+            }
+            let (t, e) = tripped.expect("never tripped");
+            assert!(matches!(e, AbortReason::ArmStall { .. }), "{material}: {e:?}");
+            assert!((t - 1.5).abs() < 0.15, "{material}: tripped at {t}");
+        }
     }
 
     #[test]
