@@ -379,7 +379,7 @@ impl Finish {
 /// there. When the reading has stood still for [`STALL_WINDOW_S`], the pour is more than
 /// [`RESTART_SHORT_G`] short and the chunk does not climb, its tilt becomes a climb at
 /// [`RESTART_RATE_DEG_PER_S`] up to the onset, or, at the onset already, a creep at
-/// [`RESTART_CREEP_DEG_PER_S`] beyond it (MPAR refines it like any proposal). A reading
+/// [`RESTART_CREEP_DEG_PER_S`] beyond it (MPAR may add to it, never take it back). A reading
 /// that rises, but too slowly to finish within the budget ([`too_slow_to_finish`]), gets
 /// that creep from the tilt it is at, as the least the chunk climbs. Granules are
 /// left alone: tipping a resting pile back to its onset sets off an avalanche, or a

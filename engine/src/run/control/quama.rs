@@ -206,7 +206,10 @@ pub fn qpm_history(
 pub struct TickPlan {
     /// The policy's first proposed roll, deg.
     pub proposed_roll_deg: f32,
+    /// MPAR's choice; with `restarted`, its action's roll was raised to the proposal's.
     pub refinement: Refinement,
+    /// Whether a restart ([`restart_if_stalled`]) set the proposal's climb.
+    pub restarted: bool,
     /// The QPM's prediction for righting now, grams.
     pub righting_final_g: f32,
 }
@@ -391,7 +394,7 @@ impl Controller for QuamaController {
         if let Some(decision) = self.finish.decide(stop, history, context) {
             return Ok(decision);
         }
-        restart_if_stalled(&mut chunk, &obs, history, context);
+        let restarted = restart_if_stalled(&mut chunk, &obs, history, context);
         hold_early_righting(&mut chunk, &obs, context);
         let proposed_roll_deg =
             chunk.first().map(|a| a[3]).ok_or_else(|| ControlError::Model("empty chunk".into()))?;
@@ -400,13 +403,22 @@ impl Controller for QuamaController {
             proposal: &chunk,
             target_g: context.target_g as f32,
         };
-        let refinement =
+        let mut refinement =
             self.tree.refine(&query).map_err(|e| ControlError::Model(e.to_string()))?;
+        if restarted {
+            // The restart's climb is the least the executed action takes. Where the flow
+            // is slow the QPM tells the candidates apart by hundredths of a gram (honey
+            // from jar D: 17.29 against 17.24 g predicted, 4 g short), and the search took
+            // the creep back tick after tick until the budget ran out. MPAR may still add
+            // to the climb; the QPM's righting prediction still decides the stop.
+            refinement.action[3] = refinement.action[3].max(proposed_roll_deg);
+        }
         if refinement.action.iter().any(|v| !v.is_finite()) {
             return Err(ControlError::NotFinite("refined action".into()));
         }
         let action = at_station(&refinement.action, context);
-        self.last_plan = Some(TickPlan { proposed_roll_deg, refinement, righting_final_g });
+        self.last_plan =
+            Some(TickPlan { proposed_roll_deg, refinement, restarted, righting_final_g });
         Ok(Decision::Move(action))
     }
 }
@@ -466,6 +478,48 @@ mod tests {
         let grains = held_at(f64::from(held_at(0.0, &coix).onset_tilt_deg) + 2.0, &coix);
         let mut chunk = chunk_to(&grains, 5.0);
         assert!(!hold_early_righting(&mut chunk, &grains, &coix));
+    }
+
+    /// Recorded: honey from jar D on the built-in station (`pour 1 tbsp honey from D`, seed
+    /// 0), 10.5 s in, 16 g of 21 g poured, trickling 0.2 g/s at 50 deg.
+    const HONEY_JAR_D_TRICKLE: &str = include_str!("testdata/honey_jar_d_trickle.json");
+
+    #[test]
+    fn a_restarted_pour_executes_at_least_the_restarts_climb() {
+        let models = Arc::new(QuamaModels::load(&default_weights_dir()).unwrap());
+        let history: PourHistory = serde_json::from_str(HONEY_JAR_D_TRICKLE).unwrap();
+        let library = crate::ProfileLibrary::builtin().unwrap();
+        let ctx = PourContext {
+            target_g: 21.0,
+            start_pose: Pose::new(400.0, 0.0, 180.0, 0.0, 0.0, 0.0),
+            max_tilt_deg: 125.0,
+            container: library.container("D").unwrap().clone(),
+            fill_g: 500.0,
+            scale: quama_station::ScaleInfo {
+                resolution_g: Some(0.01),
+                update_hz: Some(10.0),
+                lag_s: Some(0.16),
+                capacity_g: Some(2200.0),
+            },
+            ..crate::run::control::test_context("honey")
+        };
+        let roll_now = history.latest().unwrap().pose.roll_deg as f32;
+        let mut taken_back = 0;
+        for seed in 0..6 {
+            let mut controller = QuamaController::with_models(models.clone(), seed).unwrap();
+            controller.reset(&ctx).unwrap();
+            let Decision::Move(pose) = controller.act(&history, &ctx).unwrap() else {
+                panic!("seed {seed}: not a move");
+            };
+            let plan = controller.last_plan().unwrap();
+            assert!(plan.restarted, "seed {seed}: no restart");
+            assert!(plan.proposed_roll_deg > roll_now, "seed {seed}: the restart does not climb");
+            let roll = pose.roll_deg as f32;
+            assert!(roll >= plan.proposed_roll_deg - 1e-4, "{roll} < {}", plan.proposed_roll_deg);
+            taken_back += usize::from(plan.refinement.deltas[0] < 0.0);
+        }
+        // The case the rule is for: the search alone would have tilted back.
+        assert!(taken_back > 0, "no search chose to take the climb back");
     }
 
     #[test]
