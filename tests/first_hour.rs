@@ -458,13 +458,14 @@ fn run_exit_statuses_are_distinct_documented_and_agree_with_validate() {
         write(dir.path(), "ok.yaml", "recipe: t\nsteps:\n  - pour 10 g water from A within 1 g\n");
     assert_eq!(status(&[s(&ok), "--set", "servings"]).0, Some(2), "a bad --set");
     assert_eq!(status(&[s(&ok)]).0, Some(0));
-    // Honey misses a 0.1 g tolerance under the default controller (see the README).
-    let honey = write(
+    // Soy sauce from the bottle F overshoots 10 g by grams under the default controller
+    // (see the README).
+    let soy = write(
         dir.path(),
-        "honey.yaml",
-        "recipe: t\nsteps:\n  - pour 1 tbsp honey from D within 0.1 g\n",
+        "soy.yaml",
+        "recipe: t\nsteps:\n  - pour 10 g dark soy sauce from F within 0.5 g\n",
     );
-    let (code, err) = status(&[s(&honey)]);
+    let (code, err) = status(&[s(&soy)]);
     assert_eq!(code, Some(1), "{err}");
     // Ctrl-C mid-pour (paced in real time, so the pour is still running).
     let mut child = quama()

@@ -122,7 +122,9 @@ pub enum AbortReason {
     StaleScale { age_s: f64 },
     #[error(
         "scale reading frozen at {grams:.2} g for {frozen_s:.1} s while the container is \
-         tilted {tilt_deg:.0} deg (its contents flow from {onset_deg:.0} deg)"
+         tilted {tilt_deg:.0} deg (its declared contents flow from {onset_deg:.0} deg): \
+         check the balance, and whether the container holds less than declared (spilled \
+         or clogged)"
     )]
     FrozenScale { grams: f64, frozen_s: f64, tilt_deg: f64, onset_deg: f64 },
     #[error(
