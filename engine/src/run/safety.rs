@@ -5,7 +5,8 @@
 //! What it catches, by [`AbortReason`]:
 //!
 //! - balance: a stale reading (no new sample for too long), a frozen one (the same value
-//!   while the container is tilted well past the tilt at which its contents must flow), a
+//!   while the container is tilted well past the tilt at which its contents must flow,
+//!   unless the arm stands still off its command: the stall check names that), a
 //!   jump no flow from this container and material can make between two readings (the bound
 //!   comes from the profiles, [`PourBounds::max_flow_g_per_s`]), a net reading below zero
 //!   or falling well below what it has shown (the pan only gains), an overload;
@@ -387,13 +388,11 @@ impl PourBounds {
     }
 }
 
-/// Whether the arm reports the pose it reported last while its command is more than
-/// 2 mm or 2 degrees away: the makings of a stall.
-fn held_off_command(pose: &Pose, previous: &Pose, command: Option<Pose>) -> bool {
-    command.is_some_and(|command| {
-        let (away_mm, away_deg) = pose.distance(&command);
-        pose == previous && (away_mm > 2.0 || away_deg > 2.0)
-    })
+/// How far (degrees) the arm's command is, when the arm reports the pose it reported last
+/// while that command is more than 2 mm or 2 degrees away: the makings of a stall.
+fn held_off_command(pose: &Pose, previous: &Pose, command: Option<Pose>) -> Option<f64> {
+    let (away_mm, away_deg) = pose.distance(&command?);
+    (pose == previous && (away_mm > 2.0 || away_deg > 2.0)).then_some(away_deg)
 }
 
 /// One observation of a tick, as the monitor judges it.
@@ -536,9 +535,9 @@ impl SafetyMonitor {
         // An arm standing still off its command holds the contents still too (a resting
         // pile of granules does not flow at a tilt it has reached): the still reading is
         // the arm's fault, which the stall check names.
-        let arm_held = self
-            .previous_pose
-            .is_some_and(|(_, previous)| held_off_command(&tick.pose, &previous, tick.command));
+        let arm_held = self.previous_pose.is_some_and(|(_, previous)| {
+            held_off_command(&tick.pose, &previous, tick.command).is_some()
+        });
         if !flow_certain || arm_held {
             // The clock starts when flow becomes certain, not when the value last changed.
             self.unchanged_since = Some((tick.now_s, reading.grams));
@@ -573,12 +572,11 @@ impl SafetyMonitor {
             if pose != previous {
                 self.pose_unchanged_since = Some(tick.now_s);
             }
-            if let (Some(command), Some(since_s)) = (tick.command, self.pose_unchanged_since) {
+            if let (Some(distance_deg), Some(since_s)) =
+                (held_off_command(&pose, &previous, tick.command), self.pose_unchanged_since)
+            {
                 let stalled_s = tick.now_s - since_s;
-                if held_off_command(&pose, &previous, tick.command)
-                    && stalled_s >= self.limits.stall_after_s
-                {
-                    let (_, distance_deg) = pose.distance(&command);
+                if stalled_s >= self.limits.stall_after_s {
                     return Err(AbortReason::ArmStall { stalled_s, distance_deg });
                 }
             }
