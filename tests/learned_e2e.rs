@@ -257,6 +257,69 @@ fn demos_train_and_a_bc_pour_through_the_binary() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("policy_liquid.safetensors"), "{stderr}");
     assert!(stderr.contains("quama-dose train"), "{stderr}");
+
+    // A learned controller's own pours are a dataset too (the QPMs learn what its commands
+    // do), and `train --data` takes several folders, trained on together; the QPM's
+    // history length is an option its card records.
+    let own = dir.path().join("own");
+    let collected = ok(
+        &quama(&[
+            "demos",
+            "collect",
+            "--quiet",
+            "--out",
+            own.to_str().unwrap(),
+            "--controller",
+            "quama",
+            "--weights",
+            weights_s,
+            "--materials",
+            "water",
+            "--targets",
+            "10",
+            "--count",
+            "2",
+            "--seed",
+            "6",
+        ]),
+        "demos collect --controller quama",
+    );
+    assert!(
+        collected.contains("2 episodes") && collected.contains("by quama (seed 6)"),
+        "{collected}"
+    );
+    let both = dir.path().join("both");
+    let data_and_own = format!("{data_s},{}", own.display());
+    ok(
+        &quama(&[
+            "train",
+            "--quiet",
+            "--tiny",
+            "--data",
+            &data_and_own,
+            "--out",
+            both.to_str().unwrap(),
+            "--models",
+            "qpm-delta",
+            "--qpm-history",
+            "4",
+            "--max-epochs",
+            "1",
+            "--validation",
+            "0.25",
+        ]),
+        "train on two folders",
+    );
+    let card: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(both.join("qpm_delta.card.json")).unwrap())
+            .unwrap();
+    assert_eq!(card["dataset"]["episodes"].as_u64(), Some(8), "6 + 2 episodes: {card}");
+    assert_eq!(card["config"]["history"].as_u64(), Some(4), "{card}");
+    let out =
+        quama(&["demos", "collect", "--out", own.to_str().unwrap(), "--controller", "nobody"]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("nobody") && stderr.contains("quama"), "{stderr}");
 }
 
 #[test]

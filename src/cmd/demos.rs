@@ -13,9 +13,7 @@ use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use quama_engine::records::demo_noise::ActionNoise;
 use quama_engine::records::demo_record::{collect_noisy_episode, DemoGrid};
-use quama_engine::run::control::pd::PdController;
-use quama_engine::run::control::teleop::TeleopController;
-use quama_engine::run::control::Controller;
+use quama_engine::run::control::registry::{ControllerSetup, ControllerSpec};
 use quama_engine::run::executor::ExecutorConfig;
 use quama_engine::ProfileLibrary;
 use quama_models::dataset::{DatasetInfo, LeRobotWriter};
@@ -30,32 +28,6 @@ pub struct Args {
 enum What {
     /// Record demonstrations into a new LeRobot v3.0 dataset folder.
     Collect(CollectArgs),
-}
-
-/// Controllers that can demonstrate.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Demonstrator {
-    /// The scripted demonstrator standing in for the paper's human operators.
-    Teleop,
-    /// The PD baseline.
-    Pd,
-}
-
-impl Demonstrator {
-    fn name(self) -> &'static str {
-        match self {
-            Demonstrator::Teleop => "teleop",
-            Demonstrator::Pd => "pd",
-        }
-    }
-
-    /// A controller for one pour; the demonstrator's own randomness follows the trial seed.
-    fn build(self, trial_seed: u64) -> Box<dyn Controller> {
-        match self {
-            Demonstrator::Teleop => Box::new(TeleopController::new(trial_seed)),
-            Demonstrator::Pd => Box::new(PdController::default()),
-        }
-    }
 }
 
 #[derive(Debug, clap::Args)]
@@ -81,9 +53,13 @@ struct CollectArgs {
     /// Highest initial fill, a fraction of the container's capacity.
     #[arg(long, default_value_t = 0.9)]
     fill_max: f64,
-    /// Who pours.
-    #[arg(long, value_enum, default_value_t = Demonstrator::Teleop)]
-    controller: Demonstrator,
+    /// Who pours. The QPMs model what any command does, so pours by a learned controller
+    /// (QuaMa's own, with the commands it really gives) are training data for them too.
+    #[arg(long, default_value = "teleop", value_parser = super::run::controller_names())]
+    controller: String,
+    /// The learned controllers' weights folder (default: the repository's models/weights).
+    #[arg(long)]
+    weights: Option<PathBuf>,
     /// Seed of the trial set (fills, simulator noise, the demonstrator's habits).
     #[arg(long, default_value_t = 2026, value_parser = super::numbers::seed)]
     seed: u64,
@@ -160,6 +136,7 @@ async fn collect(args: CollectArgs) -> anyhow::Result<ExitCode> {
         fill_range: (args.fill_min, args.fill_max),
         seed: args.seed,
     };
+    let spec: ControllerSpec = args.controller.parse()?;
     let trials = grid.trials();
     let executor = ExecutorConfig::default();
     let fps_hz = (1.0 / executor.period_s).round() as u32;
@@ -178,7 +155,10 @@ async fn collect(args: CollectArgs) -> anyhow::Result<ExitCode> {
     let mut by_material: std::collections::BTreeMap<String, (f64, usize, usize)> =
         std::collections::BTreeMap::new();
     for (i, trial) in trials.iter().enumerate() {
-        let controller = args.controller.build(trial.seed);
+        // The controller's own randomness (the demonstrator's habits, a policy's sampling)
+        // follows the trial seed.
+        let setup = ControllerSetup::new(trial.seed).with_weights_dir(args.weights.clone());
+        let controller = spec.build(&setup).with_context(|| format!("--controller {spec}"))?;
         let (episode, result) = collect_noisy_episode(&library, trial, executor, controller, noise)
             .await
             .with_context(|| {
@@ -195,7 +175,7 @@ async fn collect(args: CollectArgs) -> anyhow::Result<ExitCode> {
         *cell = (cell.0 + error_g, cell.1 + usize::from(error_g <= 1.0), cell.2 + 1);
         bar.set_message(format!(
             "{} MAE {:.3} g, Succ@1g {:.0}%",
-            args.controller.name(),
+            spec.name(),
             abs_sum_g / (i + 1) as f64,
             100.0 * within_1g as f64 / (i + 1) as f64
         ));
@@ -208,7 +188,7 @@ async fn collect(args: CollectArgs) -> anyhow::Result<ExitCode> {
         "{} episodes, {} frames by {} (seed {}) in {}: expert MAE {:.3} g, Succ@1g {:.1}%",
         summary.total_episodes,
         summary.total_frames,
-        args.controller.name(),
+        spec.name(),
         args.seed,
         args.out.display(),
         abs_sum_g / n,

@@ -128,7 +128,7 @@ fn parse_fault(s: &str) -> Result<FaultSpec, String> {
 }
 
 /// `--controller`'s values: the engine's registry, with each one's help.
-fn controller_names() -> clap::builder::PossibleValuesParser {
+pub(crate) fn controller_names() -> clap::builder::PossibleValuesParser {
     clap::builder::PossibleValuesParser::new(
         ControllerSpec::ALL
             .iter()

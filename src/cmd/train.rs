@@ -36,9 +36,10 @@ use quama_models::train::{EpochProgress, FitConfig};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// The dataset folder (LeRobot v3.0).
-    #[arg(long)]
-    data: PathBuf,
+    /// The dataset folders (LeRobot v3.0), comma-separated or repeated; their episodes are
+    /// trained on together, in the order given.
+    #[arg(long, required = true, value_delimiter = ',')]
+    data: Vec<PathBuf>,
     /// Where weights and cards go (default: the repository's models/weights).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -67,6 +68,10 @@ pub struct Args {
     /// per optimiser step (e.g. 0.995) instead of the last step's weights.
     #[arg(long)]
     ema_decay: Option<f64>,
+    /// The QPMs' history H, control ticks (the paper's 10: one second at 10 Hz). The
+    /// weights carry it, so the controller that loads them conditions on as many.
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=100))]
+    qpm_history: u64,
     /// Tiny networks (width 16, one layer), for tests and smoke runs.
     #[arg(long)]
     tiny: bool,
@@ -152,8 +157,13 @@ impl ModelName {
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let out = args.out.clone().unwrap_or_else(default_weights_dir);
-    let episodes = read_dataset(&args.data)
-        .with_context(|| format!("cannot read the dataset {}", args.data.display()))?;
+    let mut episodes = Vec::new();
+    for dir in &args.data {
+        episodes.extend(
+            read_dataset(dir)
+                .with_context(|| format!("cannot read the dataset {}", dir.display()))?,
+        );
+    }
     if args.evaluate {
         return evaluate(&out, &episodes);
     }
@@ -264,7 +274,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 } else {
                     QpmVariant::Absolute
                 };
-                let mut cfg = QpmConfig { variant, ..QpmConfig::default() };
+                let mut cfg = QpmConfig {
+                    variant,
+                    history: args.qpm_history as usize,
+                    ..QpmConfig::default()
+                };
                 if args.tiny {
                     cfg.d_model = 16;
                     cfg.heads = 2;
