@@ -70,7 +70,7 @@ pub struct Args {
     ema_decay: Option<f64>,
     /// The QPMs' history H, control ticks (the paper's 10: one second at 10 Hz). The
     /// weights carry it, so the controller that loads them conditions on as many.
-    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=100))]
+    #[arg(long, default_value_t = QpmConfig::default().history as u64, value_parser = clap::value_parser!(u64).range(1..=100))]
     qpm_history: u64,
     /// Tiny networks (width 16, one layer), for tests and smoke runs.
     #[arg(long)]
