@@ -3,7 +3,8 @@
 //! estimates, then median and p99 over a fixed number of timed runs each, because the
 //! control loop's budget is about the tail, not the mean.
 //!
-//! `QPM_BENCH_LAYERS=2` (or `_D_MODEL`, `_ACT=gelu|silu|relu`, `_THREADS`) times another size.
+//! `QPM_BENCH_LAYERS=2` (or `_D_MODEL`, `_HISTORY`, `_ACT=gelu|silu|relu`, `_THREADS`) times
+//! another size (`train --qpm-history` trains other histories).
 
 #[path = "../tests/qpm_support/mod.rs"]
 mod qpm_support;
@@ -36,6 +37,7 @@ fn setup() -> Setup {
     let cfg = QpmConfig {
         layers: env_usize("QPM_BENCH_LAYERS", 1),
         d_model: env_usize("QPM_BENCH_D_MODEL", 32),
+        history: env_usize("QPM_BENCH_HISTORY", QpmConfig::default().history),
         activation,
         ..QpmConfig::default()
     };
@@ -84,10 +86,11 @@ fn bench(c: &mut Criterion) {
     let mut tree = TreeMpar::new(&weights, s.mpar.clone()).expect("tree");
     let cfg = s.qpm.config();
     eprintln!(
-        "mpar bench: d_model {} layers {} heads {} {:?}, {} candidates, {} threads",
+        "mpar bench: d_model {} layers {} heads {} history {} {:?}, {} candidates, {} threads",
         cfg.d_model,
         cfg.layers,
         cfg.heads,
+        cfg.history,
         cfg.activation,
         s.mpar.candidates().unwrap_or(0),
         s.mpar.threads
