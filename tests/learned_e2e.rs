@@ -362,3 +362,44 @@ fn noisy_collection_through_the_binary_is_seeded_and_checked() {
     assert!(!bad.status.success(), "a clean fraction of 2 was accepted");
     assert!(String::from_utf8_lossy(&bad.stderr).contains("clean fraction"));
 }
+
+#[test]
+fn a_pace_spread_collection_pours_faster_and_needs_the_demonstrator() {
+    let dir = tempfile::tempdir().unwrap();
+    let collect = |name: &str, extra: &[&str]| {
+        let out = dir.path().join(name);
+        let out_s = out.to_str().unwrap().to_string();
+        let mut args = vec!["demos", "collect", "--quiet", "--materials", "water"];
+        args.extend_from_slice(&["--targets", "30", "--count", "4", "--seed", "9", "--out"]);
+        args.push(&out_s);
+        args.extend_from_slice(extra);
+        (quama(&args), out)
+    };
+    // Each pour's fastest flow over half a second (5 frames), averaged over the pours, g/s.
+    let mean_peak_flow = |p: &Path| {
+        let episodes = quama_models::dataset::read_dataset(p).unwrap();
+        let peak = |e: &quama_models::demo::Episode| {
+            e.frames
+                .windows(6)
+                .map(|w| (w[5].state[6] - w[0].state[6]) / (w[5].timestamp_s - w[0].timestamp_s))
+                .fold(0.0f32, f32::max)
+        };
+        episodes.iter().map(peak).sum::<f32>() / episodes.len() as f32
+    };
+    let (careful, careful_dir) = collect("careful", &[]);
+    ok(&careful, "careful collect");
+    let fast_args = ["--teleop-flow", "10,12", "--teleop-tilt-rate", "5,6"];
+    let (fast, fast_dir) = collect("fast", &fast_args);
+    ok(&fast, "fast collect");
+    let (careful_g_per_s, fast_g_per_s) = (mean_peak_flow(&careful_dir), mean_peak_flow(&fast_dir));
+    assert!(
+        fast_g_per_s > 1.5 * careful_g_per_s,
+        "a 10 to 12 g/s demonstrator's peak flow {fast_g_per_s} g/s, the 4 g/s one's {careful_g_per_s}"
+    );
+    let (pd, _) = collect("pd", &["--controller", "pd", "--teleop-flow", "10"]);
+    assert!(!pd.status.success(), "a pace spread was accepted for pd");
+    assert!(String::from_utf8_lossy(&pd.stderr).contains("--controller teleop"));
+    let (reversed, _) = collect("reversed", &["--teleop-flow", "12,10"]);
+    assert!(!reversed.status.success(), "a high-to-low range was accepted");
+    assert!(String::from_utf8_lossy(&reversed.stderr).contains("LOW,HIGH"));
+}

@@ -14,6 +14,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use quama_engine::records::demo_noise::ActionNoise;
 use quama_engine::records::demo_record::{collect_noisy_episode, DemoGrid};
 use quama_engine::run::control::registry::{ControllerSetup, ControllerSpec};
+use quama_engine::run::control::teleop::{TeleopController, TeleopPaceSpread};
+use quama_engine::run::control::Controller;
 use quama_engine::run::executor::ExecutorConfig;
 use quama_engine::ProfileLibrary;
 use quama_models::dataset::{DatasetInfo, LeRobotWriter};
@@ -60,6 +62,15 @@ struct CollectArgs {
     /// The learned controllers' weights folder (default: the repository's models/weights).
     #[arg(long)]
     weights: Option<PathBuf>,
+    /// With `--controller teleop`: each pour's bulk-flow cap is drawn from this range, g/s,
+    /// LOW,HIGH (default the careful person's 4). Fast pours show the QPMs what lands after
+    /// a stop from a strong flow.
+    #[arg(long, value_delimiter = ',', num_args = 1..=2, value_name = "G_PER_S")]
+    teleop_flow: Option<Vec<f64>>,
+    /// With `--controller teleop`: each pour's largest tilt rate while pouring is drawn from
+    /// this range, deg/s, LOW,HIGH (default 2): faster tipping raises the flow more steeply.
+    #[arg(long, value_delimiter = ',', num_args = 1..=2, value_name = "DEG_PER_S")]
+    teleop_tilt_rate: Option<Vec<f64>>,
     /// Seed of the trial set (fills, simulator noise, the demonstrator's habits).
     #[arg(long, default_value_t = 2026, value_parser = super::numbers::seed)]
     seed: u64,
@@ -81,6 +92,35 @@ struct CollectArgs {
 }
 
 impl CollectArgs {
+    /// The demonstrators' pace spread the options ask for, `None` for the default person.
+    fn pace_spread(&self) -> anyhow::Result<Option<TeleopPaceSpread>> {
+        if self.teleop_flow.is_none() && self.teleop_tilt_rate.is_none() {
+            return Ok(None);
+        }
+        if self.controller != ControllerSpec::Teleop.name() {
+            anyhow::bail!(
+                "--teleop-flow and --teleop-tilt-rate set the scripted demonstrator's pace; \
+                 they need --controller teleop, not {}",
+                self.controller
+            );
+        }
+        let range = |values: &Option<Vec<f64>>, default: (f64, f64)| match values.as_deref() {
+            None => default,
+            Some([v]) => (*v, *v),
+            Some([lo, hi, ..]) => (*lo, *hi),
+            Some([]) => default,
+        };
+        let none = TeleopPaceSpread::none();
+        let spread = TeleopPaceSpread {
+            max_flow_g_per_s: range(&self.teleop_flow, none.max_flow_g_per_s),
+            max_pour_rate_deg_per_s: range(&self.teleop_tilt_rate, none.max_pour_rate_deg_per_s),
+        };
+        spread.validate().map_err(|e| {
+            anyhow::anyhow!("--teleop-flow / --teleop-tilt-rate: {e} (give LOW,HIGH, e.g. 2,12)")
+        })?;
+        Ok(Some(spread))
+    }
+
     /// The perturbation the options ask for.
     fn noise(&self) -> ActionNoise {
         // The holds come with the tilt noise: `--noise-deg 0` (the default) is a clean set.
@@ -137,6 +177,7 @@ async fn collect(args: CollectArgs) -> anyhow::Result<ExitCode> {
         seed: args.seed,
     };
     let spec: ControllerSpec = args.controller.parse()?;
+    let pace = args.pace_spread()?;
     let trials = grid.trials();
     let executor = ExecutorConfig::default();
     let fps_hz = (1.0 / executor.period_s).round() as u32;
@@ -158,7 +199,13 @@ async fn collect(args: CollectArgs) -> anyhow::Result<ExitCode> {
         // The controller's own randomness (the demonstrator's habits, a policy's sampling)
         // follows the trial seed.
         let setup = ControllerSetup::new(trial.seed).with_weights_dir(args.weights.clone());
-        let controller = spec.build(&setup).with_context(|| format!("--controller {spec}"))?;
+        let controller: Box<dyn Controller> = match pace {
+            Some(spread) => Box::new(TeleopController::with_settings(
+                spread.settings_for(trial.seed),
+                trial.seed,
+            )),
+            None => spec.build(&setup).with_context(|| format!("--controller {spec}"))?,
+        };
         let (episode, result) = collect_noisy_episode(&library, trial, executor, controller, noise)
             .await
             .with_context(|| {

@@ -122,6 +122,58 @@ impl Default for TeleopSettings {
     }
 }
 
+/// A set of people rather than one: each pour draws its demonstrator's pace (the bulk flow
+/// they allow, how fast they tip further while pouring) uniformly from these ranges, so a
+/// dataset shows fast flows and the stops that follow them, which the careful default's
+/// 4 g/s never reaches.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TeleopPaceSpread {
+    pub max_flow_g_per_s: (f64, f64),
+    pub max_pour_rate_deg_per_s: (f64, f64),
+}
+
+impl TeleopPaceSpread {
+    /// The default person's pace, unspread.
+    pub fn none() -> Self {
+        let s = TeleopSettings::default();
+        TeleopPaceSpread {
+            max_flow_g_per_s: (s.max_flow_g_per_s, s.max_flow_g_per_s),
+            max_pour_rate_deg_per_s: (s.max_pour_rate_deg_per_s, s.max_pour_rate_deg_per_s),
+        }
+    }
+
+    /// Why the ranges cannot be drawn from, if they cannot: each must be positive, finite
+    /// and low to high.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, (lo, hi)) in [
+            ("max_flow_g_per_s", self.max_flow_g_per_s),
+            ("max_pour_rate_deg_per_s", self.max_pour_rate_deg_per_s),
+        ] {
+            if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo <= hi) {
+                return Err(format!("{name}: {lo} to {hi} is not a positive low-to-high range"));
+            }
+        }
+        Ok(())
+    }
+
+    /// The settings of the person pouring with `seed`. The draw uses its own stream of the
+    /// seed, so the demonstrator's habits (reaction, anticipation) under that seed are
+    /// those of the unspread person.
+    pub fn settings_for(&self, seed: u64) -> TeleopSettings {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(PACE_STREAM);
+        let mut draw = |(lo, hi): (f64, f64)| if lo < hi { rng.gen_range(lo..=hi) } else { lo };
+        TeleopSettings {
+            max_flow_g_per_s: draw(self.max_flow_g_per_s),
+            max_pour_rate_deg_per_s: draw(self.max_pour_rate_deg_per_s),
+            ..TeleopSettings::default()
+        }
+    }
+}
+
+/// The ChaCha stream of a seed that draws a pour's pace (stream 0 is the demonstrator's).
+const PACE_STREAM: u64 = 1;
+
 /// The delay (s) that halves a person's creep rate towards the flow.
 pub const CREEP_DELAY_S: f64 = 4.0;
 
@@ -434,6 +486,25 @@ mod tests {
             stable: false,
             pose: Pose::new(400.0, 0.0, 140.0, roll_deg, 0.0, 0.0),
         });
+    }
+
+    #[test]
+    fn a_pace_spread_draws_each_pour_within_its_ranges_and_repeats() {
+        assert_eq!(TeleopPaceSpread::none().settings_for(7), TeleopSettings::default());
+        let spread =
+            TeleopPaceSpread { max_flow_g_per_s: (2.0, 12.0), max_pour_rate_deg_per_s: (1.0, 6.0) };
+        assert!(spread.validate().is_ok());
+        let drawn: Vec<TeleopSettings> = (0..50).map(|seed| spread.settings_for(seed)).collect();
+        for s in &drawn {
+            assert!((2.0..=12.0).contains(&s.max_flow_g_per_s), "{}", s.max_flow_g_per_s);
+            assert!((1.0..=6.0).contains(&s.max_pour_rate_deg_per_s));
+            assert_eq!(s.anticipation_mean_s, TeleopSettings::default().anticipation_mean_s);
+        }
+        assert_eq!(drawn[3], spread.settings_for(3), "a seed draws the same person");
+        let fast = drawn.iter().filter(|s| s.max_flow_g_per_s > 8.0).count();
+        assert!((5..=35).contains(&fast), "{fast} of 50 above 8 g/s: not spread");
+        let reversed = TeleopPaceSpread { max_flow_g_per_s: (5.0, 3.0), ..spread };
+        assert!(reversed.validate().unwrap_err().contains("max_flow_g_per_s"));
     }
 
     /// One seeded pour of `target_g` from container A, with its pour ticks.
