@@ -45,6 +45,12 @@ enum Command {
     SimXarm(Box<cmd::sim_xarm::Args>),
 }
 
+// glibc's allocator hands the freed top of its heap back after every training step and
+// faults it in again on the next: with it, a QPM step measured 148 ms, half of it system
+// time; with mimalloc, which keeps freed pages for reuse, 63 ms (`models/weights/README.md`).
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn main() -> ExitCode {
     // candle's CPU kernels use rayon, and the networks here are small: one thread measured
     // 126 ms a training step against 540 ms with two on the shared 2-core machine (load 5
