@@ -144,13 +144,13 @@ impl TeleopPaceSpread {
 
     /// Why the ranges cannot be drawn from, if they cannot: each must be positive, finite
     /// and low to high.
-    pub fn validate(&self) -> Result<(), String> {
-        for (name, (lo, hi)) in [
+    pub fn validate(&self) -> Result<(), PaceRangeError> {
+        for (field, (low, high)) in [
             ("max_flow_g_per_s", self.max_flow_g_per_s),
             ("max_pour_rate_deg_per_s", self.max_pour_rate_deg_per_s),
         ] {
-            if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo <= hi) {
-                return Err(format!("{name}: {lo} to {hi} is not a positive low-to-high range"));
+            if !(low.is_finite() && high.is_finite() && low > 0.0 && low <= high) {
+                return Err(PaceRangeError { field, low, high });
             }
         }
         Ok(())
@@ -169,6 +169,15 @@ impl TeleopPaceSpread {
             ..TeleopSettings::default()
         }
     }
+}
+
+/// A [`TeleopPaceSpread`] range that cannot be drawn from.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error("{field}: {low} to {high} is not a positive low-to-high range")]
+pub struct PaceRangeError {
+    pub field: &'static str,
+    pub low: f64,
+    pub high: f64,
 }
 
 /// The ChaCha stream of a seed that draws a pour's pace (stream 0 is the demonstrator's).
@@ -504,7 +513,7 @@ mod tests {
         let fast = drawn.iter().filter(|s| s.max_flow_g_per_s > 8.0).count();
         assert!((5..=35).contains(&fast), "{fast} of 50 above 8 g/s: not spread");
         let reversed = TeleopPaceSpread { max_flow_g_per_s: (5.0, 3.0), ..spread };
-        assert!(reversed.validate().unwrap_err().contains("max_flow_g_per_s"));
+        assert_eq!(reversed.validate().unwrap_err().field, "max_flow_g_per_s");
     }
 
     /// One seeded pour of `target_g` from container A, with its pour ticks.
