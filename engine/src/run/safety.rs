@@ -256,8 +256,9 @@ const G: f64 = 9.81;
 const JUMP_SAFETY_FACTOR: f64 = 2.0;
 /// Discharge coefficient of a sharp-crested weir (the lip), dimensionless.
 const WEIR_DISCHARGE: f64 = 0.62;
-/// Tilt at which a viscous liquid's levelling time is taken for the frozen-balance window
-/// (the levelling is slower nearer upright), degrees.
+/// Highest tilt at which a viscous liquid's levelling time is taken for the frozen-balance
+/// window, degrees: the levelling is slower nearer upright, so a container whose flow is
+/// certain lower (a full wide bowl: about 10 degrees) takes it there.
 const LEVELLING_TILT_DEG: f64 = 30.0;
 /// The largest head of a pour above the lip, mm: higher, the container is dumping its
 /// contents, which no controller asks for (and the mass limit catches).
@@ -307,17 +308,6 @@ impl PourBounds {
         limits: &SafetyLimits,
     ) -> Self {
         let lip = crate::run::sim_station::container_geometry(container).lip_table();
-        // Water levels at once; honey takes seconds to run to the lip once tilted, and
-        // until then nothing flows however far the container is tilted.
-        let levelling_s = match crate::run::sim_station::material_physics(material) {
-            quama_sim::MaterialPhysics::Liquid(physics) => quama_sim::liquid::levelling_s(
-                &physics,
-                container.lip_radius_mm(),
-                LEVELLING_TILT_DEG,
-            ),
-            quama_sim::MaterialPhysics::Granular(_) => 0.0,
-        };
-        let frozen_after_s = limits.frozen_after_s + 2.0 * levelling_s.max(0.0);
         let (max_flow_g_per_s, density_g_per_ml, repose_deg) = match &material.kind {
             MaterialKind::Liquid(l) => {
                 // A weir over the whole opening with a pour's largest head above the lip:
@@ -347,12 +337,12 @@ impl PourBounds {
             .overdispense_margin_g
             .max(limits.overdispense_fraction * target_g)
             .max(3.0 * tolerance_g);
-        PourBounds {
+        let mut bounds = PourBounds {
             max_flow_g_per_s,
             safe_tilt_deg: container.max_safe_tilt_deg,
             dispensed_limit_g: target_g + margin_g,
             dispensed_margin_g: margin_g,
-            frozen_after_s,
+            frozen_after_s: limits.frozen_after_s,
             fill_g,
             density_g_per_ml,
             repose_deg,
@@ -362,7 +352,21 @@ impl PourBounds {
             lip,
             resolution_g: scale.resolution_g.filter(|r| *r > 0.0).unwrap_or(0.01),
             capacity_g: scale.capacity_g,
-        }
+        };
+        // Water levels at once; honey takes seconds to run to the lip once tilted, and
+        // until then nothing flows however far the container is tilted. The clock starts
+        // where flow becomes certain, and this attempt's first such tilt is its lowest.
+        let levelling_tilt_deg = bounds.flow_certain_tilt_deg(0.0).min(LEVELLING_TILT_DEG);
+        let levelling_s = match crate::run::sim_station::material_physics(material) {
+            quama_sim::MaterialPhysics::Liquid(physics) => quama_sim::liquid::levelling_s(
+                &physics,
+                container.lip_radius_mm(),
+                levelling_tilt_deg,
+            ),
+            quama_sim::MaterialPhysics::Granular(_) => 0.0,
+        };
+        bounds.frozen_after_s += 2.0 * levelling_s.max(0.0);
+        bounds
     }
 
     /// Largest plausible change of the reading over `dt_s`, grams.
@@ -796,6 +800,79 @@ mod tests {
         let (t, e) = tripped.expect("never tripped");
         assert!(matches!(e, AbortReason::FrozenScale { .. }), "{e:?}");
         assert!((t - 6.5).abs() < 0.15, "tripped at {t}");
+    }
+
+    /// Seconds a healthy simulated balance reads still after flow becomes certain, and the
+    /// monitor's verdict over them: `material` in `container` at 80 % of its capacity,
+    /// tilted at 5 deg/s (a careful approach) to 12 degrees past the flow-certain tilt and
+    /// held until the reading rises.
+    fn still_after_certain_flow(material: &str, container: &str) -> (f64, PourBounds, bool) {
+        let library = ProfileLibrary::builtin().unwrap();
+        let (m, c) = (library.material(material).unwrap(), library.container(container).unwrap());
+        let fill_g = 0.8 * c.capacity_ml * m.density_g_per_ml();
+        let limits = SafetyLimits::default();
+        let scale = ScaleInfo { resolution_g: Some(0.01), ..ScaleInfo::UNDECLARED };
+        let bounds = PourBounds::from_profiles(m, c, fill_g, 20.0, 0.5, scale, &limits);
+        let station = quama_sim::SimStation::new(quama_sim::SimConfig::default()).unwrap();
+        station
+            .hold(quama_sim::SourceContainer {
+                geometry: crate::run::sim_station::container_geometry(c),
+                material: crate::run::sim_station::material_physics(m),
+                fill_g,
+            })
+            .unwrap();
+        let home = station.config().home_pose;
+        let hold_deg = bounds.flow_certain_tilt_deg(0.0) + 12.0;
+        let mut monitor = SafetyMonitor::new(limits, bounds.clone(), Pose::default(), 50.0, 0.1);
+        monitor.start_pour(0.0, 60.0);
+        let (mut certain_at_s, mut tripped) = (None, false);
+        for i in 1..400 {
+            let t = i as f64 * 0.1;
+            let roll = (5.0 * t).min(hold_deg);
+            station.with_world(|w| w.arm_mut().set_target(home.with_roll_deg(roll))).unwrap();
+            station.advance_to(t);
+            let (truth, r) = (station.truth(), station.reading());
+            let pose = Pose::default().with_roll_deg(truth.tilt_deg);
+            let view = TickView {
+                phase: Phase::Pour,
+                now_s: t,
+                reading: &r,
+                net_g: r.grams,
+                dispensed_g: r.grams,
+                pose,
+                command: Some(Pose::default().with_roll_deg(roll)),
+            };
+            tripped |= monitor.check(&view).is_err();
+            if certain_at_s.is_none() && truth.tilt_deg >= bounds.flow_certain_tilt_deg(0.0) {
+                certain_at_s = Some(t);
+            }
+            // Flow for certain: 0.05 g is over twelve standard deviations of the balance's
+            // noise (0.004 g), so noise alone does not cross it.
+            if r.grams >= 0.05 {
+                return (t - certain_at_s.unwrap_or(t), bounds, tripped);
+            }
+        }
+        panic!("{material} from {container}: nothing read in 40 s");
+    }
+
+    #[test]
+    fn a_viscous_liquid_that_reaches_the_lip_late_is_not_a_frozen_balance() {
+        // Glycerol from a full wide bowl (flow certain at about 10 degrees) read nothing
+        // for 1.4 s at 21.6 degrees under QuaMa, and the window taken at 30 degrees had
+        // tripped it as frozen.
+        for (material, container) in
+            [("glycerol", "E"), ("honey", "E"), ("honey", "A"), ("glycerol", "A"), ("water", "E")]
+        {
+            let (still_s, bounds, tripped) = still_after_certain_flow(material, container);
+            eprintln!(
+                "{material} from {container}: still {still_s:.1} s after certain flow at \
+                 {:.1} deg, window {:.2} s",
+                bounds.flow_certain_tilt_deg(0.0),
+                bounds.frozen_after_s
+            );
+            assert!(!tripped, "{material} from {container}: tripped a healthy balance");
+            assert!(still_s < bounds.frozen_after_s, "{material} from {container}");
+        }
     }
 
     #[test]
