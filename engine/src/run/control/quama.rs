@@ -14,9 +14,13 @@
 //! or goes on when it settled short (`learned::Finish`). Two guards stay whatever the
 //! model says: the reading has reached the target (more flow can only overshoot), and the
 //! time budget is one period from its end (righting then ends the pour cleanly instead of
-//! an abort). The QPM, not the policy, decides when a liquid pour rights: a chunk that
-//! rights the container from the flowing range while the QPM says righting now ends short
-//! is held at the current tilt for MPAR to refine (`hold_early_righting`).
+//! an abort). A third, the drain guard ([`DrainGuard`]), is configured: a viscous liquid's
+//! flow goes on for a while after righting, more than the QPM predicts where the flow is
+//! still accelerating, so the container is also righted once the reading plus the present
+//! flow over the liquid's drain time reaches the target. The QPM, not the policy, decides
+//! when a liquid pour rights: a chunk that rights the container from the flowing range
+//! while the QPM says righting now ends short is held at the current tilt for MPAR to
+//! refine (`hold_early_righting`).
 //!
 //! Ties among MPAR's candidates go to the unrefined proposal (`mpar::select`). The
 //! configuration is `quama.json` beside the weights when it exists, else the paper's
@@ -28,6 +32,7 @@ use quama_models::files::{read_text_capped, MAX_JSON_BYTES};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+use crate::language::profile::MaterialKind;
 use candle_core::Device;
 use quama_models::mpar::{MparConfig, MparQuery, Refinement, TreeMpar};
 use quama_models::policy::{PolicyObservation, POSE_DIM};
@@ -66,6 +71,56 @@ pub struct QuamaConfig {
     /// ones, as in the paper).
     #[serde(default)]
     pub policies: PolicyVariants,
+    /// Rights a viscous liquid's pour by its present flow as well (default: none, the
+    /// paper's stop by the QPM alone).
+    #[serde(default)]
+    pub drain_guard: Option<DrainGuard>,
+}
+
+/// Stop once `reading + flow x drain time >= target`, for liquids: the flow measured over
+/// the last `rate_ticks` periods, the drain time `s_per_decade` seconds for each decade of
+/// the liquid's viscosity above 1 mPa s (water 0, honey at 19 000 mPa s 4.3 decades), judged
+/// once the reading is `from_fraction` of the target (a first gush is the approach's, and a
+/// stop then leaves a pour grams short, to be climbed back to).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DrainGuard {
+    pub s_per_decade: f64,
+    pub from_fraction: f64,
+    pub rate_ticks: usize,
+}
+
+impl DrainGuard {
+    /// Whether the flow now, drained for the liquid's drain time, reaches the target.
+    pub fn stops(&self, history: &PourHistory, context: &PourContext) -> bool {
+        let MaterialKind::Liquid(liquid) = &context.material.kind else { return false };
+        let drain_s = self.s_per_decade * liquid.viscosity_mpa_s.value.max(1.0).log10();
+        let obs = &history.observations;
+        let (Some(now), Some(then)) =
+            (obs.last(), obs.len().checked_sub(self.rate_ticks + 1).map(|i| &obs[i]))
+        else {
+            return false;
+        };
+        let dt_s = now.time_s - then.time_s;
+        if dt_s <= 0.0 || now.quantity_g < self.from_fraction * context.target_g {
+            return false;
+        }
+        let flow_g_per_s = (now.quantity_g - then.quantity_g) / dt_s;
+        flow_g_per_s > 0.0 && now.quantity_g + flow_g_per_s * drain_s >= context.target_g
+    }
+
+    fn validate(&self) -> Result<(), &'static str> {
+        if !(self.s_per_decade.is_finite() && self.s_per_decade >= 0.0) {
+            return Err("drain_guard.s_per_decade must be a number of seconds >= 0");
+        }
+        if !(0.0..=1.0).contains(&self.from_fraction) {
+            return Err("drain_guard.from_fraction must lie in 0..=1");
+        }
+        if !(1..=20).contains(&self.rate_ticks) {
+            return Err("drain_guard.rate_ticks must lie in 1..=20");
+        }
+        Ok(())
+    }
 }
 
 fn one() -> usize {
@@ -81,6 +136,7 @@ impl Default for QuamaConfig {
             stop_margin_g: 0.0,
             righting_horizons: 1,
             policies: PolicyVariants::default(),
+            drain_guard: None,
         }
     }
 }
@@ -99,7 +155,8 @@ impl QuamaConfig {
             ControlError::Model(format!(
                 "{}:{}:{}: {e} (fields: mpar {{deltas, horizon, dimension, threads}}, \
                  stop_margin_g, righting_horizons, policies {{liquid, granule}}: weighted or \
-                 vanilla; delete the file for the defaults)",
+                 vanilla, drain_guard {{s_per_decade, from_fraction, rate_ticks}}; delete the \
+                 file for the defaults)",
                 path.display(),
                 e.line(),
                 e.column()
@@ -116,6 +173,9 @@ impl QuamaConfig {
                 "{}: stop_margin_g must be a number of grams >= 0",
                 path.display()
             )));
+        }
+        if let Some(Err(e)) = cfg.drain_guard.as_ref().map(DrainGuard::validate) {
+            return Err(ControlError::Model(format!("{}: {e}", path.display())));
         }
         Ok((cfg, Some(path)))
     }
@@ -359,6 +419,7 @@ impl Controller for QuamaController {
             "mpar": self.tree.config(),
             "stop_margin_g": m.config.stop_margin_g,
             "righting_horizons": m.config.righting_horizons,
+            "drain_guard": m.config.drain_guard,
             "seed": self.seed,
         });
         Provenance::built_in(self.name(), parameters, weights)
@@ -382,8 +443,9 @@ impl Controller for QuamaController {
         }
         let qpm_history = self.qpm_history(history, context)?;
         let righting_final_g = self.righting_prediction_g(&qpm_history, context)?;
-        let stop =
-            f64::from(righting_final_g) >= context.target_g - self.models.config.stop_margin_g;
+        let stop = f64::from(righting_final_g)
+            >= context.target_g - self.models.config.stop_margin_g
+            || self.models.config.drain_guard.is_some_and(|g| g.stops(history, context));
 
         let loaded = self.models.policies.for_pour(context);
         let obs = loaded.observation(history, context)?;
@@ -520,6 +582,44 @@ mod tests {
         }
         // The case the rule is for: the search alone would have tilted back.
         assert!(taken_back > 0, "no search chose to take the climb back");
+    }
+
+    #[test]
+    fn the_drain_guard_rights_a_viscous_flow_that_will_reach_the_target() {
+        let guard = DrainGuard { s_per_decade: 0.1, from_fraction: 0.5, rate_ticks: 2 };
+        let honey = crate::run::control::test_context("honey");
+        // 16 g read, rising 1 g a tick: 10 g/s over honey's 0.43 s reaches 20 g.
+        let rising = crate::run::control::test_history(&[12.0, 13.0, 14.0, 15.0, 16.0], 60.0);
+        assert!(guard.stops(&rising, &honey));
+        // Water drains at once (1.002 mPa s: 0.1 ms), and coix is no liquid.
+        assert!(!guard.stops(&rising, &crate::run::control::test_context("water")));
+        assert!(!guard.stops(&rising, &crate::run::control::test_context("coix")));
+        // Slower, or still short of the fraction, or falling: poured on.
+        let slow = crate::run::control::test_history(&[15.0, 15.2, 15.4, 15.6, 15.8], 60.0);
+        assert!(!guard.stops(&slow, &honey));
+        let early = crate::run::control::test_history(&[0.0, 3.0, 6.0, 9.0], 60.0);
+        assert!(!guard.stops(&early, &honey));
+        let falling = crate::run::control::test_history(&[19.0, 18.0, 17.0], 60.0);
+        assert!(!guard.stops(&falling, &honey));
+        // Too short a history to measure the flow.
+        assert!(!guard.stops(&crate::run::control::test_history(&[19.5, 19.9], 60.0), &honey));
+    }
+
+    #[test]
+    fn a_drain_guard_out_of_range_is_an_error_naming_the_field() {
+        let (_dir, cfg) = config_in(
+            r#"{"drain_guard": {"s_per_decade": 0.1, "from_fraction": 0.5, "rate_ticks": 2}}"#,
+        );
+        assert_eq!(cfg.unwrap().drain_guard.map(|g| g.rate_ticks), Some(2));
+        for (bad, field) in [
+            (r#"{"s_per_decade": -1, "from_fraction": 0.5, "rate_ticks": 2}"#, "s_per_decade"),
+            (r#"{"s_per_decade": 0.1, "from_fraction": 2, "rate_ticks": 2}"#, "from_fraction"),
+            (r#"{"s_per_decade": 0.1, "from_fraction": 0.5, "rate_ticks": 0}"#, "rate_ticks"),
+        ] {
+            let (_dir, cfg) = config_in(&format!(r#"{{"drain_guard": {bad}}}"#));
+            let e = cfg.unwrap_err().to_string();
+            assert!(e.contains(&format!("drain_guard.{field}")), "{e}");
+        }
     }
 
     #[test]
