@@ -363,17 +363,31 @@ fn noisy_collection_through_the_binary_is_seeded_and_checked() {
     assert!(String::from_utf8_lossy(&bad.stderr).contains("clean fraction"));
 }
 
+/// `demos collect` (seed 9, `count` pours a cell) of the `grid` given into `out`, with `extra`.
+fn collect_seed_9(
+    out: &Path,
+    grid: &[&str],
+    count: usize,
+    extra: &[&str],
+) -> (std::process::Output, std::path::PathBuf) {
+    let (out_s, count_s) = (out.to_str().unwrap().to_string(), count.to_string());
+    let mut args = vec!["demos", "collect", "--quiet", "--seed", "9", "--count", &count_s];
+    args.extend_from_slice(grid);
+    args.extend_from_slice(&["--out", &out_s]);
+    args.extend_from_slice(extra);
+    (quama(&args), out.to_path_buf())
+}
+
 #[test]
 fn a_pace_spread_collection_pours_faster_and_needs_the_demonstrator() {
     let dir = tempfile::tempdir().unwrap();
     let collect = |name: &str, extra: &[&str]| {
-        let out = dir.path().join(name);
-        let out_s = out.to_str().unwrap().to_string();
-        let mut args = vec!["demos", "collect", "--quiet", "--materials", "water"];
-        args.extend_from_slice(&["--targets", "30", "--count", "4", "--seed", "9", "--out"]);
-        args.push(&out_s);
-        args.extend_from_slice(extra);
-        (quama(&args), out)
+        collect_seed_9(
+            &dir.path().join(name),
+            &["--materials", "water", "--targets", "30"],
+            4,
+            extra,
+        )
     };
     // Each pour's fastest flow over half a second (5 frames), averaged over the pours, g/s.
     let mean_peak_flow = |p: &Path| {
@@ -402,4 +416,37 @@ fn a_pace_spread_collection_pours_faster_and_needs_the_demonstrator() {
     let (reversed, _) = collect("reversed", &["--teleop-flow", "12,10"]);
     assert!(!reversed.status.success(), "a high-to-low range was accepted");
     assert!(String::from_utf8_lossy(&reversed.stderr).contains("LOW,HIGH"));
+}
+
+#[test]
+fn a_shaking_collection_moves_coix_along_z_and_needs_the_demonstrator() {
+    let dir = tempfile::tempdir().unwrap();
+    let collect = |name: &str, extra: &[&str]| {
+        collect_seed_9(
+            &dir.path().join(name),
+            &["--materials", "coix", "--targets", "20"],
+            2,
+            extra,
+        )
+    };
+    // The widest swing of a state column (0 x, 1 y, 2 z, 3 roll, 4 pitch, 5 yaw) in a pour.
+    let swing = |p: &Path, column: usize| {
+        let episodes = quama_models::dataset::read_dataset(p).unwrap();
+        let range = |e: &quama_models::demo::Episode| {
+            let values = e.frames.iter().map(|f| f.state[column]);
+            values.clone().fold(f32::MIN, f32::max) - values.fold(f32::MAX, f32::min)
+        };
+        episodes.iter().map(range).fold(0.0f32, f32::max)
+    };
+    let (wobbled, wobbled_dir) = collect("wobbled", &[]);
+    ok(&wobbled, "wobbled collect");
+    let (shaken, shaken_dir) = collect("shaken", &["--teleop-shake"]);
+    ok(&shaken, "shaken collect");
+    assert!(swing(&wobbled_dir, 4) > 1.0, "the default wobbles in pitch");
+    assert!(swing(&wobbled_dir, 2) < 0.5, "the default keeps z: {} mm", swing(&wobbled_dir, 2));
+    assert!(swing(&shaken_dir, 2) > 2.0, "shaken along z: {} mm", swing(&shaken_dir, 2));
+    assert!(swing(&shaken_dir, 4) < 0.5, "shaken, pitch {} deg", swing(&shaken_dir, 4));
+    let (pd, _) = collect("pd", &["--controller", "pd", "--teleop-shake"]);
+    assert!(!pd.status.success(), "--teleop-shake was accepted for pd");
+    assert!(String::from_utf8_lossy(&pd.stderr).contains("--controller teleop"));
 }

@@ -5,19 +5,36 @@
 //! from container A ten times (seeds 0 to 9) at the protocol's budget and prints each pour.
 //! `POUR_CONTROLLER=bc|bc-vanilla|quama|quama-vanilla` pours with a learned controller
 //! instead (weights from `POUR_WEIGHTS`, default the shipped ones), `TELEOP_TRACE=1`
-//! prints every pour tick and `TELEOP_FIRST=N` starts at seed N.
+//! prints every pour tick, `TELEOP_FIRST=N` starts at seed N and `TELEOP_SETTINGS` (a JSON
+//! object) overrides the demonstrator's settings.
 
 use quama_engine::language::budget::default_time_limit_s;
 use quama_engine::run::control::bc::BcController;
 use quama_engine::run::control::learned::{default_weights_dir, PolicyVariant};
 use quama_engine::run::control::quama::{QuamaController, QuamaModels};
-use quama_engine::run::control::teleop::TeleopController;
+use quama_engine::run::control::teleop::{TeleopController, TeleopSettings};
 use quama_engine::run::control::Controller;
 use quama_engine::run::eval::{run_trial, Trial};
 use quama_engine::run::executor::{ExecutorConfig, Phase, TickRecord};
 use quama_engine::ProfileLibrary;
 use quama_models::qpm::QpmVariant;
 use quama_sim::SimConfig;
+
+/// The default demonstrator's settings with the fields `TELEOP_SETTINGS` (a JSON object)
+/// names replaced.
+fn teleop_settings() -> Result<TeleopSettings, Box<dyn std::error::Error>> {
+    let mut settings = serde_json::to_value(TeleopSettings::default())?;
+    if let Ok(text) = std::env::var("TELEOP_SETTINGS") {
+        let overrides: serde_json::Map<String, serde_json::Value> = serde_json::from_str(&text)?;
+        for (key, value) in overrides {
+            match settings.get_mut(&key) {
+                Some(slot) => *slot = value,
+                None => return Err(format!("TELEOP_SETTINGS: no setting `{key}`").into()),
+            }
+        }
+    }
+    Ok(serde_json::from_value(settings)?)
+}
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -63,7 +80,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 )?;
                 Box::new(QuamaController::with_models(std::sync::Arc::new(models), seed)?)
             }
-            _ => Box::new(TeleopController::new(seed)),
+            _ => Box::new(TeleopController::with_settings(teleop_settings()?, seed)),
         };
         let mut ticks: Vec<TickRecord> = Vec::new();
         let mut keep = |t: &TickRecord| ticks.push(*t);
@@ -76,11 +93,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             &mut keep,
         ))?;
         if std::env::var_os("TELEOP_TRACE").is_some() {
+            let trial_z_mm = ticks.first().map_or(0.0, |t| t.pose.z_mm);
             for t in ticks.iter().filter(|t| t.phase == Phase::Pour) {
                 let a = t.action.unwrap_or(t.pose);
                 println!(
-                    "  t {:6.2} q {:7.3} roll {:5.1} -> {:5.1} pitch {:+4.1}",
-                    t.time_s, t.quantity_g, t.pose.roll_deg, a.roll_deg, a.pitch_deg
+                    "  t {:6.2} q {:7.3} roll {:5.1} -> {:5.1} pitch {:+4.1} z {:+5.1}",
+                    t.time_s,
+                    t.quantity_g,
+                    t.pose.roll_deg,
+                    a.roll_deg,
+                    a.pitch_deg,
+                    a.z_mm - trial_z_mm
                 );
             }
         }

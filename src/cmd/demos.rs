@@ -14,7 +14,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 use quama_engine::records::demo_noise::ActionNoise;
 use quama_engine::records::demo_record::{collect_noisy_episode, DemoGrid};
 use quama_engine::run::control::registry::{ControllerSetup, ControllerSpec};
-use quama_engine::run::control::teleop::{TeleopController, TeleopPaceSpread};
+use quama_engine::run::control::teleop::{
+    GranuleAgitation, TeleopController, TeleopPaceSpread, TeleopSettings,
+};
 use quama_engine::run::control::Controller;
 use quama_engine::run::executor::ExecutorConfig;
 use quama_engine::ProfileLibrary;
@@ -71,6 +73,11 @@ struct CollectArgs {
     /// this range, deg/s, LOW,HIGH (default 2): faster tipping raises the flow more steeply.
     #[arg(long, value_delimiter = ',', num_args = 1..=2, value_name = "DEG_PER_S")]
     teleop_tilt_rate: Option<Vec<f64>>,
+    /// With `--controller teleop`: the demonstrator shakes granules up and down instead of
+    /// wobbling them in pitch and yaw (the wobble stirs the simulated pile too little to
+    /// meter it; the shipped weights learned from it).
+    #[arg(long)]
+    teleop_shake: bool,
     /// Seed of the trial set (fills, simulator noise, the demonstrator's habits).
     #[arg(long, default_value_t = 2026, value_parser = super::numbers::seed)]
     seed: u64,
@@ -135,6 +142,23 @@ impl CollectArgs {
     }
 }
 
+/// The scripted demonstrator's settings for the pour with `seed` where the options change
+/// them from the default person's (`None`: the controller as `--controller` builds it).
+fn teleop_settings(
+    pace: Option<TeleopPaceSpread>,
+    shake: bool,
+    seed: u64,
+) -> Option<TeleopSettings> {
+    if pace.is_none() && !shake {
+        return None;
+    }
+    let mut settings = pace.map_or_else(TeleopSettings::default, |p| p.settings_for(seed));
+    if shake {
+        settings.granule_agitation = GranuleAgitation::Shake;
+    }
+    Some(settings)
+}
+
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     match args.what {
@@ -178,6 +202,9 @@ async fn collect(args: CollectArgs) -> anyhow::Result<ExitCode> {
     };
     let spec: ControllerSpec = args.controller.parse()?;
     let pace = args.pace_spread()?;
+    if args.teleop_shake && spec != ControllerSpec::Teleop {
+        anyhow::bail!("--teleop-shake sets how the scripted demonstrator stirs granules; it needs --controller teleop, not {spec}");
+    }
     let trials = grid.trials();
     let executor = ExecutorConfig::default();
     let fps_hz = (1.0 / executor.period_s).round() as u32;
@@ -199,13 +226,11 @@ async fn collect(args: CollectArgs) -> anyhow::Result<ExitCode> {
         // The controller's own randomness (the demonstrator's habits, a policy's sampling)
         // follows the trial seed.
         let setup = ControllerSetup::new(trial.seed).with_weights_dir(args.weights.clone());
-        let controller: Box<dyn Controller> = match pace {
-            Some(spread) => Box::new(TeleopController::with_settings(
-                spread.settings_for(trial.seed),
-                trial.seed,
-            )),
-            None => spec.build(&setup).with_context(|| format!("--controller {spec}"))?,
-        };
+        let controller: Box<dyn Controller> =
+            match teleop_settings(pace, args.teleop_shake, trial.seed) {
+                Some(settings) => Box::new(TeleopController::with_settings(settings, trial.seed)),
+                None => spec.build(&setup).with_context(|| format!("--controller {spec}"))?,
+            };
         let (episode, result) = collect_noisy_episode(&library, trial, executor, controller, noise)
             .await
             .with_context(|| {

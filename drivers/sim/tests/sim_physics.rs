@@ -347,6 +347,50 @@ fn shaking_below_the_static_angle_gives_a_trickle() {
     assert!(hard > gentle, "harder shaking pours more: {hard} vs {gentle}");
 }
 
+/// Holds `tilt` for 8 s while commanding, at 10 Hz as the executor does, a wobble (a
+/// circle of `amplitude` degrees in pitch and yaw) or a vertical shake (`amplitude` mm) at
+/// 2.5 Hz; returns the mean agitation (g) and the grams poured.
+fn stir_at_ten_hz(station: &SimStation, tilt: f64, amplitude: f64, vertical: bool) -> (f64, f64) {
+    let home = station.config().home_pose.with_roll_deg(tilt);
+    let before = station.truth().source_g;
+    let mut agitation_sum = 0.0;
+    for k in 0..80 {
+        let phase = std::f64::consts::TAU * 2.5 * f64::from(k) * 0.1;
+        let pose = if vertical {
+            Pose { z_mm: home.z_mm + amplitude * phase.sin(), ..home }
+        } else {
+            Pose {
+                pitch_deg: home.pitch_deg + amplitude * phase.sin(),
+                yaw_deg: home.yaw_deg + amplitude * phase.cos(),
+                ..home
+            }
+        };
+        station.with_world(|w| w.arm_mut().set_target(pose)).unwrap();
+        station.advance_to(station.now_s() + 0.1);
+        agitation_sum += station.truth().agitation_g;
+    }
+    (agitation_sum / 80.0, before - station.truth().source_g)
+}
+
+#[test]
+fn a_wobble_commanded_at_ten_hz_barely_stirs_the_pile_and_a_vertical_shake_does() {
+    for (amplitude, vertical) in [(1.0, false), (4.0, false), (8.0, false), (6.0, true)] {
+        let station = station_with(cup(coix(), 150.0));
+        let tilt = tilt_to_first_flow(&station, 2.0) - 1.0;
+        set_roll(&station, tilt);
+        run_for(&station, 2.0);
+        let (agitation_g, poured_g) = stir_at_ten_hz(&station, tilt, amplitude, vertical);
+        if vertical {
+            assert!(agitation_g > 0.1, "a {amplitude} mm shake: {agitation_g} g");
+            assert!(poured_g > 2.0 && poured_g < 16.0, "a trickle: {poured_g} g in 8 s");
+        } else {
+            // The arm's angular acceleration limit flattens a larger wobble further.
+            assert!(agitation_g < 0.06, "a {amplitude} deg wobble: {agitation_g} g");
+            assert!(poured_g < 0.5, "a {amplitude} deg wobble poured {poured_g} g");
+        }
+    }
+}
+
 #[test]
 fn narrow_openings_jam_and_agitation_clears_them() {
     let peanut_bottle = |neck_mm: f64| SourceContainer {

@@ -20,7 +20,13 @@
 //!
 //! For granules it wobbles the container in pitch and yaw (small, a few hertz) while it
 //! creeps and pours, harder while nothing flows and softer while the flow is strong:
-//! agitation meters the avalanches a tilt alone would let go all at once.
+//! agitation meters the avalanches a tilt alone would let go all at once. The wobble
+//! barely does: at 10 commands a second the arm's angular limits leave it under 0.06 g of
+//! agitation, about the threshold below which the simulated pile does not stir. With
+//! [`GranuleAgitation::Shake`] the person shakes the container up and down instead (4 to 6
+//! mm at 2.5 Hz: about 0.15 g, a trickle of 0.5 to 1 g/s from a resting pile) and, with
+//! less than an avalanche to go, tips further no faster than the shaken pile creeps. The
+//! wobble stays the default because the shipped weights learned from it.
 //!
 //! Every command is a whole 6D pose moving smoothly (the tilt rate is low-passed, the wobble
 //! fades in and out), so a policy can imitate it. Seeded: the same seed and the same
@@ -85,6 +91,28 @@ pub struct TeleopSettings {
     pub wobble_hz: f64,
     pub wobble_idle_deg: f64,
     pub wobble_flowing_deg: f64,
+    /// Granules: how the person stirs the pile.
+    pub granule_agitation: GranuleAgitation,
+    /// Granules, shaking: the vertical amplitude while nothing flows and while the flow is
+    /// at its target, mm (at `wobble_hz`).
+    pub shake_idle_mm: f64,
+    pub shake_flowing_mm: f64,
+    /// Granules, shaking: while less than this is missing (grams, about one avalanche from
+    /// a half-full cup A) it tips further no faster than `granule_trickle_rate_deg_per_s`,
+    /// which the shaken pile's creep keeps up with, so no avalanche lets go.
+    pub granule_avalanche_g: f64,
+    pub granule_trickle_rate_deg_per_s: f64,
+}
+
+/// How the demonstrator stirs a granular pile while it creeps and pours.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum GranuleAgitation {
+    /// A small circle in pitch and yaw (what the shipped weights learned from).
+    #[default]
+    Wobble,
+    /// Up and down along z.
+    Shake,
 }
 
 impl Default for TeleopSettings {
@@ -118,6 +146,12 @@ impl Default for TeleopSettings {
             wobble_hz: 2.5,
             wobble_idle_deg: 4.0,
             wobble_flowing_deg: 1.0,
+            granule_agitation: GranuleAgitation::Wobble,
+            // Chosen on seeds 100 to 109 at fill 0.6 (coix, container A, 10/20/30 g).
+            shake_idle_mm: 6.0,
+            shake_flowing_mm: 1.0,
+            granule_avalanche_g: 12.0,
+            granule_trickle_rate_deg_per_s: 0.6,
         }
     }
 }
@@ -209,9 +243,10 @@ pub struct TeleopController {
     /// Commanded roll and its rate (the hand), degrees and deg/s.
     roll_deg: f64,
     rate_deg_per_s: f64,
-    /// Wobble amplitude (degrees) and phase (radians).
-    wobble_deg: f64,
-    wobble_phase_rad: f64,
+    /// The stirring's amplitude (degrees of pitch and yaw for a wobble, mm of z for a
+    /// shake) and phase (radians).
+    stir_amplitude: f64,
+    stir_phase_rad: f64,
     /// The approach's end: the guessed onset less the margin.
     approach_to_deg: f64,
     /// How much slower than water's this person creeps towards the flow (1 for water; more
@@ -245,8 +280,8 @@ impl TeleopController {
             phase: TeleopPhase::Approach,
             roll_deg: 0.0,
             rate_deg_per_s: 0.0,
-            wobble_deg: 0.0,
-            wobble_phase_rad: 0.0,
+            stir_amplitude: 0.0,
+            stir_phase_rad: 0.0,
             approach_to_deg: 0.0,
             creep_slowdown: 1.0,
             lag_s: 0.0,
@@ -353,8 +388,8 @@ impl Controller for TeleopController {
         self.phase = TeleopPhase::Approach;
         self.roll_deg = context.start_pose.roll_deg;
         self.rate_deg_per_s = 0.0;
-        self.wobble_deg = 0.0;
-        self.wobble_phase_rad = self.rng.gen_range(0.0..std::f64::consts::TAU);
+        self.stir_amplitude = 0.0;
+        self.stir_phase_rad = self.rng.gen_range(0.0..std::f64::consts::TAU);
         self.flow_tilt_deg = None;
         self.perceived_s = f64::NEG_INFINITY;
         self.start_s = None;
@@ -411,10 +446,15 @@ impl Controller for TeleopController {
                 // Finish in a couple of seconds, sooner when the budget runs short.
                 let finish_s = s.finish_time_s.min(0.4 * time_left_s).max(0.5);
                 let want_g_per_s = (remaining_g / finish_s).min(s.max_flow_g_per_s);
-                desired_rate = (s.flow_gain_deg_per_g * (want_g_per_s - flow_g_per_s)).clamp(
-                    -s.max_pour_back_rate_deg_per_s,
-                    s.max_pour_rate_deg_per_s / self.creep_slowdown,
-                );
+                let mut max_rate = s.max_pour_rate_deg_per_s / self.creep_slowdown;
+                if context.granular()
+                    && s.granule_agitation == GranuleAgitation::Shake
+                    && remaining_g < s.granule_avalanche_g
+                {
+                    max_rate = max_rate.min(s.granule_trickle_rate_deg_per_s);
+                }
+                desired_rate = (s.flow_gain_deg_per_g * (want_g_per_s - flow_g_per_s))
+                    .clamp(-s.max_pour_back_rate_deg_per_s, max_rate);
             }
         }
         if self.phase == TeleopPhase::BackOff {
@@ -452,18 +492,29 @@ impl Controller for TeleopController {
             .clamp(0.0, context.max_tilt_deg);
         let mut pose = context.start_pose.with_roll_deg(self.roll_deg);
         if context.granular() {
-            let target_wobble = match self.phase {
-                TeleopPhase::Creep => s.wobble_idle_deg,
+            let (idle, flowing) = match s.granule_agitation {
+                GranuleAgitation::Wobble => (s.wobble_idle_deg, s.wobble_flowing_deg),
+                GranuleAgitation::Shake => (s.shake_idle_mm, s.shake_flowing_mm),
+            };
+            let target = match self.phase {
+                TeleopPhase::Creep => idle,
                 TeleopPhase::Pour => {
                     let f = (flow_g_per_s / s.max_flow_g_per_s).clamp(0.0, 1.0);
-                    s.wobble_idle_deg + (s.wobble_flowing_deg - s.wobble_idle_deg) * f
+                    idle + (flowing - idle) * f
                 }
                 TeleopPhase::Approach | TeleopPhase::BackOff => 0.0,
             };
-            self.wobble_deg += (target_wobble - self.wobble_deg) * k;
-            self.wobble_phase_rad += std::f64::consts::TAU * s.wobble_hz * context.period_s;
-            pose.pitch_deg += self.wobble_deg * self.wobble_phase_rad.sin();
-            pose.yaw_deg += self.wobble_deg * self.wobble_phase_rad.cos();
+            self.stir_amplitude += (target - self.stir_amplitude) * k;
+            self.stir_phase_rad += std::f64::consts::TAU * s.wobble_hz * context.period_s;
+            match s.granule_agitation {
+                GranuleAgitation::Wobble => {
+                    pose.pitch_deg += self.stir_amplitude * self.stir_phase_rad.sin();
+                    pose.yaw_deg += self.stir_amplitude * self.stir_phase_rad.cos();
+                }
+                GranuleAgitation::Shake => {
+                    pose.z_mm += self.stir_amplitude * self.stir_phase_rad.sin();
+                }
+            }
         }
         Ok(Decision::Move(pose))
     }
@@ -518,6 +569,15 @@ mod tests {
 
     /// One seeded pour of `target_g` from container A, with its pour ticks.
     async fn pour(material: &str, target_g: f64, seed: u64) -> (Vec<TickRecord>, f64, PourOutcome) {
+        pour_with(TeleopSettings::default(), material, target_g, seed).await
+    }
+
+    async fn pour_with(
+        settings: TeleopSettings,
+        material: &str,
+        target_g: f64,
+        seed: u64,
+    ) -> (Vec<TickRecord>, f64, PourOutcome) {
         let library = ProfileLibrary::builtin().unwrap();
         let trial = Trial {
             material: material.into(),
@@ -533,7 +593,7 @@ mod tests {
                 ticks.push(*t)
             }
         };
-        let mut teleop = TeleopController::new(seed);
+        let mut teleop = TeleopController::with_settings(settings, seed);
         let config = ExecutorConfig::default();
         let r = run_trial(&library, &trial, &Default::default(), config, &mut teleop, &mut keep)
             .await
@@ -585,6 +645,46 @@ mod tests {
             assert_eq!(largest > 1.0, wobbles, "{material}: wobble {largest} deg");
             assert!(largest <= ctx_wobble_limit(), "{material}: wobble {largest} deg");
         }
+    }
+
+    #[test]
+    fn a_shaking_demonstrator_moves_granules_along_z_only() {
+        let ctx = context("coix");
+        let shake = TeleopSettings {
+            granule_agitation: GranuleAgitation::Shake,
+            ..TeleopSettings::default()
+        };
+        let mut teleop = TeleopController::with_settings(shake, 3);
+        teleop.reset(&ctx).unwrap();
+        let mut history = PourHistory::default();
+        let (mut largest_mm, mut turned_deg, mut roll): (f64, f64, f64) = (0.0, 0.0, 0.0);
+        for i in 0..80 {
+            observe(&mut history, f64::from(i) * 0.1, 0.0, roll);
+            if let Ok(Decision::Move(p)) = teleop.act(&history, &ctx) {
+                largest_mm = largest_mm.max((p.z_mm - ctx.start_pose.z_mm).abs());
+                turned_deg = turned_deg.max(p.pitch_deg.abs()).max(p.yaw_deg.abs());
+                roll = p.roll_deg;
+            }
+        }
+        assert_eq!(teleop.phase(), TeleopPhase::Creep);
+        assert!(largest_mm > 1.0 && largest_mm <= shake.shake_idle_mm + 1e-9, "{largest_mm} mm");
+        assert_eq!(turned_deg, 0.0);
+    }
+
+    /// The wobble hardly stirs the simulated pile (under 0.06 g of agitation at 10 Hz
+    /// commands), so coix goes in avalanches; shaken, it trickles, and the pours land closer.
+    #[tokio::test]
+    async fn shaken_coix_lands_closer_to_the_target_than_wobbled() {
+        let shake = TeleopSettings {
+            granule_agitation: GranuleAgitation::Shake,
+            ..TeleopSettings::default()
+        };
+        let (mut wobbled_g, mut shaken_g) = (0.0, 0.0);
+        for seed in 100..104 {
+            wobbled_g += pour("coix", 20.0, seed).await.1.abs();
+            shaken_g += pour_with(shake, "coix", 20.0, seed).await.1.abs();
+        }
+        assert!(shaken_g < 0.5 * wobbled_g, "shaken {shaken_g} g, wobbled {wobbled_g} g in all");
     }
 
     fn ctx_wobble_limit() -> f64 {
