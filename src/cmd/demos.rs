@@ -99,18 +99,27 @@ struct CollectArgs {
 }
 
 impl CollectArgs {
-    /// The demonstrators' pace spread the options ask for, `None` for the default person.
-    fn pace_spread(&self) -> anyhow::Result<Option<TeleopPaceSpread>> {
-        if self.teleop_flow.is_none() && self.teleop_tilt_rate.is_none() {
+    /// The demonstrator the `--teleop-*` options ask for, `None` for the default person
+    /// (or none asked for). They set the scripted demonstrator, so they need `--controller
+    /// teleop`.
+    fn demonstrator(&self) -> anyhow::Result<Option<Demonstrator>> {
+        let spread_asked = self.teleop_flow.is_some() || self.teleop_tilt_rate.is_some();
+        if !spread_asked && !self.teleop_shake {
             return Ok(None);
         }
         if self.controller != ControllerSpec::Teleop.name() {
             anyhow::bail!(
-                "--teleop-flow and --teleop-tilt-rate set the scripted demonstrator's pace; \
-                 they need --controller teleop, not {}",
+                "--teleop-flow, --teleop-tilt-rate and --teleop-shake set the scripted \
+                 demonstrator; they need --controller teleop, not {}",
                 self.controller
             );
         }
+        let pace = if spread_asked { Some(self.pace_spread()?) } else { None };
+        Ok(Some(Demonstrator { pace, shake: self.teleop_shake }))
+    }
+
+    /// The demonstrators' pace spread `--teleop-flow` and `--teleop-tilt-rate` give.
+    fn pace_spread(&self) -> anyhow::Result<TeleopPaceSpread> {
         let range = |values: &Option<Vec<f64>>, default: (f64, f64)| match values.as_deref() {
             None => default,
             Some([v]) => (*v, *v),
@@ -125,7 +134,7 @@ impl CollectArgs {
         spread.validate().map_err(|e| {
             anyhow::anyhow!("--teleop-flow / --teleop-tilt-rate: {e} (give LOW,HIGH, e.g. 2,12)")
         })?;
-        Ok(Some(spread))
+        Ok(spread)
     }
 
     /// The perturbation the options ask for.
@@ -142,21 +151,22 @@ impl CollectArgs {
     }
 }
 
-/// The scripted demonstrator's settings for the pour with `seed` where the options change
-/// them from the default person's (`None`: the controller as `--controller` builds it).
-fn teleop_settings(
+/// The scripted demonstrator as the `--teleop-*` options change it from the default person.
+#[derive(Debug, Clone, Copy)]
+struct Demonstrator {
     pace: Option<TeleopPaceSpread>,
     shake: bool,
-    seed: u64,
-) -> Option<TeleopSettings> {
-    if pace.is_none() && !shake {
-        return None;
+}
+
+impl Demonstrator {
+    /// The person pouring with `seed`.
+    fn settings_for(&self, seed: u64) -> TeleopSettings {
+        let mut settings = self.pace.map_or_else(TeleopSettings::default, |p| p.settings_for(seed));
+        if self.shake {
+            settings.granule_agitation = GranuleAgitation::Shake;
+        }
+        settings
     }
-    let mut settings = pace.map_or_else(TeleopSettings::default, |p| p.settings_for(seed));
-    if shake {
-        settings.granule_agitation = GranuleAgitation::Shake;
-    }
-    Some(settings)
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
@@ -201,10 +211,7 @@ async fn collect(args: CollectArgs) -> anyhow::Result<ExitCode> {
         seed: args.seed,
     };
     let spec: ControllerSpec = args.controller.parse()?;
-    let pace = args.pace_spread()?;
-    if args.teleop_shake && spec != ControllerSpec::Teleop {
-        anyhow::bail!("--teleop-shake sets how the scripted demonstrator stirs granules; it needs --controller teleop, not {spec}");
-    }
+    let demonstrator = args.demonstrator()?;
     let trials = grid.trials();
     let executor = ExecutorConfig::default();
     let fps_hz = (1.0 / executor.period_s).round() as u32;
@@ -226,11 +233,12 @@ async fn collect(args: CollectArgs) -> anyhow::Result<ExitCode> {
         // The controller's own randomness (the demonstrator's habits, a policy's sampling)
         // follows the trial seed.
         let setup = ControllerSetup::new(trial.seed).with_weights_dir(args.weights.clone());
-        let controller: Box<dyn Controller> =
-            match teleop_settings(pace, args.teleop_shake, trial.seed) {
-                Some(settings) => Box::new(TeleopController::with_settings(settings, trial.seed)),
-                None => spec.build(&setup).with_context(|| format!("--controller {spec}"))?,
-            };
+        let controller: Box<dyn Controller> = match demonstrator {
+            Some(d) => {
+                Box::new(TeleopController::with_settings(d.settings_for(trial.seed), trial.seed))
+            }
+            None => spec.build(&setup).with_context(|| format!("--controller {spec}"))?,
+        };
         let (episode, result) = collect_noisy_episode(&library, trial, executor, controller, noise)
             .await
             .with_context(|| {

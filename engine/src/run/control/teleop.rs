@@ -628,20 +628,8 @@ mod tests {
     #[test]
     fn granules_are_wobbled_in_pitch_and_yaw_and_liquids_are_not() {
         for (material, wobbles) in [("coix", true), ("water", false)] {
-            let ctx = context(material);
-            let mut teleop = TeleopController::new(3);
-            teleop.reset(&ctx).unwrap();
-            let mut history = PourHistory::default();
-            let mut largest: f64 = 0.0;
-            let mut roll: f64 = 0.0;
-            for i in 0..80 {
-                observe(&mut history, f64::from(i) * 0.1, 0.0, roll);
-                if let Ok(Decision::Move(p)) = teleop.act(&history, &ctx) {
-                    largest = largest.max(p.pitch_deg.abs()).max(p.yaw_deg.abs());
-                    roll = p.roll_deg;
-                }
-            }
-            assert_eq!(teleop.phase(), TeleopPhase::Creep, "{material}");
+            let (phase, _, largest) = stirring(TeleopSettings::default(), material);
+            assert_eq!(phase, TeleopPhase::Creep, "{material}");
             assert_eq!(largest > 1.0, wobbles, "{material}: wobble {largest} deg");
             assert!(largest <= ctx_wobble_limit(), "{material}: wobble {largest} deg");
         }
@@ -649,12 +637,21 @@ mod tests {
 
     #[test]
     fn a_shaking_demonstrator_moves_granules_along_z_only() {
-        let ctx = context("coix");
         let shake = TeleopSettings {
             granule_agitation: GranuleAgitation::Shake,
             ..TeleopSettings::default()
         };
-        let mut teleop = TeleopController::with_settings(shake, 3);
+        let (phase, largest_mm, turned_deg) = stirring(shake, "coix");
+        assert_eq!(phase, TeleopPhase::Creep);
+        assert!(largest_mm > 1.0 && largest_mm <= shake.shake_idle_mm + 1e-9, "{largest_mm} mm");
+        assert_eq!(turned_deg, 0.0);
+    }
+
+    /// Eight seconds of a demonstrator (seed 3) that sees nothing flow: its phase then, and
+    /// the largest excursion it commanded along z (mm) and in pitch or yaw (deg).
+    fn stirring(settings: TeleopSettings, material: &str) -> (TeleopPhase, f64, f64) {
+        let ctx = context(material);
+        let mut teleop = TeleopController::with_settings(settings, 3);
         teleop.reset(&ctx).unwrap();
         let mut history = PourHistory::default();
         let (mut largest_mm, mut turned_deg, mut roll): (f64, f64, f64) = (0.0, 0.0, 0.0);
@@ -666,9 +663,7 @@ mod tests {
                 roll = p.roll_deg;
             }
         }
-        assert_eq!(teleop.phase(), TeleopPhase::Creep);
-        assert!(largest_mm > 1.0 && largest_mm <= shake.shake_idle_mm + 1e-9, "{largest_mm} mm");
-        assert_eq!(turned_deg, 0.0);
+        (teleop.phase(), largest_mm, turned_deg)
     }
 
     /// The wobble hardly stirs the simulated pile (under 0.06 g of agitation at 10 Hz
