@@ -67,6 +67,18 @@ impl Episode {
         origin
     }
 
+    /// Holds every pose and command at the pour origin's height: a demonstration shaken
+    /// along z, seen as the tilt alone, for a policy whose controller adds the shake back
+    /// (QuaMa's `granule_shake`). A periodic shake sampled tick by tick is what a
+    /// per-tick policy draw does not reproduce.
+    pub fn hold_z_at_origin(&mut self) {
+        let z_mm = self.pour_origin()[2];
+        for frame in &mut self.frames {
+            frame.state[2] = z_mm;
+            frame.action[2] = z_mm;
+        }
+    }
+
     /// The quantity of each frame, grams.
     pub fn quantities_g(&self) -> impl Iterator<Item = f32> + '_ {
         self.frames.iter().map(|f| f.state[6])
@@ -149,6 +161,36 @@ mod tests {
             ],
         };
         assert_eq!(episode.pour_origin(), [400.0, 4.2, 140.0, 0.0, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn holding_z_at_the_origin_keeps_the_tilt_and_drops_the_shake() {
+        let frame = |z_mm: f32, roll_deg: f32| Frame {
+            timestamp_s: 0.0,
+            state: [400.0, 0.0, z_mm, roll_deg, 0.0, 0.0, 1.0],
+            environment_state: [1.0, 20.0],
+            action: [400.0, 0.0, z_mm + 1.0, roll_deg + 0.5, 0.0, 0.0],
+            onset_tilt_deg: 40.0,
+        };
+        let mut episode = Episode {
+            task: "pour 20 g coix from A".into(),
+            material: "coix".into(),
+            container: "A".into(),
+            target_g: 20.0,
+            final_g: 20.0,
+            fps: 10.0,
+            seed: 1,
+            frames: vec![frame(139.0, 0.0), frame(146.0, 40.0), frame(134.0, 41.0)],
+        };
+        let origin_z_mm = episode.pour_origin()[2];
+        let before = episode.clone();
+        episode.hold_z_at_origin();
+        for (held, was) in episode.frames.iter().zip(&before.frames) {
+            assert_eq!((held.state[2], held.action[2]), (origin_z_mm, origin_z_mm));
+            assert_eq!((held.state[3], held.action[3]), (was.state[3], was.action[3]));
+            assert_eq!(held.state[6], was.state[6]);
+        }
+        assert_eq!(episode.pour_origin(), before.pour_origin());
     }
 
     #[test]

@@ -64,6 +64,11 @@ pub struct Args {
     /// Seeds the split, initial weights, shuffling and diffusion noise.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Hold the granule episodes' poses and commands at the pour's height before training:
+    /// for demonstrations shaken along z (`demos collect --teleop-shake`) whose shake
+    /// QuaMa's `granule_shake` (quama.json) adds back.
+    #[arg(long)]
+    hold_granule_z: bool,
     /// Validate, judge and keep an exponential moving average of the weights with this decay
     /// per optimiser step (e.g. 0.995) instead of the last step's weights.
     #[arg(long)]
@@ -171,7 +176,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let library = ProfileLibrary::builtin().map_err(|d| anyhow::anyhow!("{d}"))?;
     let granular = |e: &Episode| library.material(&e.material).is_some_and(|m| m.is_granular());
     let liquids: Vec<Episode> = episodes.iter().filter(|e| !granular(e)).cloned().collect();
-    let granules: Vec<Episode> = episodes.iter().filter(|e| granular(e)).cloned().collect();
+    let mut granules: Vec<Episode> = episodes.iter().filter(|e| granular(e)).cloned().collect();
+    if args.hold_granule_z {
+        granules.iter_mut().for_each(Episode::hold_z_at_origin);
+    }
     let command = std::env::args().collect::<Vec<_>>().join(" ");
     let fit = FitConfig {
         max_epochs: args.max_epochs,
