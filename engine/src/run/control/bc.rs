@@ -15,6 +15,9 @@
 //! - the reading has reached the target (any more flow only overshoots), or
 //! - the time budget is one control period from its end (righting then ends the pour
 //!   cleanly instead of an abort).
+//!
+//! A granular pour is shaken as QuaMa's is when the weights folder asks for it
+//! (`super::shake`), so both run the same policy the same way.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -26,6 +29,7 @@ use rand_chacha::ChaCha8Rng;
 use super::learned::{
     at_station, gate, restart_if_stalled, Finish, Gate, LearnedPolicies, PolicyVariant,
 };
+use super::shake::{as_the_models_learned, ShakeState};
 use super::{ControlError, Controller, Decision, PourContext, PourHistory, Provenance};
 
 /// Fraction of the tilt (from the start pose) the chunk's last pose must give back for the
@@ -40,6 +44,7 @@ pub struct BcController {
     rng: ChaCha8Rng,
     start_s: Option<f64>,
     finish: Finish,
+    shake: ShakeState,
 }
 
 impl BcController {
@@ -58,6 +63,7 @@ impl BcController {
             rng: ChaCha8Rng::seed_from_u64(seed),
             start_s: None,
             finish: Finish::default(),
+            shake: ShakeState::default(),
         }
     }
 }
@@ -78,6 +84,7 @@ impl Controller for BcController {
             "seed": self.seed,
             "near_goal": NEAR_GOAL,
             "righting_fraction": RIGHTING_FRACTION,
+            "granule_shake": self.policies.granule_shake,
         });
         Provenance::built_in(self.name(), parameters, self.policies.weights())
     }
@@ -86,6 +93,7 @@ impl Controller for BcController {
         self.rng = ChaCha8Rng::seed_from_u64(self.seed);
         self.start_s = None;
         self.finish.reset();
+        self.shake = ShakeState::default();
         Ok(())
     }
 
@@ -98,6 +106,8 @@ impl Controller for BcController {
             Gate::Ask(latest) => latest,
             Gate::Decided(decision) => return Ok(decision),
         };
+        let shake = self.policies.shake_for(context);
+        let history = &*as_the_models_learned(shake.as_ref(), history, context);
         let loaded = self.policies.for_pour(context);
         let obs = loaded.observation(history, context)?;
         let mut chunk = loaded
@@ -119,6 +129,10 @@ impl Controller for BcController {
             return Ok(decision);
         }
         restart_if_stalled(&mut chunk, &obs, history, context);
-        Ok(Decision::Move(at_station(&chunk[0], context)))
+        let mut action = chunk[0];
+        if let Some(shake) = &shake {
+            self.shake.apply(shake, &mut action, obs.onset_tilt_deg, history, context);
+        }
+        Ok(Decision::Move(at_station(&action, context)))
     }
 }

@@ -11,7 +11,9 @@
 //!   `policy_granule_vanilla.safetensors`, plain BC, for the ablation;
 //! - `qpm_delta.safetensors` and `qpm_absolute.safetensors` (ablation);
 //! - `quama.json`, the QuaMa controller's configuration (`super::quama::QuamaConfig`),
-//!   optional.
+//!   optional;
+//! - `granule_shake.json`, the shake BC and QuaMa add to a granular pour for granule
+//!   policies trained without it (`super::shake::GranuleShake`), optional.
 
 use quama_models::files::{read_capped, MAX_WEIGHTS_BYTES};
 use std::path::{Path, PathBuf};
@@ -22,6 +24,7 @@ use quama_models::policy::{Hand, PolicyObservation, SkillPolicy, POSE_DIM};
 use quama_models::qpm::{load_qpm, Qpm, QpmVariant};
 
 use super::onset::flow_onset_tilt_deg;
+use super::shake::GranuleShake;
 use super::{
     elapsed_s, ControlError, Decision, Observation, PourContext, PourHistory, WeightsHash,
 };
@@ -155,6 +158,8 @@ pub struct LearnedPolicies {
     pub variants: PolicyVariants,
     pub liquid: LoadedPolicy,
     pub granule: LoadedPolicy,
+    /// The shake the granule policies want added (`granule_shake.json`), if any.
+    pub granule_shake: Option<GranuleShake>,
 }
 
 impl LearnedPolicies {
@@ -170,7 +175,13 @@ impl LearnedPolicies {
             variants,
             liquid: LoadedPolicy::load(&file(MaterialKind::Liquid, variants.liquid))?,
             granule: LoadedPolicy::load(&file(MaterialKind::Granule, variants.granule))?,
+            granule_shake: GranuleShake::load_beside(dir)?.map(|(shake, _)| shake),
         })
+    }
+
+    /// The shake to add to this pour, if it is granular and the policies want one.
+    pub fn shake_for(&self, context: &PourContext) -> Option<GranuleShake> {
+        self.granule_shake.filter(|_| context.granular())
     }
 
     /// The policy for this pour's material.

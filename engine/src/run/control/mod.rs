@@ -29,6 +29,7 @@ pub mod onset;
 pub mod pd;
 pub mod quama;
 pub mod registry;
+pub mod shake;
 pub mod teleop;
 
 pub use registry::{ControllerSetup, ControllerSpec};

@@ -46,6 +46,7 @@ use super::learned::{
     at_station, gate, in_pour_frame, restart_if_stalled, Finish, Gate, LearnedPolicies, LoadedQpm,
     PolicyVariant, PolicyVariants,
 };
+use super::shake::{as_the_models_learned, ShakeState};
 use super::{ControlError, Controller, Decision, PourContext, PourHistory, Provenance};
 
 /// The configuration file read from the weights folder, when present.
@@ -75,115 +76,6 @@ pub struct QuamaConfig {
     /// paper's stop by the QPM alone).
     #[serde(default)]
     pub drain_guard: Option<DrainGuard>,
-    /// Shakes a granular pour along z and tips it no faster than the shaken pile creeps
-    /// once an avalanche would overshoot (default: none, the policy's motion alone).
-    #[serde(default)]
-    pub granule_shake: Option<GranuleShake>,
-}
-
-/// The demonstrator's vertical shake for granules (`TeleopSettings`' `Shake`): a tilt alone
-/// meters a pile one avalanche at a time (3 to 14 g from container A), while a shake makes
-/// it creep out as a trickle. The skill policy's per-tick samples do not reproduce a 2.5 Hz
-/// shake, so the controller adds it to the refined action: `idle_mm` while nothing flows,
-/// easing to `flowing_mm` at `full_flow_g_per_s`, and with less than `slow_below_g` to go
-/// the roll climbs no faster than `slow_rate_deg_per_s`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct GranuleShake {
-    pub idle_mm: f64,
-    pub flowing_mm: f64,
-    pub hz: f64,
-    pub full_flow_g_per_s: f64,
-    pub slow_below_g: f64,
-    pub slow_rate_deg_per_s: f64,
-}
-
-impl GranuleShake {
-    fn validate(&self) -> Result<(), &'static str> {
-        let mm = 0.0..=20.0;
-        if !(mm.contains(&self.idle_mm) && mm.contains(&self.flowing_mm)) {
-            return Err("granule_shake.idle_mm and flowing_mm must lie in 0..=20 mm");
-        }
-        if !(self.hz > 0.0 && self.hz <= 5.0) {
-            return Err("granule_shake.hz must lie in (0, 5] (at most half the 10 Hz loop)");
-        }
-        if !(self.full_flow_g_per_s.is_finite() && self.full_flow_g_per_s > 0.0) {
-            return Err("granule_shake.full_flow_g_per_s must be a flow > 0 g/s");
-        }
-        if !(self.slow_below_g.is_finite() && self.slow_below_g >= 0.0) {
-            return Err("granule_shake.slow_below_g must be a number of grams >= 0");
-        }
-        if !(self.slow_rate_deg_per_s.is_finite() && self.slow_rate_deg_per_s > 0.0) {
-            return Err("granule_shake.slow_rate_deg_per_s must be a rate > 0 deg/s");
-        }
-        Ok(())
-    }
-}
-
-/// Where a granular pour's shake stands: its amplitude follows the flow with the hand's
-/// lag, its phase advances one period a tick.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-struct ShakeState {
-    amplitude_mm: f64,
-    phase_rad: f64,
-}
-
-/// The pour as the models knew it: the demonstrations they learned from held z at the
-/// pour's start, so the shake the controller adds is taken out of the poses and commands
-/// they see.
-fn without_shake(history: &PourHistory, context: &PourContext) -> PourHistory {
-    let z_mm = context.start_pose.z_mm;
-    let mut h = history.clone();
-    h.observations.iter_mut().for_each(|o| o.pose.z_mm = z_mm);
-    h.actions.iter_mut().for_each(|a| a.z_mm = z_mm);
-    h
-}
-
-/// The hand's lag on the shake's amplitude (the demonstrator's `hand_lag_s`).
-const SHAKE_LAG_S: f64 = 0.15;
-/// Grains on the balance that mean the flow began (the demonstrator's flow threshold).
-const SHAKE_FLOW_SEEN_G: f64 = 0.05;
-/// How far below the estimated onset the slow climb begins before any grain is seen, deg.
-const SHAKE_NEAR_ONSET_DEG: f32 = 3.0;
-
-impl ShakeState {
-    /// Adds the shake to a refined pour-frame action and caps its climb near the target.
-    fn apply(
-        &mut self,
-        shake: &GranuleShake,
-        action: &mut [f32; POSE_DIM],
-        onset_tilt_deg: f32,
-        history: &PourHistory,
-        context: &PourContext,
-    ) {
-        let obs = &history.observations;
-        let (Some(now), Some(then)) = (obs.last(), obs.len().checked_sub(3).map(|i| &obs[i]))
-        else {
-            return;
-        };
-        let dt_s = now.time_s - then.time_s;
-        let flow_g_per_s =
-            if dt_s > 0.0 { ((now.quantity_g - then.quantity_g) / dt_s).max(0.0) } else { 0.0 };
-        if let (true, Some(last)) =
-            (context.target_g - now.quantity_g < shake.slow_below_g, history.actions.last())
-        {
-            let last_roll = in_pour_frame(last, context)[3];
-            // From the first grains, or near the onset before them: below it the climb is
-            // the approach's.
-            if now.quantity_g > SHAKE_FLOW_SEEN_G
-                || last_roll >= onset_tilt_deg - SHAKE_NEAR_ONSET_DEG
-            {
-                let cap = last_roll + (shake.slow_rate_deg_per_s * context.period_s) as f32;
-                action[3] = action[3].min(cap);
-            }
-        }
-        let f = (flow_g_per_s / shake.full_flow_g_per_s).clamp(0.0, 1.0);
-        let target_mm = shake.idle_mm + (shake.flowing_mm - shake.idle_mm) * f;
-        let k = 1.0 - (-context.period_s / SHAKE_LAG_S).exp();
-        self.amplitude_mm += (target_mm - self.amplitude_mm) * k;
-        self.phase_rad += std::f64::consts::TAU * shake.hz * context.period_s;
-        action[2] += (self.amplitude_mm * self.phase_rad.sin()) as f32;
-    }
 }
 
 /// Stop once `reading + flow x drain time >= target`, for liquids: the flow measured over
@@ -246,7 +138,6 @@ impl Default for QuamaConfig {
             righting_horizons: 1,
             policies: PolicyVariants::default(),
             drain_guard: None,
-            granule_shake: None,
         }
     }
 }
@@ -265,8 +156,7 @@ impl QuamaConfig {
             ControlError::Model(format!(
                 "{}:{}:{}: {e} (fields: mpar {{deltas, horizon, dimension, threads}}, \
                  stop_margin_g, righting_horizons, policies {{liquid, granule}}: weighted or \
-                 vanilla, drain_guard {{s_per_decade, from_fraction, rate_ticks}}, granule_shake {{idle_mm, \
-                 flowing_mm, hz, full_flow_g_per_s, slow_below_g, slow_rate_deg_per_s}}; delete the \
+                 vanilla, drain_guard {{s_per_decade, from_fraction, rate_ticks}}; delete the \
                  file for the defaults)",
                 path.display(),
                 e.line(),
@@ -286,9 +176,6 @@ impl QuamaConfig {
             )));
         }
         if let Some(Err(e)) = cfg.drain_guard.as_ref().map(DrainGuard::validate) {
-            return Err(ControlError::Model(format!("{}: {e}", path.display())));
-        }
-        if let Some(Err(e)) = cfg.granule_shake.as_ref().map(GranuleShake::validate) {
             return Err(ControlError::Model(format!("{}: {e}", path.display())));
         }
         Ok((cfg, Some(path)))
@@ -536,7 +423,7 @@ impl Controller for QuamaController {
             "stop_margin_g": m.config.stop_margin_g,
             "righting_horizons": m.config.righting_horizons,
             "drain_guard": m.config.drain_guard,
-            "granule_shake": m.config.granule_shake,
+            "granule_shake": m.policies.granule_shake,
             "seed": self.seed,
         });
         Provenance::built_in(self.name(), parameters, weights)
@@ -559,14 +446,8 @@ impl Controller for QuamaController {
         if let Gate::Decided(decision) = gate(history, context, &mut self.start_s) {
             return Ok(decision);
         }
-        let shaken = self.models.config.granule_shake.is_some() && context.granular();
-        let unshaken;
-        let history = if shaken {
-            unshaken = without_shake(history, context);
-            &unshaken
-        } else {
-            history
-        };
+        let shake = self.models.policies.shake_for(context);
+        let history = &*as_the_models_learned(shake.as_ref(), history, context);
         let qpm_history = self.qpm_history(history, context)?;
         let righting_final_g = self.righting_prediction_g(&qpm_history, context)?;
         let stop = f64::from(righting_final_g)
@@ -601,7 +482,7 @@ impl Controller for QuamaController {
             // to the climb; the QPM's righting prediction still decides the stop.
             refinement.action[3] = refinement.action[3].max(proposed_roll_deg);
         }
-        if let (Some(shake), true) = (&self.models.config.granule_shake, context.granular()) {
+        if let Some(shake) = &shake {
             self.shake.apply(shake, &mut refinement.action, obs.onset_tilt_deg, history, context);
         }
         if refinement.action.iter().any(|v| !v.is_finite()) {
@@ -748,74 +629,6 @@ mod tests {
             let (_dir, cfg) = config_in(&format!(r#"{{"drain_guard": {bad}}}"#));
             let e = cfg.unwrap_err().to_string();
             assert!(e.contains(&format!("drain_guard.{field}")), "{e}");
-        }
-    }
-
-    fn shake() -> GranuleShake {
-        GranuleShake {
-            idle_mm: 6.0,
-            flowing_mm: 1.0,
-            hz: 2.5,
-            full_flow_g_per_s: 4.0,
-            slow_below_g: 12.0,
-            slow_rate_deg_per_s: 0.6,
-        }
-    }
-
-    #[test]
-    fn a_granule_shake_moves_z_and_slows_the_climb_only_near_the_target() {
-        let coix = crate::run::control::test_context("coix");
-        let climb = |h: &PourHistory, state: &mut ShakeState| {
-            let mut action = in_pour_frame(h.last_action().unwrap(), &coix);
-            let before = action;
-            action[3] += 5.0;
-            state.apply(&shake(), &mut action, 40.0, h, &coix);
-            (action[2] - before[2], action[3] - before[3])
-        };
-        // Nothing poured, well below the onset: the approach climbs freely, shaken.
-        let (mut state, mut largest_mm) = (ShakeState::default(), 0f32);
-        let approach = crate::run::control::test_history(&[0.0; 5], 20.0);
-        for _ in 0..8 {
-            let (dz_mm, droll_deg) = climb(&approach, &mut state);
-            assert_eq!(droll_deg, 5.0);
-            largest_mm = largest_mm.max(dz_mm.abs());
-        }
-        assert!(largest_mm > 1.0 && largest_mm <= 6.0 + 1e-4, "{largest_mm} mm");
-        // 10 g poured of 20 and still: under 12 g to go, the climb is held to 0.06 deg a
-        // tick. With 15 g to go it is not.
-        let near = crate::run::control::test_history(&[10.0; 5], 45.0);
-        let (_, droll_deg) = climb(&near, &mut ShakeState::default());
-        assert!((droll_deg - 0.06).abs() < 1e-4, "{droll_deg}");
-        let far = crate::run::control::test_history(&[5.0; 5], 45.0);
-        assert_eq!(climb(&far, &mut ShakeState::default()).1, 5.0);
-    }
-
-    #[test]
-    fn the_models_see_a_shaken_pour_at_its_starting_height() {
-        let coix = crate::run::control::test_context("coix");
-        let mut h = crate::run::control::test_history(&[0.0, 0.5, 1.0], 45.0);
-        h.observations[1].pose.z_mm += 4.0;
-        h.actions[2].z_mm -= 6.0;
-        let seen = without_shake(&h, &coix);
-        assert!(seen.observations.iter().all(|o| o.pose.z_mm == coix.start_pose.z_mm));
-        assert!(seen.actions.iter().all(|a| a.z_mm == coix.start_pose.z_mm));
-        assert_eq!(seen.latest().unwrap().quantity_g, 1.0);
-    }
-
-    #[test]
-    fn a_granule_shake_out_of_range_is_an_error_naming_the_field() {
-        let ok = serde_json::to_string(&shake()).unwrap();
-        let (_dir, cfg) = config_in(&format!(r#"{{"granule_shake": {ok}}}"#));
-        assert_eq!(cfg.unwrap().granule_shake, Some(shake()));
-        for (bad, field) in [
-            (GranuleShake { hz: 8.0, ..shake() }, "hz"),
-            (GranuleShake { idle_mm: 40.0, ..shake() }, "idle_mm"),
-            (GranuleShake { slow_rate_deg_per_s: 0.0, ..shake() }, "slow_rate_deg_per_s"),
-        ] {
-            let text = serde_json::to_string(&bad).unwrap();
-            let (_dir, cfg) = config_in(&format!(r#"{{"granule_shake": {text}}}"#));
-            let e = cfg.unwrap_err().to_string();
-            assert!(e.contains(&format!("granule_shake.{field}")), "{e}");
         }
     }
 

@@ -1,0 +1,305 @@
+//! The vertical shake a learned controller adds to a granular pour. A tilt alone meters a
+//! pile one avalanche at a time (3 to 14 g from container A in the simulator), while a
+//! shake makes it creep out as a trickle. The skill policy's per-tick samples do not
+//! reproduce a 2.5 Hz shake, so a policy is trained on shaken demonstrations held at the
+//! pour's height (`quama-dose train --hold-granule-z`) and the controller that runs it, BC
+//! or QuaMa, adds the shake back to the action it executes: `granule_shake.json` beside
+//! the weights says how, and its absence means no shake (the policy's motion alone). The
+//! models see the pour without the shake ([`without_shake`]), as they learned it.
+
+use std::borrow::Cow;
+use std::path::{Path, PathBuf};
+
+use quama_models::files::{read_text_capped, MAX_JSON_BYTES};
+use quama_models::policy::POSE_DIM;
+use serde::{Deserialize, Serialize};
+
+use super::learned::in_pour_frame;
+use super::{ControlError, PourContext, PourHistory};
+
+/// The shake's file in a weights folder, when the granule policies there want one.
+pub const GRANULE_SHAKE_FILE: &str = "granule_shake.json";
+
+/// The demonstrator's vertical shake for granules (`TeleopSettings`' `Shake`): `idle_mm`
+/// while nothing flows, easing to `flowing_mm` at `full_flow_g_per_s`, at `hz`; with less
+/// than `slow_below_g` to go the roll climbs no faster than `slow_rate_deg_per_s`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GranuleShake {
+    pub idle_mm: f64,
+    pub flowing_mm: f64,
+    pub hz: f64,
+    pub full_flow_g_per_s: f64,
+    pub slow_below_g: f64,
+    pub slow_rate_deg_per_s: f64,
+}
+
+impl GranuleShake {
+    /// `granule_shake.json` in `dir`, or none. A file that does not parse, or holds a value
+    /// out of range, is an error naming the file (and the line and column).
+    pub fn load_beside(dir: &Path) -> Result<Option<(Self, PathBuf)>, ControlError> {
+        let path = dir.join(GRANULE_SHAKE_FILE);
+        let text = match read_text_capped(&path, MAX_JSON_BYTES) {
+            Ok(text) => text,
+            Err(e) if e.is_not_found() => return Ok(None),
+            Err(e) => return Err(ControlError::Model(format!("{}: {e}", path.display()))),
+        };
+        let shake: GranuleShake = serde_json::from_str(&text).map_err(|e| {
+            ControlError::Model(format!(
+                "{}:{}:{}: {e} (fields: idle_mm, flowing_mm, hz, full_flow_g_per_s, \
+                 slow_below_g, slow_rate_deg_per_s; delete the file for no shake)",
+                path.display(),
+                e.line(),
+                e.column()
+            ))
+        })?;
+        shake.validate().map_err(|e| ControlError::Model(format!("{}: {e}", path.display())))?;
+        Ok(Some((shake, path)))
+    }
+
+    fn validate(&self) -> Result<(), &'static str> {
+        let mm = 0.0..=20.0;
+        if !(mm.contains(&self.idle_mm) && mm.contains(&self.flowing_mm)) {
+            return Err("granule_shake.idle_mm and flowing_mm must lie in 0..=20 mm");
+        }
+        if !(self.hz > 0.0 && self.hz <= 5.0) {
+            return Err("granule_shake.hz must lie in (0, 5] (at most half the 10 Hz loop)");
+        }
+        if !(self.full_flow_g_per_s.is_finite() && self.full_flow_g_per_s > 0.0) {
+            return Err("granule_shake.full_flow_g_per_s must be a flow > 0 g/s");
+        }
+        if !(self.slow_below_g.is_finite() && self.slow_below_g >= 0.0) {
+            return Err("granule_shake.slow_below_g must be a number of grams >= 0");
+        }
+        if !(self.slow_rate_deg_per_s.is_finite() && self.slow_rate_deg_per_s > 0.0) {
+            return Err("granule_shake.slow_rate_deg_per_s must be a rate > 0 deg/s");
+        }
+        Ok(())
+    }
+}
+
+/// Where a granular pour's shake stands: its amplitude follows the flow with the hand's
+/// lag, its phase advances one period a tick.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ShakeState {
+    amplitude_mm: f64,
+    phase_rad: f64,
+}
+
+/// The history to show the models: the pour [`without_shake`] when it is being shaken, else
+/// as it is.
+pub fn as_the_models_learned<'a>(
+    shake: Option<&GranuleShake>,
+    history: &'a PourHistory,
+    context: &PourContext,
+) -> Cow<'a, PourHistory> {
+    match shake {
+        Some(_) => Cow::Owned(without_shake(history, context)),
+        None => Cow::Borrowed(history),
+    }
+}
+
+/// The pour as the models knew it: the demonstrations they learned from held z at the
+/// pour's start, so the shake the controller adds is taken out of the poses and commands
+/// they see.
+pub fn without_shake(history: &PourHistory, context: &PourContext) -> PourHistory {
+    let z_mm = context.start_pose.z_mm;
+    let mut h = history.clone();
+    h.observations.iter_mut().for_each(|o| o.pose.z_mm = z_mm);
+    h.actions.iter_mut().for_each(|a| a.z_mm = z_mm);
+    h
+}
+
+/// The hand's lag on the shake's amplitude (the demonstrator's `hand_lag_s`).
+const SHAKE_LAG_S: f64 = 0.15;
+/// Grains on the balance that mean the flow began (the demonstrator's flow threshold).
+const SHAKE_FLOW_SEEN_G: f64 = 0.05;
+/// How far below the estimated onset the slow climb begins before any grain is seen, deg.
+const SHAKE_NEAR_ONSET_DEG: f32 = 3.0;
+
+impl ShakeState {
+    /// Adds the shake to a refined pour-frame action and caps its climb near the target.
+    pub fn apply(
+        &mut self,
+        shake: &GranuleShake,
+        action: &mut [f32; POSE_DIM],
+        onset_tilt_deg: f32,
+        history: &PourHistory,
+        context: &PourContext,
+    ) {
+        let obs = &history.observations;
+        let (Some(now), Some(then)) = (obs.last(), obs.len().checked_sub(3).map(|i| &obs[i]))
+        else {
+            return;
+        };
+        let dt_s = now.time_s - then.time_s;
+        let flow_g_per_s =
+            if dt_s > 0.0 { ((now.quantity_g - then.quantity_g) / dt_s).max(0.0) } else { 0.0 };
+        if let (true, Some(last)) =
+            (context.target_g - now.quantity_g < shake.slow_below_g, history.actions.last())
+        {
+            let last_roll = in_pour_frame(last, context)[3];
+            // From the first grains, or near the onset before them: below it the climb is
+            // the approach's.
+            if now.quantity_g > SHAKE_FLOW_SEEN_G
+                || last_roll >= onset_tilt_deg - SHAKE_NEAR_ONSET_DEG
+            {
+                let cap = last_roll + (shake.slow_rate_deg_per_s * context.period_s) as f32;
+                action[3] = action[3].min(cap);
+            }
+        }
+        let f = (flow_g_per_s / shake.full_flow_g_per_s).clamp(0.0, 1.0);
+        let target_mm = shake.idle_mm + (shake.flowing_mm - shake.idle_mm) * f;
+        let k = 1.0 - (-context.period_s / SHAKE_LAG_S).exp();
+        self.amplitude_mm += (target_mm - self.amplitude_mm) * k;
+        self.phase_rad += std::f64::consts::TAU * shake.hz * context.period_s;
+        action[2] += (self.amplitude_mm * self.phase_rad.sin()) as f32;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    type Loaded = Result<Option<(GranuleShake, PathBuf)>, ControlError>;
+
+    /// The range of the commanded z over a 20 g coix pour from container A, mm, and the
+    /// controller's provenance.
+    async fn coix_pour_z_range_mm(
+        controller: &mut dyn crate::run::control::Controller,
+    ) -> (f64, serde_json::Value) {
+        use crate::run::eval::{run_trial, Trial};
+        use crate::run::executor::{ExecutorConfig, Phase, TickRecord};
+        let library = crate::ProfileLibrary::builtin().unwrap();
+        let trial = Trial {
+            material: "coix".into(),
+            container: "A".into(),
+            target_g: 20.0,
+            fill_fraction: 0.6,
+            seed: 3,
+            time_limit_s: 15.0,
+        };
+        let mut z_mm = Vec::new();
+        let mut keep = |t: &TickRecord| {
+            if let (Phase::Pour, Some(a)) = (t.phase, t.action) {
+                z_mm.push(a.z_mm)
+            }
+        };
+        let config = ExecutorConfig::default();
+        run_trial(&library, &trial, &Default::default(), config, controller, &mut keep)
+            .await
+            .unwrap();
+        let range = z_mm.iter().copied().fold(f64::MIN, f64::max)
+            - z_mm.iter().copied().fold(f64::MAX, f64::min);
+        (range, controller.provenance().parameters)
+    }
+
+    #[tokio::test]
+    async fn bc_and_quama_shake_a_granular_pour_only_when_the_weights_ask_for_it() {
+        use crate::run::control::bc::BcController;
+        use crate::run::control::learned::{default_weights_dir, PolicyVariant};
+        use crate::run::control::quama::QuamaController;
+        let shaken = tempfile::tempdir().unwrap();
+        for entry in std::fs::read_dir(default_weights_dir()).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_file() {
+                std::fs::copy(&path, shaken.path().join(path.file_name().unwrap())).unwrap();
+            }
+        }
+        let text = serde_json::to_string(&shake()).unwrap();
+        std::fs::write(shaken.path().join(GRANULE_SHAKE_FILE), text).unwrap();
+        for dir in [shaken.path().to_path_buf(), default_weights_dir()] {
+            let asks = dir.join(GRANULE_SHAKE_FILE).exists();
+            let mut bc = BcController::load(&dir, PolicyVariant::Weighted, 3).unwrap();
+            let mut quama = QuamaController::load(&dir, 3).unwrap();
+            for controller in [&mut bc as &mut dyn crate::run::control::Controller, &mut quama] {
+                let (range_mm, parameters) = coix_pour_z_range_mm(controller).await;
+                let name = controller.name().to_string();
+                assert_eq!(parameters["granule_shake"].is_null(), !asks, "{name}");
+                if asks {
+                    assert!(range_mm > 4.0, "{name}: z moved {range_mm} mm");
+                } else {
+                    assert!(range_mm < 1.0, "{name}: z moved {range_mm} mm unshaken");
+                }
+            }
+        }
+    }
+
+    fn shake_in(text: &str) -> (tempfile::TempDir, Loaded) {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join(GRANULE_SHAKE_FILE), text).unwrap();
+        let loaded = GranuleShake::load_beside(dir.path());
+        (dir, loaded)
+    }
+
+    fn shake() -> GranuleShake {
+        GranuleShake {
+            idle_mm: 6.0,
+            flowing_mm: 1.0,
+            hz: 2.5,
+            full_flow_g_per_s: 4.0,
+            slow_below_g: 12.0,
+            slow_rate_deg_per_s: 0.6,
+        }
+    }
+
+    #[test]
+    fn a_granule_shake_moves_z_and_slows_the_climb_only_near_the_target() {
+        let coix = crate::run::control::test_context("coix");
+        let climb = |h: &PourHistory, state: &mut ShakeState| {
+            let mut action = in_pour_frame(h.last_action().unwrap(), &coix);
+            let before = action;
+            action[3] += 5.0;
+            state.apply(&shake(), &mut action, 40.0, h, &coix);
+            (action[2] - before[2], action[3] - before[3])
+        };
+        // Nothing poured, well below the onset: the approach climbs freely, shaken.
+        let (mut state, mut largest_mm) = (ShakeState::default(), 0f32);
+        let approach = crate::run::control::test_history(&[0.0; 5], 20.0);
+        for _ in 0..8 {
+            let (dz_mm, droll_deg) = climb(&approach, &mut state);
+            assert_eq!(droll_deg, 5.0);
+            largest_mm = largest_mm.max(dz_mm.abs());
+        }
+        assert!(largest_mm > 1.0 && largest_mm <= 6.0 + 1e-4, "{largest_mm} mm");
+        // 10 g poured of 20 and still: under 12 g to go, the climb is held to 0.06 deg a
+        // tick. With 15 g to go it is not.
+        let near = crate::run::control::test_history(&[10.0; 5], 45.0);
+        let (_, droll_deg) = climb(&near, &mut ShakeState::default());
+        assert!((droll_deg - 0.06).abs() < 1e-4, "{droll_deg}");
+        let far = crate::run::control::test_history(&[5.0; 5], 45.0);
+        assert_eq!(climb(&far, &mut ShakeState::default()).1, 5.0);
+    }
+
+    #[test]
+    fn the_models_see_a_shaken_pour_at_its_starting_height() {
+        let coix = crate::run::control::test_context("coix");
+        let mut h = crate::run::control::test_history(&[0.0, 0.5, 1.0], 45.0);
+        h.observations[1].pose.z_mm += 4.0;
+        h.actions[2].z_mm -= 6.0;
+        let seen = without_shake(&h, &coix);
+        assert!(seen.observations.iter().all(|o| o.pose.z_mm == coix.start_pose.z_mm));
+        assert!(seen.actions.iter().all(|a| a.z_mm == coix.start_pose.z_mm));
+        assert_eq!(seen.latest().unwrap().quantity_g, 1.0);
+    }
+
+    #[test]
+    fn a_shake_file_out_of_range_or_misspelt_is_an_error_naming_it() {
+        let ok = serde_json::to_string(&shake()).unwrap();
+        assert_eq!(shake_in(&ok).1.unwrap().map(|(s, _)| s), Some(shake()));
+        for (bad, field) in [
+            (GranuleShake { hz: 8.0, ..shake() }, "hz"),
+            (GranuleShake { idle_mm: 40.0, ..shake() }, "idle_mm"),
+            (GranuleShake { slow_rate_deg_per_s: 0.0, ..shake() }, "slow_rate_deg_per_s"),
+        ] {
+            let e = shake_in(&serde_json::to_string(&bad).unwrap()).1.unwrap_err().to_string();
+            assert!(e.contains(&format!("granule_shake.{field}")), "{e}");
+        }
+        let (dir, loaded) = shake_in("{\n  \"idle\": 6\n}\n");
+        let e = loaded.unwrap_err().to_string();
+        let file = dir.path().join(GRANULE_SHAKE_FILE);
+        assert!(e.contains(&format!("{}:2:", file.display())) && e.contains("idle_mm"), "{e}");
+        let none = tempfile::tempdir().unwrap();
+        assert!(GranuleShake::load_beside(none.path()).unwrap().is_none());
+    }
+}
