@@ -216,7 +216,7 @@ async fn evaluate(
             (Which::Bc | Which::BcVanilla, Some(p)) => {
                 Box::new(BcController::with_policies(p.clone(), &dir, trial.seed))
             }
-            (Which::Teleop, _) => Box::new(TeleopController::new(trial.seed)),
+            (Which::Teleop, _) => Box::new(TeleopController::shaking(trial.seed)),
             _ => Box::new(PdController::new(gains)),
         }
     };

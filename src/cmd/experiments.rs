@@ -9,6 +9,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use quama_engine::run::control::learned::default_weights_dir;
+use quama_engine::run::control::shake::GranuleShake;
 use quama_engine::run::experiments::figures::{self, FRONTIER_METHODS};
 use quama_engine::run::experiments::tables::{self, TABLE1_METHODS};
 use quama_engine::run::experiments::{
@@ -178,7 +179,10 @@ fn run_one(
             let jobs =
                 figures::fig5_jobs(library, &[Method::Quama], &targets, trials(2, 1), c.seed)?;
             let (delta, absolute) = models.qpms()?;
-            figures::fig7(&go(jobs)?, &delta, &absolute, &targets)?
+            let shaken = GranuleShake::load_beside(&models.dir)
+                .map_err(|e| anyhow::anyhow!("{e}"))?
+                .is_some();
+            figures::fig7(&go(jobs)?, &delta, &absolute, &targets, shaken)?
         }
         Experiment::Fig8 => {
             figures::fig8(&go(figures::fig8_jobs(library, trials(5, 2), c.seed)?)?)?

@@ -22,7 +22,8 @@ pub const GRANULE_SHAKE_FILE: &str = "granule_shake.json";
 
 /// The demonstrator's vertical shake for granules (`TeleopSettings`' `Shake`): `idle_mm`
 /// while nothing flows, easing to `flowing_mm` at `full_flow_g_per_s`, at `hz`; with less
-/// than `slow_below_g` to go the roll climbs no faster than `slow_rate_deg_per_s`.
+/// than `slow_below_g` to go the roll climbs no faster than `slow_rate_deg_per_s` and falls
+/// no faster than `slow_back_rate_deg_per_s`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GranuleShake {
@@ -32,6 +33,8 @@ pub struct GranuleShake {
     pub full_flow_g_per_s: f64,
     pub slow_below_g: f64,
     pub slow_rate_deg_per_s: f64,
+    /// How fast the tilt may fall meanwhile (the stop rights the container regardless).
+    pub slow_back_rate_deg_per_s: f64,
 }
 
 impl GranuleShake {
@@ -47,7 +50,8 @@ impl GranuleShake {
         let shake: GranuleShake = serde_json::from_str(&text).map_err(|e| {
             ControlError::Model(format!(
                 "{}:{}:{}: {e} (fields: idle_mm, flowing_mm, hz, full_flow_g_per_s, \
-                 slow_below_g, slow_rate_deg_per_s; delete the file for no shake)",
+                 slow_below_g, slow_rate_deg_per_s, slow_back_rate_deg_per_s; delete the file for no \
+                 shake)",
                 path.display(),
                 e.line(),
                 e.column()
@@ -73,6 +77,9 @@ impl GranuleShake {
         }
         if !(self.slow_rate_deg_per_s.is_finite() && self.slow_rate_deg_per_s > 0.0) {
             return Err("granule_shake.slow_rate_deg_per_s must be a rate > 0 deg/s");
+        }
+        if !(self.slow_back_rate_deg_per_s.is_finite() && self.slow_back_rate_deg_per_s >= 0.0) {
+            return Err("granule_shake.slow_back_rate_deg_per_s must be a rate >= 0 deg/s");
         }
         Ok(())
     }
@@ -144,8 +151,11 @@ impl ShakeState {
             if now.quantity_g > SHAKE_FLOW_SEEN_G
                 || last_roll >= onset_tilt_deg - SHAKE_NEAR_ONSET_DEG
             {
-                let cap = last_roll + (shake.slow_rate_deg_per_s * context.period_s) as f32;
-                action[3] = action[3].min(cap);
+                // Neither way fast: the policy's per-tick draws dip by degrees, and dips
+                // that the slow climb must win back leave the pour short on its budget.
+                let step_deg = (shake.slow_rate_deg_per_s * context.period_s) as f32;
+                let back_deg = (shake.slow_back_rate_deg_per_s * context.period_s) as f32;
+                action[3] = action[3].clamp(last_roll - back_deg, last_roll + step_deg);
             }
         }
         let f = (flow_g_per_s / shake.full_flow_g_per_s).clamp(0.0, 1.0);
@@ -240,16 +250,17 @@ mod tests {
             full_flow_g_per_s: 4.0,
             slow_below_g: 12.0,
             slow_rate_deg_per_s: 0.6,
+            slow_back_rate_deg_per_s: 0.3,
         }
     }
 
     #[test]
-    fn a_granule_shake_moves_z_and_slows_the_climb_only_near_the_target() {
+    fn a_granule_shake_moves_z_and_slows_the_tilt_only_near_the_target() {
         let coix = crate::run::control::test_context("coix");
-        let climb = |h: &PourHistory, state: &mut ShakeState| {
+        let turn = |h: &PourHistory, state: &mut ShakeState, by_deg: f32| {
             let mut action = in_pour_frame(h.last_action().unwrap(), &coix);
             let before = action;
-            action[3] += 5.0;
+            action[3] += by_deg;
             state.apply(&shake(), &mut action, 40.0, h, &coix);
             (action[2] - before[2], action[3] - before[3])
         };
@@ -257,18 +268,21 @@ mod tests {
         let (mut state, mut largest_mm) = (ShakeState::default(), 0f32);
         let approach = crate::run::control::test_history(&[0.0; 5], 20.0);
         for _ in 0..8 {
-            let (dz_mm, droll_deg) = climb(&approach, &mut state);
+            let (dz_mm, droll_deg) = turn(&approach, &mut state, 5.0);
             assert_eq!(droll_deg, 5.0);
             largest_mm = largest_mm.max(dz_mm.abs());
         }
         assert!(largest_mm > 1.0 && largest_mm <= 6.0 + 1e-4, "{largest_mm} mm");
-        // 10 g poured of 20 and still: under 12 g to go, the climb is held to 0.06 deg a
-        // tick. With 15 g to go it is not.
+        // 10 g poured of 20 and still: under 12 g to go, the tilt climbs 0.06 deg a tick
+        // and falls 0.03 at most. With 15 g to go it is free.
         let near = crate::run::control::test_history(&[10.0; 5], 45.0);
-        let (_, droll_deg) = climb(&near, &mut ShakeState::default());
-        assert!((droll_deg - 0.06).abs() < 1e-4, "{droll_deg}");
+        let (_, up_deg) = turn(&near, &mut ShakeState::default(), 5.0);
+        assert!((up_deg - 0.06).abs() < 1e-4, "{up_deg}");
+        let (_, down_deg) = turn(&near, &mut ShakeState::default(), -5.0);
+        assert!((down_deg + 0.03).abs() < 1e-4, "{down_deg}");
         let far = crate::run::control::test_history(&[5.0; 5], 45.0);
-        assert_eq!(climb(&far, &mut ShakeState::default()).1, 5.0);
+        assert_eq!(turn(&far, &mut ShakeState::default(), 5.0).1, 5.0);
+        assert_eq!(turn(&far, &mut ShakeState::default(), -5.0).1, -5.0);
     }
 
     #[test]

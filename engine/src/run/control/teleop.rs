@@ -272,6 +272,14 @@ impl TeleopController {
         Self::with_settings(TeleopSettings::default(), seed)
     }
 
+    /// The default person shaking granules instead of wobbling them: the evaluation's
+    /// teleop baseline, the demonstrator the shipped granule policies learned from.
+    pub fn shaking(seed: u64) -> Self {
+        let settings =
+            TeleopSettings { granule_agitation: GranuleAgitation::Shake, ..Default::default() };
+        Self::with_settings(settings, seed)
+    }
+
     pub fn with_settings(settings: TeleopSettings, seed: u64) -> Self {
         TeleopController {
             settings,

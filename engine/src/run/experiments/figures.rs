@@ -11,6 +11,7 @@ use crate::language::profile::ProfileLibrary;
 use crate::records::plot::{line_plot_svg, LinePlot, Series};
 use crate::run::control::learned::{pose_f32, LoadedQpm};
 use crate::run::eval::{baseline_trials, with_budget};
+use crate::run::executor::TickRecord;
 
 fn plot(title: &str, x: &str, y: &str, series: &[Series]) -> Result<String, ExperimentError> {
     let p = LinePlot { title, x_label: x, y_label: y, width_px: 720, height_px: 420 };
@@ -98,14 +99,22 @@ pub fn fig5(runs: &[Run], targets_g: &[f64], reps: usize) -> Result<Vec<Output>,
 }
 
 /// One recorded pour as QPM windows (what the controller saw and commanded), the actions in
-/// the pour frame of its first tick, as the QPM was trained.
-fn windows(run: &Run, horizon_cfg: &quama_models::qpm::QpmConfig) -> Vec<QpmSample> {
+/// the pour frame of its first tick, as the QPM was trained. A shaken pour's commands are
+/// held at that tick's height, as the controller showed them to the QPM
+/// (`control::shake::without_shake`).
+fn windows(run: &Run, horizon_cfg: &quama_models::qpm::QpmConfig, shaken: bool) -> Vec<QpmSample> {
     let q: Vec<f32> = run.ticks.iter().map(|t| t.quantity_g as f32).collect();
     let Some(origin) = run.ticks.first().map(|t| pose_f32(&t.pose)) else { return Vec::new() };
+    let command = |t: &TickRecord| to_pour_frame(&pose_f32(&t.action.unwrap_or(t.pose)), &origin);
+    let held_z_mm = (shaken && run.result.granular).then(|| command(&run.ticks[0])[2]);
     let a: Vec<[f32; 6]> = run
         .ticks
         .iter()
-        .map(|t| to_pour_frame(&pose_f32(&t.action.unwrap_or(t.pose)), &origin))
+        .map(|t| {
+            let mut a = command(t);
+            a[2] = held_z_mm.unwrap_or(a[2]);
+            a
+        })
         .collect();
     QpmSample::windows(&q, &a, run.result.trial.target_g as f32, horizon_cfg).unwrap_or_default()
 }
@@ -137,6 +146,7 @@ pub fn fig7(
     delta: &LoadedQpm,
     absolute: &LoadedQpm,
     targets_g: &[f64],
+    shaken: bool,
 ) -> Result<Vec<Output>, ExperimentError> {
     let cfg = delta.qpm.config().clone();
     let mut md = "# Fig. 7 (simulator): QPM prediction error, delta against absolute\n\n\
@@ -152,7 +162,7 @@ pub fn fig7(
         let samples: Vec<QpmSample> = runs
             .iter()
             .filter(|r| r.result.trial.target_g == t)
-            .flat_map(|r| windows(r, &cfg))
+            .flat_map(|r| windows(r, &cfg, shaken))
             .collect();
         let d = k_step_error_g(delta, &samples)?;
         let a = k_step_error_g(absolute, &samples)?;

@@ -142,7 +142,7 @@ impl Models {
         let missing = || ExperimentError::Invalid(format!("{} was not loaded", method.name()));
         Ok(match method {
             Method::Pd => Box::new(PdController::default()),
-            Method::Teleop => Box::new(TeleopController::new(trial.seed)),
+            Method::Teleop => Box::new(TeleopController::shaking(trial.seed)),
             Method::Bc => Box::new(BcController::with_policies(
                 self.weighted.clone().ok_or_else(missing)?,
                 &self.dir,
