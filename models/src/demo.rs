@@ -69,7 +69,7 @@ impl Episode {
 
     /// Holds every pose and command at the pour origin's height: a demonstration shaken
     /// along z, seen as the tilt alone, for a policy whose controller adds the shake back
-    /// (QuaMa's `granule_shake`). A periodic shake sampled tick by tick is what a
+    /// (the engine's `granule_shake.json`). A periodic shake sampled tick by tick is what a
     /// per-tick policy draw does not reproduce.
     pub fn hold_z_at_origin(&mut self) {
         let z_mm = self.pour_origin()[2];

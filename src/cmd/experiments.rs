@@ -9,7 +9,6 @@ use std::time::Instant;
 
 use anyhow::Context;
 use quama_engine::run::control::learned::default_weights_dir;
-use quama_engine::run::control::shake::GranuleShake;
 use quama_engine::run::experiments::figures::{self, FRONTIER_METHODS};
 use quama_engine::run::experiments::tables::{self, TABLE1_METHODS};
 use quama_engine::run::experiments::{
@@ -179,9 +178,7 @@ fn run_one(
             let jobs =
                 figures::fig5_jobs(library, &[Method::Quama], &targets, trials(2, 1), c.seed)?;
             let (delta, absolute) = models.qpms()?;
-            let shaken = GranuleShake::load_beside(&models.dir)
-                .map_err(|e| anyhow::anyhow!("{e}"))?
-                .is_some();
+            let shaken = models.granule_shake().is_some();
             figures::fig7(&go(jobs)?, &delta, &absolute, &targets, shaken)?
         }
         Experiment::Fig8 => {

@@ -65,8 +65,8 @@ pub struct Args {
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Hold the granule episodes' poses and commands at the pour's height before training:
-    /// for demonstrations shaken along z (`demos collect --teleop-shake`) whose shake
-    /// QuaMa's `granule_shake` (quama.json) adds back.
+    /// for demonstrations shaken along z (`demos collect --teleop-shake`) whose shake BC
+    /// and QuaMa add back (`granule_shake.json` beside the weights).
     #[arg(long)]
     hold_granule_z: bool,
     /// Validate, judge and keep an exponential moving average of the weights with this decay

@@ -175,7 +175,7 @@ impl LearnedPolicies {
             variants,
             liquid: LoadedPolicy::load(&file(MaterialKind::Liquid, variants.liquid))?,
             granule: LoadedPolicy::load(&file(MaterialKind::Granule, variants.granule))?,
-            granule_shake: GranuleShake::load_beside(dir)?.map(|(shake, _)| shake),
+            granule_shake: GranuleShake::load_beside(dir)?,
         })
     }
 

@@ -115,6 +115,15 @@ impl PourHistory {
     pub fn last_action(&self) -> Option<&Pose> {
         self.actions.last()
     }
+
+    /// The reading's rise over the last `ticks` periods, per second: none before there are
+    /// that many, or if the clock did not move.
+    pub fn flow_g_per_s(&self, ticks: usize) -> Option<f64> {
+        let obs = &self.observations;
+        let (now, then) = (obs.last()?, &obs[obs.len().checked_sub(ticks + 1)?]);
+        let dt_s = now.time_s - then.time_s;
+        (dt_s > 0.0).then(|| (now.quantity_g - then.quantity_g) / dt_s)
+    }
 }
 
 /// A controller's answer for one tick.

@@ -96,17 +96,14 @@ impl DrainGuard {
     pub fn stops(&self, history: &PourHistory, context: &PourContext) -> bool {
         let MaterialKind::Liquid(liquid) = &context.material.kind else { return false };
         let drain_s = self.s_per_decade * liquid.viscosity_mpa_s.value.max(1.0).log10();
-        let obs = &history.observations;
-        let (Some(now), Some(then)) =
-            (obs.last(), obs.len().checked_sub(self.rate_ticks + 1).map(|i| &obs[i]))
+        let (Some(now), Some(flow_g_per_s)) =
+            (history.latest(), history.flow_g_per_s(self.rate_ticks))
         else {
             return false;
         };
-        let dt_s = now.time_s - then.time_s;
-        if dt_s <= 0.0 || now.quantity_g < self.from_fraction * context.target_g {
+        if now.quantity_g < self.from_fraction * context.target_g {
             return false;
         }
-        let flow_g_per_s = (now.quantity_g - then.quantity_g) / dt_s;
         flow_g_per_s > 0.0 && now.quantity_g + flow_g_per_s * drain_s >= context.target_g
     }
 

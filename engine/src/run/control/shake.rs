@@ -8,7 +8,7 @@
 //! models see the pour without the shake ([`without_shake`]), as they learned it.
 
 use std::borrow::Cow;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use quama_models::files::{read_text_capped, MAX_JSON_BYTES};
 use quama_models::policy::POSE_DIM;
@@ -40,7 +40,7 @@ pub struct GranuleShake {
 impl GranuleShake {
     /// `granule_shake.json` in `dir`, or none. A file that does not parse, or holds a value
     /// out of range, is an error naming the file (and the line and column).
-    pub fn load_beside(dir: &Path) -> Result<Option<(Self, PathBuf)>, ControlError> {
+    pub fn load_beside(dir: &Path) -> Result<Option<Self>, ControlError> {
         let path = dir.join(GRANULE_SHAKE_FILE);
         let text = match read_text_capped(&path, MAX_JSON_BYTES) {
             Ok(text) => text,
@@ -58,7 +58,7 @@ impl GranuleShake {
             ))
         })?;
         shake.validate().map_err(|e| ControlError::Model(format!("{}: {e}", path.display())))?;
-        Ok(Some((shake, path)))
+        Ok(Some(shake))
     }
 
     fn validate(&self) -> Result<(), &'static str> {
@@ -125,7 +125,7 @@ const SHAKE_FLOW_SEEN_G: f64 = 0.05;
 const SHAKE_NEAR_ONSET_DEG: f32 = 3.0;
 
 impl ShakeState {
-    /// Adds the shake to a refined pour-frame action and caps its climb near the target.
+    /// Adds the shake to a pour-frame action and, near the target, slows its tilt both ways.
     pub fn apply(
         &mut self,
         shake: &GranuleShake,
@@ -134,14 +134,9 @@ impl ShakeState {
         history: &PourHistory,
         context: &PourContext,
     ) {
-        let obs = &history.observations;
-        let (Some(now), Some(then)) = (obs.last(), obs.len().checked_sub(3).map(|i| &obs[i]))
-        else {
+        let (Some(now), Some(flow_g_per_s)) = (history.latest(), history.flow_g_per_s(2)) else {
             return;
         };
-        let dt_s = now.time_s - then.time_s;
-        let flow_g_per_s =
-            if dt_s > 0.0 { ((now.quantity_g - then.quantity_g) / dt_s).max(0.0) } else { 0.0 };
         if let (true, Some(last)) =
             (context.target_g - now.quantity_g < shake.slow_below_g, history.actions.last())
         {
@@ -158,7 +153,7 @@ impl ShakeState {
                 action[3] = action[3].clamp(last_roll - back_deg, last_roll + step_deg);
             }
         }
-        let f = (flow_g_per_s / shake.full_flow_g_per_s).clamp(0.0, 1.0);
+        let f = (flow_g_per_s.max(0.0) / shake.full_flow_g_per_s).clamp(0.0, 1.0);
         let target_mm = shake.idle_mm + (shake.flowing_mm - shake.idle_mm) * f;
         let k = 1.0 - (-context.period_s / SHAKE_LAG_S).exp();
         self.amplitude_mm += (target_mm - self.amplitude_mm) * k;
@@ -171,7 +166,7 @@ impl ShakeState {
 mod tests {
     use super::*;
 
-    type Loaded = Result<Option<(GranuleShake, PathBuf)>, ControlError>;
+    type Loaded = Result<Option<GranuleShake>, ControlError>;
 
     /// The range of the commanded z over a 20 g coix pour from container A, mm, and the
     /// controller's provenance.
@@ -300,7 +295,7 @@ mod tests {
     #[test]
     fn a_shake_file_out_of_range_or_misspelt_is_an_error_naming_it() {
         let ok = serde_json::to_string(&shake()).unwrap();
-        assert_eq!(shake_in(&ok).1.unwrap().map(|(s, _)| s), Some(shake()));
+        assert_eq!(shake_in(&ok).1.unwrap(), Some(shake()));
         for (bad, field) in [
             (GranuleShake { hz: 8.0, ..shake() }, "hz"),
             (GranuleShake { idle_mm: 40.0, ..shake() }, "idle_mm"),

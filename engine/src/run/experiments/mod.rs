@@ -27,6 +27,7 @@ use crate::run::control::bc::BcController;
 use crate::run::control::learned::{LearnedPolicies, LoadedQpm, PolicyVariant};
 use crate::run::control::pd::PdController;
 use crate::run::control::quama::{QuamaConfig, QuamaController, QuamaModels};
+use crate::run::control::shake::GranuleShake;
 use crate::run::control::teleop::TeleopController;
 use crate::run::control::{ControlError, Controller};
 use crate::run::eval::{run_trial_timed, EvalError, Trial, TrialResult};
@@ -164,6 +165,11 @@ impl Models {
                 Some(1),
             )?),
         })
+    }
+
+    /// The shake QuaMa's granule policies want added, if QuaMa is loaded and they want one.
+    pub fn granule_shake(&self) -> Option<GranuleShake> {
+        self.quama.as_ref().and_then(|q| q.policies.granule_shake)
     }
 
     /// The delta and absolute QPMs (Fig. 7).
