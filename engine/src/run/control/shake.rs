@@ -23,7 +23,8 @@ pub const GRANULE_SHAKE_FILE: &str = "granule_shake.json";
 /// The demonstrator's vertical shake for granules (`TeleopSettings`' `Shake`): `idle_mm`
 /// while nothing flows, easing to `flowing_mm` at `full_flow_g_per_s`, at `hz`; with less
 /// than `slow_below_g` to go the roll climbs no faster than `slow_rate_deg_per_s` and falls
-/// no faster than `slow_back_rate_deg_per_s`.
+/// no faster than `slow_back_rate_deg_per_s`; before that, from the first grains, it falls
+/// no faster than `pour_back_rate_deg_per_s` when given.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GranuleShake {
@@ -35,6 +36,12 @@ pub struct GranuleShake {
     pub slow_rate_deg_per_s: f64,
     /// How fast the tilt may fall meanwhile (the stop rights the container regardless).
     pub slow_back_rate_deg_per_s: f64,
+    /// After the first grains, with `slow_below_g` or more to go, the tilt falls no faster
+    /// than this, deg/s (none: as the policy has it). The policy's draws dip by degrees
+    /// tick to tick; a dip stops the trickle, and the pile then needs more tilt than
+    /// before to start again.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pour_back_rate_deg_per_s: Option<f64>,
 }
 
 impl GranuleShake {
@@ -50,8 +57,9 @@ impl GranuleShake {
         let shake: GranuleShake = serde_json::from_str(&text).map_err(|e| {
             ControlError::Model(format!(
                 "{}:{}:{}: {e} (fields: idle_mm, flowing_mm, hz, full_flow_g_per_s, \
-                 slow_below_g, slow_rate_deg_per_s, slow_back_rate_deg_per_s; delete the file for no \
-                 shake)",
+                 slow_below_g, slow_rate_deg_per_s, slow_back_rate_deg_per_s, and optionally \
+                 pour_back_rate_deg_per_s; delete the \
+                 file for no shake)",
                 path.display(),
                 e.line(),
                 e.column()
@@ -80,6 +88,9 @@ impl GranuleShake {
         }
         if !(self.slow_back_rate_deg_per_s.is_finite() && self.slow_back_rate_deg_per_s >= 0.0) {
             return Err("granule_shake.slow_back_rate_deg_per_s must be a rate >= 0 deg/s");
+        }
+        if self.pour_back_rate_deg_per_s.is_some_and(|r| !(r.is_finite() && r > 0.0)) {
+            return Err("granule_shake.pour_back_rate_deg_per_s must be a rate > 0 deg/s");
         }
         Ok(())
     }
@@ -124,6 +135,34 @@ const SHAKE_FLOW_SEEN_G: f64 = 0.05;
 /// How far below the estimated onset the slow climb begins before any grain is seen, deg.
 const SHAKE_NEAR_ONSET_DEG: f32 = 3.0;
 
+impl GranuleShake {
+    /// The bounds on this tick's roll in the pour frame, deg, given the last commanded one.
+    fn tilt_bounds_deg(
+        &self,
+        last_roll_deg: f32,
+        onset_tilt_deg: f32,
+        quantity_g: f64,
+        context: &PourContext,
+    ) -> (f32, f32) {
+        let per_tick = |rate_deg_per_s: f64| (rate_deg_per_s * context.period_s) as f32;
+        let seen = quantity_g > SHAKE_FLOW_SEEN_G;
+        // Below the onset, before any grain, the climb is the approach's.
+        let near_onset = last_roll_deg >= onset_tilt_deg - SHAKE_NEAR_ONSET_DEG;
+        if context.target_g - quantity_g < self.slow_below_g && (seen || near_onset) {
+            // Neither way fast: the policy's per-tick draws dip by degrees, and dips that
+            // the slow climb must win back leave the pour short on its budget.
+            return (
+                last_roll_deg - per_tick(self.slow_back_rate_deg_per_s),
+                last_roll_deg + per_tick(self.slow_rate_deg_per_s),
+            );
+        }
+        match self.pour_back_rate_deg_per_s {
+            Some(rate) if seen => (last_roll_deg - per_tick(rate), f32::MAX),
+            _ => (f32::MIN, f32::MAX),
+        }
+    }
+}
+
 impl ShakeState {
     /// Adds the shake to a pour-frame action and, near the target, slows its tilt both ways.
     pub fn apply(
@@ -137,21 +176,11 @@ impl ShakeState {
         let (Some(now), Some(flow_g_per_s)) = (history.latest(), history.flow_g_per_s(2)) else {
             return;
         };
-        if let (true, Some(last)) =
-            (context.target_g - now.quantity_g < shake.slow_below_g, history.actions.last())
-        {
+        if let Some(last) = history.actions.last() {
             let last_roll = in_pour_frame(last, context)[3];
-            // From the first grains, or near the onset before them: below it the climb is
-            // the approach's.
-            if now.quantity_g > SHAKE_FLOW_SEEN_G
-                || last_roll >= onset_tilt_deg - SHAKE_NEAR_ONSET_DEG
-            {
-                // Neither way fast: the policy's per-tick draws dip by degrees, and dips
-                // that the slow climb must win back leave the pour short on its budget.
-                let step_deg = (shake.slow_rate_deg_per_s * context.period_s) as f32;
-                let back_deg = (shake.slow_back_rate_deg_per_s * context.period_s) as f32;
-                action[3] = action[3].clamp(last_roll - back_deg, last_roll + step_deg);
-            }
+            let (low, high) =
+                shake.tilt_bounds_deg(last_roll, onset_tilt_deg, now.quantity_g, context);
+            action[3] = action[3].clamp(low, high);
         }
         let f = (flow_g_per_s.max(0.0) / shake.full_flow_g_per_s).clamp(0.0, 1.0);
         let target_mm = shake.idle_mm + (shake.flowing_mm - shake.idle_mm) * f;
@@ -246,6 +275,7 @@ mod tests {
             slow_below_g: 12.0,
             slow_rate_deg_per_s: 0.6,
             slow_back_rate_deg_per_s: 0.3,
+            pour_back_rate_deg_per_s: None,
         }
     }
 
@@ -281,6 +311,27 @@ mod tests {
     }
 
     #[test]
+    fn the_tilt_falls_slowly_from_the_first_grains_when_the_file_asks() {
+        let coix = crate::run::control::test_context("coix");
+        let capped = GranuleShake { pour_back_rate_deg_per_s: Some(3.0), ..shake() };
+        let turn = |shake: &GranuleShake, quantities: &[f64], by_deg: f32| {
+            let h = crate::run::control::test_history(quantities, 45.0);
+            let mut action = in_pour_frame(h.last_action().unwrap(), &coix);
+            let before = action[3];
+            action[3] += by_deg;
+            ShakeState::default().apply(shake, &mut action, 40.0, &h, &coix);
+            action[3] - before
+        };
+        // 5 g poured of 20: a dip of 5 deg becomes 0.3 deg (3 deg/s), a climb stays.
+        let flowing = [4.0, 4.5, 5.0];
+        assert!((turn(&capped, &flowing, -5.0) + 0.3).abs() < 1e-4);
+        assert_eq!(turn(&capped, &flowing, 5.0), 5.0);
+        // Without the field, or before any grain, the policy's fall stands.
+        assert_eq!(turn(&shake(), &flowing, -5.0), -5.0);
+        assert_eq!(turn(&capped, &[0.0; 3], -5.0), -5.0);
+    }
+
+    #[test]
     fn the_models_see_a_shaken_pour_at_its_starting_height() {
         let coix = crate::run::control::test_context("coix");
         let mut h = crate::run::control::test_history(&[0.0, 0.5, 1.0], 45.0);
@@ -300,6 +351,7 @@ mod tests {
             (GranuleShake { hz: 8.0, ..shake() }, "hz"),
             (GranuleShake { idle_mm: 40.0, ..shake() }, "idle_mm"),
             (GranuleShake { slow_rate_deg_per_s: 0.0, ..shake() }, "slow_rate_deg_per_s"),
+            (GranuleShake { pour_back_rate_deg_per_s: Some(-1.0), ..shake() }, "pour_back_rate"),
         ] {
             let e = shake_in(&serde_json::to_string(&bad).unwrap()).1.unwrap_err().to_string();
             assert!(e.contains(&format!("granule_shake.{field}")), "{e}");
