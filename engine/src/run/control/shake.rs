@@ -24,7 +24,8 @@ pub const GRANULE_SHAKE_FILE: &str = "granule_shake.json";
 /// while nothing flows, easing to `flowing_mm` at `full_flow_g_per_s`, at `hz`; with less
 /// than `slow_below_g` to go the roll climbs no faster than `slow_rate_deg_per_s` and falls
 /// no faster than `slow_back_rate_deg_per_s`; before that, from the first grains, it falls
-/// no faster than `pour_back_rate_deg_per_s` when given.
+/// no faster than `pour_back_rate_deg_per_s` and does not climb while the flow is at least
+/// `hold_above_g_per_s`, when given.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GranuleShake {
@@ -42,6 +43,11 @@ pub struct GranuleShake {
     /// before to start again.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pour_back_rate_deg_per_s: Option<f64>,
+    /// Meanwhile the tilt does not climb while the flow over the last two periods is at
+    /// least this, g/s (none: as the policy has it): an avalanche is running, and the
+    /// policy, seeing the first grams, tips further by degrees in a tick.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hold_above_g_per_s: Option<f64>,
 }
 
 impl GranuleShake {
@@ -58,7 +64,7 @@ impl GranuleShake {
             ControlError::Model(format!(
                 "{}:{}:{}: {e} (fields: idle_mm, flowing_mm, hz, full_flow_g_per_s, \
                  slow_below_g, slow_rate_deg_per_s, slow_back_rate_deg_per_s, and optionally \
-                 pour_back_rate_deg_per_s; delete the \
+                 pour_back_rate_deg_per_s, hold_above_g_per_s; delete the \
                  file for no shake)",
                 path.display(),
                 e.line(),
@@ -91,6 +97,9 @@ impl GranuleShake {
         }
         if self.pour_back_rate_deg_per_s.is_some_and(|r| !(r.is_finite() && r > 0.0)) {
             return Err("granule_shake.pour_back_rate_deg_per_s must be a rate > 0 deg/s");
+        }
+        if self.hold_above_g_per_s.is_some_and(|f| !(f.is_finite() && f > 0.0)) {
+            return Err("granule_shake.hold_above_g_per_s must be a flow > 0 g/s");
         }
         Ok(())
     }
@@ -142,6 +151,7 @@ impl GranuleShake {
         last_roll_deg: f32,
         onset_tilt_deg: f32,
         quantity_g: f64,
+        flow_g_per_s: f64,
         context: &PourContext,
     ) -> (f32, f32) {
         let per_tick = |rate_deg_per_s: f64| (rate_deg_per_s * context.period_s) as f32;
@@ -156,10 +166,13 @@ impl GranuleShake {
                 last_roll_deg + per_tick(self.slow_rate_deg_per_s),
             );
         }
-        match self.pour_back_rate_deg_per_s {
-            Some(rate) if seen => (last_roll_deg - per_tick(rate), f32::MAX),
-            _ => (f32::MIN, f32::MAX),
+        if !seen {
+            return (f32::MIN, f32::MAX);
         }
+        let low = self.pour_back_rate_deg_per_s.map_or(f32::MIN, |r| last_roll_deg - per_tick(r));
+        // While an avalanche runs, tipping further only adds to it.
+        let hold = self.hold_above_g_per_s.is_some_and(|g_per_s| flow_g_per_s >= g_per_s);
+        (low, if hold { last_roll_deg } else { f32::MAX })
     }
 }
 
@@ -178,8 +191,13 @@ impl ShakeState {
         };
         if let Some(last) = history.actions.last() {
             let last_roll = in_pour_frame(last, context)[3];
-            let (low, high) =
-                shake.tilt_bounds_deg(last_roll, onset_tilt_deg, now.quantity_g, context);
+            let (low, high) = shake.tilt_bounds_deg(
+                last_roll,
+                onset_tilt_deg,
+                now.quantity_g,
+                flow_g_per_s,
+                context,
+            );
             action[3] = action[3].clamp(low, high);
         }
         let f = (flow_g_per_s.max(0.0) / shake.full_flow_g_per_s).clamp(0.0, 1.0);
@@ -276,6 +294,7 @@ mod tests {
             slow_rate_deg_per_s: 0.6,
             slow_back_rate_deg_per_s: 0.3,
             pour_back_rate_deg_per_s: None,
+            hold_above_g_per_s: None,
         }
     }
 
@@ -311,7 +330,7 @@ mod tests {
     }
 
     #[test]
-    fn the_tilt_falls_slowly_from_the_first_grains_when_the_file_asks() {
+    fn from_the_first_grains_the_tilt_falls_slowly_and_holds_in_an_avalanche_when_asked() {
         let coix = crate::run::control::test_context("coix");
         let capped = GranuleShake { pour_back_rate_deg_per_s: Some(3.0), ..shake() };
         let turn = |shake: &GranuleShake, quantities: &[f64], by_deg: f32| {
@@ -329,6 +348,14 @@ mod tests {
         // Without the field, or before any grain, the policy's fall stands.
         assert_eq!(turn(&shake(), &flowing, -5.0), -5.0);
         assert_eq!(turn(&capped, &[0.0; 3], -5.0), -5.0);
+        // With a hold at 10 g/s the tilt climbs at 2.5 g/s, not at 20 g/s (an avalanche),
+        // and may still fall slowly then.
+        let holding = GranuleShake { hold_above_g_per_s: Some(10.0), ..capped };
+        assert_eq!(turn(&holding, &flowing, 5.0), 5.0);
+        let avalanche = [1.0, 3.0, 5.0];
+        assert_eq!(turn(&holding, &avalanche, 5.0), 0.0);
+        assert!((turn(&holding, &avalanche, -5.0) + 0.3).abs() < 1e-4);
+        assert_eq!(turn(&capped, &avalanche, 5.0), 5.0);
     }
 
     #[test]
@@ -352,6 +379,7 @@ mod tests {
             (GranuleShake { idle_mm: 40.0, ..shake() }, "idle_mm"),
             (GranuleShake { slow_rate_deg_per_s: 0.0, ..shake() }, "slow_rate_deg_per_s"),
             (GranuleShake { pour_back_rate_deg_per_s: Some(-1.0), ..shake() }, "pour_back_rate"),
+            (GranuleShake { hold_above_g_per_s: Some(0.0), ..shake() }, "hold_above_g_per_s"),
         ] {
             let e = shake_in(&serde_json::to_string(&bad).unwrap()).1.unwrap_err().to_string();
             assert!(e.contains(&format!("granule_shake.{field}")), "{e}");
