@@ -177,7 +177,8 @@ impl GranuleShake {
 }
 
 impl ShakeState {
-    /// Adds the shake to a pour-frame action and, near the target, slows its tilt both ways.
+    /// Adds the shake to a pour-frame action and bounds its tilt: slowed both ways near
+    /// the target, and from the first grains as the file asks ([`GranuleShake`]).
     pub fn apply(
         &mut self,
         shake: &GranuleShake,
