@@ -5,7 +5,9 @@
 //! pour's height (`quama-dose train --hold-granule-z`) and the controller that runs it, BC
 //! or QuaMa, adds the shake back to the action it executes: `granule_shake.json` beside
 //! the weights says how, and its absence means no shake (the policy's motion alone). The
-//! models see the pour without the shake ([`without_shake`]), as they learned it.
+//! models see the pour without the shake ([`without_shake`]), as they learned it. The
+//! same file bounds the executed tilt where the policy's draws pour worst: slowed near the
+//! target, falling slowly from the first grains, and held while an avalanche runs.
 
 use std::borrow::Cow;
 use std::path::Path;
