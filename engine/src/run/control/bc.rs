@@ -85,6 +85,7 @@ impl Controller for BcController {
             "near_goal": NEAR_GOAL,
             "righting_fraction": RIGHTING_FRACTION,
             "granule_shake": self.policies.granule_shake,
+            "liquid_tilt": self.policies.liquid_tilt,
         });
         Provenance::built_in(self.name(), parameters, self.policies.weights())
     }
@@ -132,6 +133,9 @@ impl Controller for BcController {
         let mut action = chunk[0];
         if let Some(shake) = &shake {
             self.shake.apply(shake, &mut action, obs.onset_tilt_deg, history, context);
+        }
+        if let Some(tilt) = self.policies.liquid_tilt_for(context) {
+            tilt.apply(&mut action, obs.onset_tilt_deg, history, context);
         }
         Ok(Decision::Move(at_station(&action, context)))
     }

@@ -13,7 +13,9 @@
 //! - `quama.json`, the QuaMa controller's configuration (`super::quama::QuamaConfig`),
 //!   optional;
 //! - `granule_shake.json`, the shake BC and QuaMa add to a granular pour for granule
-//!   policies trained without it (`super::shake::GranuleShake`), optional.
+//!   policies trained without it (`super::shake::GranuleShake`), optional;
+//! - `liquid_tilt.json`, the bounds BC and QuaMa put on a liquid pour's tilt near the
+//!   onset and in a gush (`super::liquid_tilt::LiquidTilt`), optional.
 
 use quama_models::files::{read_capped, MAX_WEIGHTS_BYTES};
 use std::path::{Path, PathBuf};
@@ -23,6 +25,7 @@ use candle_nn::VarMap;
 use quama_models::policy::{Hand, PolicyObservation, SkillPolicy, POSE_DIM};
 use quama_models::qpm::{load_qpm, Qpm, QpmVariant};
 
+use super::liquid_tilt::LiquidTilt;
 use super::onset::flow_onset_tilt_deg;
 use super::shake::GranuleShake;
 use super::{
@@ -160,6 +163,8 @@ pub struct LearnedPolicies {
     pub granule: LoadedPolicy,
     /// The shake the granule policies want added (`granule_shake.json`), if any.
     pub granule_shake: Option<GranuleShake>,
+    /// The bounds on a liquid pour's tilt (`liquid_tilt.json`), if any.
+    pub liquid_tilt: Option<LiquidTilt>,
 }
 
 impl LearnedPolicies {
@@ -176,12 +181,18 @@ impl LearnedPolicies {
             liquid: LoadedPolicy::load(&file(MaterialKind::Liquid, variants.liquid))?,
             granule: LoadedPolicy::load(&file(MaterialKind::Granule, variants.granule))?,
             granule_shake: GranuleShake::load_beside(dir)?,
+            liquid_tilt: LiquidTilt::load_beside(dir)?,
         })
     }
 
     /// The shake to add to this pour, if it is granular and the policies want one.
     pub fn shake_for(&self, context: &PourContext) -> Option<GranuleShake> {
         self.granule_shake.filter(|_| context.granular())
+    }
+
+    /// The bounds on this pour's tilt, if it is a liquid and the weights ask for them.
+    pub fn liquid_tilt_for(&self, context: &PourContext) -> Option<LiquidTilt> {
+        self.liquid_tilt.filter(|_| !context.granular())
     }
 
     /// The policy for this pour's material.

@@ -25,6 +25,7 @@
 
 pub mod bc;
 pub mod learned;
+pub mod liquid_tilt;
 pub mod onset;
 pub mod pd;
 pub mod quama;

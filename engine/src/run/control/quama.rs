@@ -421,6 +421,7 @@ impl Controller for QuamaController {
             "righting_horizons": m.config.righting_horizons,
             "drain_guard": m.config.drain_guard,
             "granule_shake": m.policies.granule_shake,
+            "liquid_tilt": m.policies.liquid_tilt,
             "seed": self.seed,
         });
         Provenance::built_in(self.name(), parameters, weights)
@@ -481,6 +482,9 @@ impl Controller for QuamaController {
         }
         if let Some(shake) = &shake {
             self.shake.apply(shake, &mut refinement.action, obs.onset_tilt_deg, history, context);
+        }
+        if let Some(tilt) = self.models.policies.liquid_tilt_for(context) {
+            tilt.apply(&mut refinement.action, obs.onset_tilt_deg, history, context);
         }
         if refinement.action.iter().any(|v| !v.is_finite()) {
             return Err(ControlError::NotFinite("refined action".into()));
