@@ -125,7 +125,9 @@ pub enum SessionError {
     Reopen { path: PathBuf, source: AuditError },
     #[error("no step_start for the interrupted step {0}")]
     NoAttempt(usize),
-    #[error("controller: {0}")]
+    // Transparent: the message already says it is the controller's, and an anyhow chain
+    // would print it twice.
+    #[error(transparent)]
     Controller(#[from] ControlError),
     #[error(transparent)]
     Record(#[from] ObserverError),
