@@ -7,11 +7,13 @@
 //!
 //! - only liquids thinner than `thinner_than_mpa_s`: a viscous one needs tilt well past the
 //!   onset before it flows, levels for seconds after, and a slow climb spends its budget;
-//! - the approach: the tilt climbs no faster than `approach_rate_deg_per_s` from
-//!   `near_onset_deg` under the estimated onset until the first drops land;
-//! - in the flow: the tilt does not climb while the present flow would pour what is left
-//!   within `hold_within_s`, and falls by `back_rate_deg_per_s` while it would within
-//!   `back_within_s`.
+//! - in the flow: the tilt does not climb while the present flow (at least
+//!   `gush_above_g_per_s`, when given) would pour what is left within `hold_within_s`,
+//!   and falls by `back_rate_deg_per_s` while it would within `back_within_s`;
+//! - optionally, the approach: the tilt climbs no faster than `approach_rate_deg_per_s`
+//!   from `near_onset_deg` under the estimated onset until the first drops land. The
+//!   shipped file has none: it cost the tuning trials' zero-shot table more than it won
+//!   (`models/weights/README.md`).
 
 use std::path::Path;
 

@@ -22,6 +22,9 @@
 //! while the QPM says righting now ends short is held at the current tilt for MPAR to
 //! refine (`hold_early_righting`).
 //!
+//! Whatever MPAR picks, a thin liquid's executed tilt is bounded in a gush as
+//! `liquid_tilt.json` asks, for BC alike (`super::liquid_tilt`).
+//!
 //! Ties among MPAR's candidates go to the unrefined proposal (`mpar::select`). The
 //! configuration is `quama.json` beside the weights when it exists, else the paper's
 //! setting ([`QuamaConfig::default`]). It also names which skill policy proposes for each
