@@ -21,7 +21,9 @@ use quama_engine::run::control::learned::{
     default_weights_dir, policy_file, qpm_file, LoadedQpm, MaterialKind, PolicyVariant,
     PolicyVariants,
 };
+use quama_engine::run::control::liquid_tilt::LIQUID_TILT_FILE;
 use quama_engine::run::control::quama::{QuamaConfig, CONFIG_FILE as QUAMA_CONFIG_FILE};
+use quama_engine::run::control::shake::GRANULE_SHAKE_FILE;
 use quama_engine::run::eval::Trial;
 use quama_engine::run::experiments::tuning::{closed_loop_mae_g, tuning_trials, TUNING_SEED};
 use quama_engine::run::experiments::Method;
@@ -353,6 +355,18 @@ impl<'a> PourJudge<'a> {
                     from.display()
                 )
             })?;
+        }
+        // The bounds BC and QuaMa put on what they execute come along when there are any,
+        // so the epochs are judged as they will pour.
+        for bounds in [GRANULE_SHAKE_FILE, LIQUID_TILT_FILE] {
+            match std::fs::copy(with.join(bounds), scratch.path().join(bounds)) {
+                Ok(_) => {}
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                Err(e) => {
+                    return Err(e)
+                        .with_context(|| format!("cannot copy {}", with.join(bounds).display()))
+                }
+            }
         }
         // QuaMa's configuration comes along, but its proposals must be the policy judged,
         // whichever ones the shipped configuration names.

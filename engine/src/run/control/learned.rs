@@ -17,7 +17,8 @@
 //! - `liquid_tilt.json`, the bounds BC and QuaMa put on a liquid pour's tilt near the
 //!   onset and in a gush (`super::liquid_tilt::LiquidTilt`), optional.
 
-use quama_models::files::{read_capped, MAX_WEIGHTS_BYTES};
+use quama_models::files::{read_capped, read_text_capped, MAX_JSON_BYTES, MAX_WEIGHTS_BYTES};
+use serde::de::DeserializeOwned;
 use std::path::{Path, PathBuf};
 
 use candle_core::Device;
@@ -39,6 +40,38 @@ pub const DEFAULT_WEIGHTS_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../m
 /// The default weights folder as a path.
 pub fn default_weights_dir() -> PathBuf {
     PathBuf::from(DEFAULT_WEIGHTS_DIR)
+}
+
+/// Grams on the balance that mean the first drops or grains landed (the demonstrator's
+/// flow threshold).
+pub const FLOW_SEEN_G: f64 = 0.05;
+
+/// The optional JSON file `file` in the weights folder `dir`, parsed and checked, with its
+/// path; none when there is no such file. An error names the file (with the line and
+/// column when it does not parse) and, for a parse error, `fields`: the fields it may
+/// hold and how to do without it.
+pub fn load_json_beside<T: DeserializeOwned>(
+    dir: &Path,
+    file: &str,
+    fields: &str,
+    validate: impl FnOnce(&T) -> Result<(), &'static str>,
+) -> Result<Option<(T, PathBuf)>, ControlError> {
+    let path = dir.join(file);
+    let text = match read_text_capped(&path, MAX_JSON_BYTES) {
+        Ok(text) => text,
+        Err(e) if e.is_not_found() => return Ok(None),
+        Err(e) => return Err(ControlError::Model(format!("{}: {e}", path.display()))),
+    };
+    let value: T = serde_json::from_str(&text).map_err(|e| {
+        ControlError::Model(format!(
+            "{}:{}:{}: {e} ({fields})",
+            path.display(),
+            e.line(),
+            e.column()
+        ))
+    })?;
+    validate(&value).map_err(|e| ControlError::Model(format!("{}: {e}", path.display())))?;
+    Ok(Some((value, path)))
 }
 
 /// Which skill-policy training the weights come from.
@@ -344,10 +377,17 @@ pub const RESTART_SHORT_G: f64 = 0.3;
 const STALL_CLIMB_DEG: f32 = 1.0;
 /// A stalled pour within this of the estimated onset counts as at it, deg.
 const AT_ONSET_DEG: f32 = 1.0;
-/// The tilt rate of a restart, deg/s: the PD baseline's approach rate (30 deg/s, to
-/// 2 deg short of the onset, did worse on the tuning trials: liquids 2.216 g against
-/// 1.878 g).
+/// The tilt rate of a restart over its last [`RESTART_EASE_DEG`] to the onset, deg/s.
 const RESTART_RATE_DEG_PER_S: f32 = 10.0;
+/// The tilt rate of a restart further under the onset, deg/s: the PD baseline's approach
+/// rate. A restart comes after a stop that righted the container, often with 5 s or less
+/// of the budget left, and climbing back at 10 deg/s all the way spent 4 s of it.
+/// Chosen on the tuning trials (seeds 1000 and 2000, the mean of Table I's and Table II's
+/// QuaMa liquid MAE): 30 deg/s easing 6 deg under the onset 0.658 g, easing 3 deg under it
+/// 0.670 g, 30 deg/s all the way 0.690 g, 10 deg/s all the way 0.702 g.
+const RESTART_FAR_RATE_DEG_PER_S: f32 = 30.0;
+/// Where a restart eases to [`RESTART_RATE_DEG_PER_S`], deg under the onset.
+const RESTART_EASE_DEG: f32 = 6.0;
 /// The tilt rate of a restart past the estimated onset, deg/s: the demonstrator's creep
 /// towards a flow that has not yet come (the estimate errs with the fill, and honey's
 /// surface arrives late).
@@ -400,7 +440,8 @@ impl Finish {
 /// shows a second approach and a refinement a few degrees wide cannot reach the onset from
 /// there. When the reading has stood still for [`STALL_WINDOW_S`], the pour is more than
 /// [`RESTART_SHORT_G`] short and the chunk does not climb, its tilt becomes a climb at
-/// [`RESTART_RATE_DEG_PER_S`] up to the onset, or, at the onset already, a creep at
+/// [`RESTART_FAR_RATE_DEG_PER_S`], easing to [`RESTART_RATE_DEG_PER_S`] over the last
+/// [`RESTART_EASE_DEG`], up to the onset, or, at the onset already, a creep at
 /// [`RESTART_CREEP_DEG_PER_S`] beyond it (MPAR may add to it, never take it back). A reading
 /// that rises, but too slowly to finish within the budget ([`too_slow_to_finish`]), gets
 /// that creep from the tilt it is at, as the least the chunk climbs. Granules are
@@ -433,10 +474,14 @@ pub fn restart_if_stalled(
     } else {
         (RESTART_CREEP_DEG_PER_S, context.max_tilt_deg as f32)
     };
-    let step = rate_deg_per_s * context.period_s as f32;
+    let period_s = context.period_s as f32;
+    let mut roll_deg = roll_now;
     // Never below the policy's own tilt at a step.
-    for (k, action) in chunk.iter_mut().enumerate() {
-        action[3] = (roll_now + step * (k + 1) as f32).min(ceiling_deg).max(action[3]);
+    for action in chunk.iter_mut() {
+        let far = still && roll_deg < onset - RESTART_EASE_DEG;
+        let rate = if far { RESTART_FAR_RATE_DEG_PER_S } else { rate_deg_per_s };
+        roll_deg = (roll_deg + rate * period_s).min(ceiling_deg);
+        action[3] = roll_deg.max(action[3]);
     }
     true
 }
@@ -529,7 +574,14 @@ mod tests {
         let mut chunk = holding.clone();
         assert!(restart_if_stalled(&mut chunk, &obs, &still, &ctx));
         let rolls: Vec<f32> = chunk.iter().map(|a| a[3]).collect();
-        assert!((rolls[0] - 11.0).abs() < 1e-4 && (rolls[7] - 18.0).abs() < 1e-4, "{rolls:?}");
+        // 3 deg a tick (30 deg/s) from 10 deg, 1 deg a tick over the last 6 to the onset.
+        let mut expected = 10.0;
+        for roll in &rolls {
+            let step = if expected < obs.onset_tilt_deg - 6.0 { 3.0 } else { 1.0 };
+            expected = (expected + step).min(obs.onset_tilt_deg);
+            assert!((roll - expected).abs() < 1e-4, "{rolls:?}, onset {}", obs.onset_tilt_deg);
+        }
+        assert!((rolls[0] - 13.0).abs() < 1e-4, "{rolls:?}");
         // Not while the reading rises fast enough to finish in the budget (0.6 g in the
         // last second, 13.9 s left, 4.4 g to go), nor within RESTART_SHORT_G of the target,
         // nor while the policy climbs by itself, nor for granules.

@@ -9,27 +9,23 @@
 //!   onset before it flows, levels for seconds after, and a slow climb spends its budget;
 //! - in the flow: the tilt does not climb while the present flow (at least
 //!   `gush_above_g_per_s`, when given) would pour what is left within `hold_within_s`,
-//!   and falls by `back_rate_deg_per_s` while it would within `back_within_s`;
-//! - optionally, the approach: the tilt climbs no faster than `approach_rate_deg_per_s`
+//!   and falls by `back.rate_deg_per_s` while it would within `back.within_s`;
+//! - optionally, the `approach`: the tilt climbs no faster than its `rate_deg_per_s`
 //!   from `near_onset_deg` under the estimated onset until the first drops land. The
 //!   shipped file has none: it cost the tuning trials' zero-shot table more than it won
 //!   (`models/weights/README.md`).
 
 use std::path::Path;
 
-use quama_models::files::{read_text_capped, MAX_JSON_BYTES};
 use quama_models::policy::POSE_DIM;
 use serde::{Deserialize, Serialize};
 
-use super::learned::in_pour_frame;
+use super::learned::{in_pour_frame, load_json_beside, FLOW_SEEN_G};
 use super::{ControlError, PourContext, PourHistory};
 use crate::language::profile::MaterialKind;
 
 /// The bounds' file in a weights folder.
 pub const LIQUID_TILT_FILE: &str = "liquid_tilt.json";
-
-/// Grams on the balance that mean the first drops landed.
-const FLOW_SEEN_G: f64 = 0.05;
 
 /// Periods the present flow is measured over.
 const FLOW_TICKS: usize = 2;
@@ -40,13 +36,9 @@ const FLOW_TICKS: usize = 2;
 pub struct LiquidTilt {
     /// The bounds are for liquids thinner than this, mPa s.
     pub thinner_than_mpa_s: f64,
-    /// How far under the estimated onset the slow approach begins, deg (none: no slow
-    /// approach).
+    /// The slow approach to the onset before the first drops (none: as the models have it).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub near_onset_deg: Option<f64>,
-    /// The approach's fastest climb, deg/s.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub approach_rate_deg_per_s: Option<f64>,
+    pub approach: Option<TiltApproach>,
     /// The flow bounds apply only while the present flow is at least this, g/s (none: any
     /// flow).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -54,36 +46,37 @@ pub struct LiquidTilt {
     /// No climb while the present flow would pour the rest within this, s.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub hold_within_s: Option<f64>,
-    /// The tilt falls while the present flow would pour the rest within this, s.
+    /// The fall near the end of the flow (none: no fall but the models').
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub back_within_s: Option<f64>,
-    /// How fast it falls then, deg/s.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub back_rate_deg_per_s: Option<f64>,
+    pub back: Option<TiltBack>,
+}
+
+/// The tilt climbs no faster than `rate_deg_per_s` from `near_onset_deg` under the
+/// estimated onset until the first drops land.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TiltApproach {
+    pub near_onset_deg: f64,
+    pub rate_deg_per_s: f64,
+}
+
+/// The tilt falls by `rate_deg_per_s` while the present flow would pour the rest within
+/// `within_s`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TiltBack {
+    pub within_s: f64,
+    pub rate_deg_per_s: f64,
 }
 
 impl LiquidTilt {
     /// `liquid_tilt.json` in `dir`, or none. A file that does not parse, or holds a value
     /// out of range, is an error naming the file (and the line and column).
     pub fn load_beside(dir: &Path) -> Result<Option<Self>, ControlError> {
-        let path = dir.join(LIQUID_TILT_FILE);
-        let text = match read_text_capped(&path, MAX_JSON_BYTES) {
-            Ok(text) => text,
-            Err(e) if e.is_not_found() => return Ok(None),
-            Err(e) => return Err(ControlError::Model(format!("{}: {e}", path.display()))),
-        };
-        let tilt: LiquidTilt = serde_json::from_str(&text).map_err(|e| {
-            ControlError::Model(format!(
-                "{}:{}:{}: {e} (fields: thinner_than_mpa_s, and optionally near_onset_deg with \
-                 approach_rate_deg_per_s, gush_above_g_per_s, hold_within_s, back_within_s with \
-                 back_rate_deg_per_s; delete the file for no bounds)",
-                path.display(),
-                e.line(),
-                e.column()
-            ))
-        })?;
-        tilt.validate().map_err(|e| ControlError::Model(format!("{}: {e}", path.display())))?;
-        Ok(Some(tilt))
+        let fields = "fields: thinner_than_mpa_s, and optionally approach {near_onset_deg, \
+                      rate_deg_per_s}, gush_above_g_per_s, hold_within_s, back {within_s, \
+                      rate_deg_per_s}; delete the file for no bounds";
+        Ok(load_json_beside(dir, LIQUID_TILT_FILE, fields, Self::validate)?.map(|(t, _)| t))
     }
 
     fn validate(&self) -> Result<(), &'static str> {
@@ -91,17 +84,13 @@ impl LiquidTilt {
         if self.thinner_than_mpa_s.is_nan() || self.thinner_than_mpa_s < 0.0 {
             return Err("liquid_tilt.thinner_than_mpa_s must be a viscosity >= 0 mPa s");
         }
-        match (self.near_onset_deg, self.approach_rate_deg_per_s) {
-            (None, None) => {}
-            (Some(deg), Some(rate)) => {
-                if !(0.0..=90.0).contains(&deg) {
-                    return Err("liquid_tilt.near_onset_deg must lie in 0..=90 deg");
-                }
-                if !positive(rate) {
-                    return Err("liquid_tilt.approach_rate_deg_per_s must be a rate > 0 deg/s");
-                }
+        if let Some(approach) = self.approach {
+            if !(0.0..=90.0).contains(&approach.near_onset_deg) {
+                return Err("liquid_tilt.approach.near_onset_deg must lie in 0..=90 deg");
             }
-            _ => return Err("liquid_tilt.near_onset_deg and approach_rate_deg_per_s go together"),
+            if !positive(approach.rate_deg_per_s) {
+                return Err("liquid_tilt.approach.rate_deg_per_s must be a rate > 0 deg/s");
+            }
         }
         if self.gush_above_g_per_s.is_some_and(|f| !positive(f)) {
             return Err("liquid_tilt.gush_above_g_per_s must be a flow > 0 g/s");
@@ -109,13 +98,11 @@ impl LiquidTilt {
         if self.hold_within_s.is_some_and(|s| !positive(s)) {
             return Err("liquid_tilt.hold_within_s must be a time > 0 s");
         }
-        match (self.back_within_s, self.back_rate_deg_per_s) {
-            (None, None) => Ok(()),
-            (Some(s), Some(r)) if positive(s) && positive(r) => Ok(()),
-            (Some(_), Some(_)) => {
-                Err("liquid_tilt.back_within_s and back_rate_deg_per_s must be > 0")
+        match self.back {
+            Some(back) if !(positive(back.within_s) && positive(back.rate_deg_per_s)) => {
+                Err("liquid_tilt.back.within_s and rate_deg_per_s must be > 0")
             }
-            _ => Err("liquid_tilt.back_within_s and back_rate_deg_per_s go together"),
+            _ => Ok(()),
         }
     }
 
@@ -135,12 +122,9 @@ impl LiquidTilt {
         let last_roll_deg = f64::from(in_pour_frame(last, context)[3]);
         let per_tick = |rate_deg_per_s: f64| rate_deg_per_s * context.period_s;
         let high_deg = if now.quantity_g <= FLOW_SEEN_G {
-            let (Some(near_deg), Some(rate)) = (self.near_onset_deg, self.approach_rate_deg_per_s)
-            else {
-                return;
-            };
-            let near = last_roll_deg >= f64::from(onset_tilt_deg) - near_deg;
-            near.then(|| last_roll_deg + per_tick(rate))
+            let Some(approach) = self.approach else { return };
+            let near = last_roll_deg >= f64::from(onset_tilt_deg) - approach.near_onset_deg;
+            near.then(|| last_roll_deg + per_tick(approach.rate_deg_per_s))
         } else {
             self.flowing_high_deg(last_roll_deg, history, context)
         };
@@ -160,10 +144,8 @@ impl LiquidTilt {
         let least_g_per_s = self.gush_above_g_per_s.unwrap_or(f64::MIN_POSITIVE);
         let flow_g_per_s = history.flow_g_per_s(FLOW_TICKS).filter(|f| *f >= least_g_per_s)?;
         let rest_s = (context.target_g - now.quantity_g) / flow_g_per_s;
-        if let (Some(within_s), Some(rate)) = (self.back_within_s, self.back_rate_deg_per_s) {
-            if rest_s < within_s {
-                return Some(last_roll_deg - rate * context.period_s);
-            }
+        if let Some(back) = self.back.filter(|back| rest_s < back.within_s) {
+            return Some(last_roll_deg - back.rate_deg_per_s * context.period_s);
         }
         self.hold_within_s.filter(|within_s| rest_s < *within_s).map(|_| last_roll_deg)
     }
@@ -176,12 +158,10 @@ mod tests {
     fn tilt() -> LiquidTilt {
         LiquidTilt {
             thinner_than_mpa_s: 100.0,
-            near_onset_deg: Some(3.0),
-            approach_rate_deg_per_s: Some(2.0),
+            approach: Some(TiltApproach { near_onset_deg: 3.0, rate_deg_per_s: 2.0 }),
             gush_above_g_per_s: Some(4.0),
             hold_within_s: Some(3.0),
-            back_within_s: Some(1.5),
-            back_rate_deg_per_s: Some(5.0),
+            back: Some(TiltBack { within_s: 1.5, rate_deg_per_s: 5.0 }),
         }
     }
 
@@ -206,8 +186,7 @@ mod tests {
         // Honey (19 000 mPa s) climbs as the models ask; falling is never bounded here.
         assert_eq!(turn(&tilt(), "honey", &dry, 46.0, 5.0), 5.0);
         assert_eq!(turn(&tilt(), "water", &dry, 46.0, -5.0), -5.0);
-        let no_approach =
-            LiquidTilt { near_onset_deg: None, approach_rate_deg_per_s: None, ..tilt() };
+        let no_approach = LiquidTilt { approach: None, ..tilt() };
         assert_eq!(turn(&no_approach, "water", &dry, 46.0, 5.0), 5.0);
     }
 
@@ -223,7 +202,7 @@ mod tests {
         // A fall the models ask for stands, and honey is left alone.
         assert_eq!(turn(&tilt(), "water", &flowing(0.6), 40.0, -2.0), -2.0);
         assert_eq!(turn(&tilt(), "honey", &flowing(0.6), 40.0, 1.0), 1.0);
-        let hold_only = LiquidTilt { back_within_s: None, back_rate_deg_per_s: None, ..tilt() };
+        let hold_only = LiquidTilt { back: None, ..tilt() };
         assert_eq!(turn(&hold_only, "water", &flowing(2.0), 40.0, 1.0), 0.0);
     }
 
@@ -239,8 +218,8 @@ mod tests {
         assert_eq!(load(&good).unwrap(), Some(tilt()));
         let cases = [
             (good.replace("\"near_onset_deg\":3.0", "\"near_onset_deg\":-1"), "near_onset_deg"),
-            (good.replace(",\"back_rate_deg_per_s\":5.0", ""), "back_rate_deg_per_s go together"),
-            (good.replace(",\"approach_rate_deg_per_s\":2.0", ""), "approach_rate_deg_per_s go"),
+            (good.replace(",\"rate_deg_per_s\":5.0", ""), "missing field `rate_deg_per_s`"),
+            (good.replace("\"near_onset_deg\":3.0,", ""), "missing field `near_onset_deg`"),
             (good.replace("\"gush_above_g_per_s\":4.0", "\"gush_above_g_per_s\":0"), "gush_above"),
             (good.replace("hold_within_s", "hold_for_s"), "hold_within_s"),
         ];

@@ -31,7 +31,6 @@
 //! material class: the shipped one has liquids proposed by the vanilla policy, which
 //! poured better under MPAR on the tuning trials (`models/weights/README.md`).
 
-use quama_models::files::{read_text_capped, MAX_JSON_BYTES};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -46,8 +45,8 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::learned::{
-    at_station, gate, in_pour_frame, restart_if_stalled, Finish, Gate, LearnedPolicies, LoadedQpm,
-    PolicyVariant, PolicyVariants,
+    at_station, gate, in_pour_frame, load_json_beside, restart_if_stalled, Finish, Gate,
+    LearnedPolicies, LoadedQpm, PolicyVariant, PolicyVariants,
 };
 use super::shake::{as_the_models_learned, ShakeState};
 use super::{ControlError, Controller, Decision, PourContext, PourHistory, Provenance};
@@ -146,39 +145,24 @@ impl QuamaConfig {
     /// `quama.json` in `dir`, or the defaults when there is none. A file that does not
     /// parse is an error naming the file, line and column.
     pub fn load_beside(dir: &Path) -> Result<(Self, Option<PathBuf>), ControlError> {
-        let path = dir.join(CONFIG_FILE);
-        let text = match read_text_capped(&path, MAX_JSON_BYTES) {
-            Ok(text) => text,
-            Err(e) if e.is_not_found() => return Ok((Self::default(), None)),
-            Err(e) => return Err(ControlError::Model(format!("cannot read it: {e}"))),
-        };
-        let cfg: QuamaConfig = serde_json::from_str(&text).map_err(|e| {
-            ControlError::Model(format!(
-                "{}:{}:{}: {e} (fields: mpar {{deltas, horizon, dimension, threads}}, \
-                 stop_margin_g, righting_horizons, policies {{liquid, granule}}: weighted or \
-                 vanilla, drain_guard {{s_per_decade, from_fraction, rate_ticks}}; delete the \
-                 file for the defaults)",
-                path.display(),
-                e.line(),
-                e.column()
-            ))
-        })?;
-        if !(1..=10).contains(&cfg.righting_horizons) {
-            return Err(ControlError::Model(format!(
-                "{}: righting_horizons must lie in 1..=10",
-                path.display()
-            )));
+        let fields = "fields: mpar {deltas, horizon, dimension, threads}, stop_margin_g, \
+                      righting_horizons, policies {liquid, granule}: weighted or vanilla, \
+                      drain_guard {s_per_decade, from_fraction, rate_ticks}; delete the file \
+                      for the defaults";
+        Ok(match load_json_beside(dir, CONFIG_FILE, fields, Self::validate)? {
+            Some((cfg, path)) => (cfg, Some(path)),
+            None => (Self::default(), None),
+        })
+    }
+
+    fn validate(&self) -> Result<(), &'static str> {
+        if !(1..=10).contains(&self.righting_horizons) {
+            return Err("righting_horizons must lie in 1..=10");
         }
-        if !(cfg.stop_margin_g.is_finite() && cfg.stop_margin_g >= 0.0) {
-            return Err(ControlError::Model(format!(
-                "{}: stop_margin_g must be a number of grams >= 0",
-                path.display()
-            )));
+        if !(self.stop_margin_g.is_finite() && self.stop_margin_g >= 0.0) {
+            return Err("stop_margin_g must be a number of grams >= 0");
         }
-        if let Some(Err(e)) = cfg.drain_guard.as_ref().map(DrainGuard::validate) {
-            return Err(ControlError::Model(format!("{}: {e}", path.display())));
-        }
-        Ok((cfg, Some(path)))
+        self.drain_guard.as_ref().map_or(Ok(()), DrainGuard::validate)
     }
 }
 

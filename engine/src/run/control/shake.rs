@@ -12,11 +12,10 @@
 use std::borrow::Cow;
 use std::path::Path;
 
-use quama_models::files::{read_text_capped, MAX_JSON_BYTES};
 use quama_models::policy::POSE_DIM;
 use serde::{Deserialize, Serialize};
 
-use super::learned::in_pour_frame;
+use super::learned::{in_pour_frame, load_json_beside, FLOW_SEEN_G};
 use super::{ControlError, PourContext, PourHistory};
 
 /// The shake's file in a weights folder, when the granule policies there want one.
@@ -56,25 +55,11 @@ impl GranuleShake {
     /// `granule_shake.json` in `dir`, or none. A file that does not parse, or holds a value
     /// out of range, is an error naming the file (and the line and column).
     pub fn load_beside(dir: &Path) -> Result<Option<Self>, ControlError> {
-        let path = dir.join(GRANULE_SHAKE_FILE);
-        let text = match read_text_capped(&path, MAX_JSON_BYTES) {
-            Ok(text) => text,
-            Err(e) if e.is_not_found() => return Ok(None),
-            Err(e) => return Err(ControlError::Model(format!("{}: {e}", path.display()))),
-        };
-        let shake: GranuleShake = serde_json::from_str(&text).map_err(|e| {
-            ControlError::Model(format!(
-                "{}:{}:{}: {e} (fields: idle_mm, flowing_mm, hz, full_flow_g_per_s, \
-                 slow_below_g, slow_rate_deg_per_s, slow_back_rate_deg_per_s, and optionally \
-                 pour_back_rate_deg_per_s, hold_above_g_per_s; delete the \
-                 file for no shake)",
-                path.display(),
-                e.line(),
-                e.column()
-            ))
-        })?;
-        shake.validate().map_err(|e| ControlError::Model(format!("{}: {e}", path.display())))?;
-        Ok(Some(shake))
+        let fields = "fields: idle_mm, flowing_mm, hz, full_flow_g_per_s, slow_below_g, \
+                      slow_rate_deg_per_s, slow_back_rate_deg_per_s, and optionally \
+                      pour_back_rate_deg_per_s, hold_above_g_per_s; delete the file for no \
+                      shake";
+        Ok(load_json_beside(dir, GRANULE_SHAKE_FILE, fields, Self::validate)?.map(|(s, _)| s))
     }
 
     fn validate(&self) -> Result<(), &'static str> {
@@ -141,8 +126,6 @@ pub fn without_shake(history: &PourHistory, context: &PourContext) -> PourHistor
 
 /// The hand's lag on the shake's amplitude (the demonstrator's `hand_lag_s`).
 const SHAKE_LAG_S: f64 = 0.15;
-/// Grains on the balance that mean the flow began (the demonstrator's flow threshold).
-const SHAKE_FLOW_SEEN_G: f64 = 0.05;
 /// How far below the estimated onset the slow climb begins before any grain is seen, deg.
 const SHAKE_NEAR_ONSET_DEG: f32 = 3.0;
 
@@ -157,7 +140,7 @@ impl GranuleShake {
         context: &PourContext,
     ) -> (f32, f32) {
         let per_tick = |rate_deg_per_s: f64| (rate_deg_per_s * context.period_s) as f32;
-        let seen = quantity_g > SHAKE_FLOW_SEEN_G;
+        let seen = quantity_g > FLOW_SEEN_G;
         // Below the onset, before any grain, the climb is the approach's.
         let near_onset = last_roll_deg >= onset_tilt_deg - SHAKE_NEAR_ONSET_DEG;
         if context.target_g - quantity_g < self.slow_below_g && (seen || near_onset) {
