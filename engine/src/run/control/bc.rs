@@ -129,7 +129,8 @@ impl Controller for BcController {
         if let Some(decision) = self.finish.decide(righting, history, context) {
             return Ok(decision);
         }
-        restart_if_stalled(&mut chunk, &obs, history, context);
+        let granule_restart = shake.as_ref().and_then(|s| s.restart.as_ref());
+        restart_if_stalled(&mut chunk, &obs, history, context, granule_restart);
         let mut action = chunk[0];
         if let Some(shake) = &shake {
             self.shake.apply(shake, &mut action, obs.onset_tilt_deg, history, context);

@@ -28,7 +28,7 @@ use quama_models::qpm::{load_qpm, Qpm, QpmVariant};
 
 use super::liquid_tilt::LiquidTilt;
 use super::onset::flow_onset_tilt_deg;
-use super::shake::GranuleShake;
+use super::shake::{GranuleRestart, GranuleShake};
 use super::{
     elapsed_s, ControlError, Decision, Observation, PourContext, PourHistory, WeightsHash,
 };
@@ -444,21 +444,36 @@ impl Finish {
 /// [`RESTART_EASE_DEG`], up to the onset, or, at the onset already, a creep at
 /// [`RESTART_CREEP_DEG_PER_S`] beyond it (MPAR may add to it, never take it back). A reading
 /// that rises, but too slowly to finish within the budget ([`too_slow_to_finish`]), gets
-/// that creep from the tilt it is at, as the least the chunk climbs. Granules are
-/// left alone: tipping a resting pile back to its onset sets off an avalanche, or a
-/// frozen-scale trip when it holds. Returns whether it restarted.
+/// that creep from the tilt it is at, as the least the chunk climbs. A granular pour
+/// restarts only when `granule_shake.json` says how ([`GranuleRestart`]) and only from
+/// stillness: after an avalanche the policy often holds the tilt the pile has just fallen
+/// back from, degrees under the next one, until the budget runs out. It climbs fast to a
+/// few degrees under the onset, then slowly enough for the shaken pile to creep. Without
+/// the file granules are left alone: a liquid's rates set off an avalanche. Returns
+/// whether it restarted.
 pub fn restart_if_stalled(
     chunk: &mut [[f32; POSE_DIM]],
     obs: &PolicyObservation,
     history: &PourHistory,
     context: &PourContext,
+    granule_restart: Option<&GranuleRestart>,
 ) -> bool {
     let Some(latest) = history.latest() else { return false };
-    if context.granular() || context.target_g - latest.quantity_g <= RESTART_SHORT_G {
+    if context.target_g - latest.quantity_g <= RESTART_SHORT_G {
         return false;
     }
     let still = reading_still(history, context);
-    if !(still || too_slow_to_finish(history, context)) {
+    // A granular pour restarts only from stillness: a trickle too slow is a pile creeping,
+    // and tipping it faster sets off an avalanche.
+    let (ease_deg, near_rate_deg_per_s, creep_deg_per_s, moving) = if !context.granular() {
+        let moving = too_slow_to_finish(history, context);
+        (RESTART_EASE_DEG, RESTART_RATE_DEG_PER_S, RESTART_CREEP_DEG_PER_S, moving)
+    } else if let Some(r) = granule_restart {
+        (r.ease_deg as f32, r.rate_deg_per_s as f32, r.rate_deg_per_s as f32, false)
+    } else {
+        return false;
+    };
+    if !(still || moving) {
         return false;
     }
     let (roll_now, onset) = (obs.pose[3], obs.onset_tilt_deg);
@@ -470,15 +485,15 @@ pub fn restart_if_stalled(
     // creep on until the flow comes. A flow that is only too slow creeps on from where it
     // is: it flows already, and a fast climb into a lagging liquid overshoots.
     let (rate_deg_per_s, ceiling_deg) = if still && roll_now < onset - AT_ONSET_DEG {
-        (RESTART_RATE_DEG_PER_S, onset)
+        (near_rate_deg_per_s, onset)
     } else {
-        (RESTART_CREEP_DEG_PER_S, context.max_tilt_deg as f32)
+        (creep_deg_per_s, context.max_tilt_deg as f32)
     };
     let period_s = context.period_s as f32;
     let mut roll_deg = roll_now;
     // Never below the policy's own tilt at a step.
     for action in chunk.iter_mut() {
-        let far = still && roll_deg < onset - RESTART_EASE_DEG;
+        let far = still && roll_deg < onset - ease_deg;
         let rate = if far { RESTART_FAR_RATE_DEG_PER_S } else { rate_deg_per_s };
         roll_deg = (roll_deg + rate * period_s).min(ceiling_deg);
         action[3] = roll_deg.max(action[3]);
@@ -572,7 +587,7 @@ mod tests {
         assert!(obs.onset_tilt_deg > 20.0, "{}", obs.onset_tilt_deg);
         let holding = vec![obs.pose; 8];
         let mut chunk = holding.clone();
-        assert!(restart_if_stalled(&mut chunk, &obs, &still, &ctx));
+        assert!(restart_if_stalled(&mut chunk, &obs, &still, &ctx, None));
         let rolls: Vec<f32> = chunk.iter().map(|a| a[3]).collect();
         // 3 deg a tick (30 deg/s) from 10 deg, 1 deg a tick over the last 6 to the onset.
         let mut expected = 10.0;
@@ -584,20 +599,54 @@ mod tests {
         assert!((rolls[0] - 13.0).abs() < 1e-4, "{rolls:?}");
         // Not while the reading rises fast enough to finish in the budget (0.6 g in the
         // last second, 13.9 s left, 4.4 g to go), nor within RESTART_SHORT_G of the target,
-        // nor while the policy climbs by itself, nor for granules.
+        // nor while the policy climbs by itself, nor for granules without a restart of
+        // their own.
         let mut rising: Vec<f64> = vec![15.0; 12];
         rising[11] = 15.6;
         let mut chunk = holding.clone();
-        assert!(!restart_if_stalled(&mut chunk, &obs, &history(&rising, 10.0), &ctx));
+        assert!(!restart_if_stalled(&mut chunk, &obs, &history(&rising, 10.0), &ctx, None));
         let near = history(&[19.8; 12], 10.0);
-        assert!(!restart_if_stalled(&mut chunk, &observation(&near, &ctx), &near, &ctx));
+        assert!(!restart_if_stalled(&mut chunk, &observation(&near, &ctx), &near, &ctx, None));
         let mut climbing = holding.clone();
         climbing[7][3] += 2.0;
-        assert!(!restart_if_stalled(&mut climbing, &obs, &still, &ctx));
+        assert!(!restart_if_stalled(&mut climbing, &obs, &still, &ctx, None));
         let coix = context("coix");
         let grains = observation(&still, &coix);
-        assert!(!restart_if_stalled(&mut chunk, &grains, &still, &coix));
+        assert!(!restart_if_stalled(&mut chunk, &grains, &still, &coix, None));
         assert_eq!(chunk, holding);
+    }
+
+    #[test]
+    fn a_still_short_granular_pour_climbs_fast_then_slowly_when_the_shake_file_says_how() {
+        let coix = context("coix");
+        let restart = GranuleRestart { ease_deg: 5.0, rate_deg_per_s: 0.5 };
+        let below = history(&[8.0; 12], 30.0);
+        let obs = observation(&below, &coix);
+        let onset = obs.onset_tilt_deg;
+        assert!(onset > 45.0, "{onset}");
+        let mut chunk = vec![obs.pose; 8];
+        assert!(restart_if_stalled(&mut chunk, &obs, &below, &coix, Some(&restart)));
+        // 3 deg a tick (30 deg/s) from 30 deg, 0.05 deg a tick over the last 5 deg.
+        let mut expected = 30.0;
+        for roll in chunk.iter().map(|a| a[3]) {
+            expected = (expected + if expected < onset - 5.0 { 3.0 } else { 0.05 }).min(onset);
+            assert!((roll - expected).abs() < 1e-4, "{chunk:?}, onset {onset}");
+        }
+        assert!((chunk[0][3] - 33.0).abs() < 1e-4, "{chunk:?}");
+        // Within 5 deg of the onset: 0.05 deg a tick, and on past it if nothing comes.
+        for start in [onset - 4.0, onset + 2.0] {
+            let near = history(&[8.0; 12], f64::from(start));
+            let obs = observation(&near, &coix);
+            let mut chunk = vec![obs.pose; 8];
+            assert!(restart_if_stalled(&mut chunk, &obs, &near, &coix, Some(&restart)));
+            let climb: Vec<f32> = chunk.iter().map(|a| a[3] - obs.pose[3]).collect();
+            assert!((climb[0] - 0.05).abs() < 1e-4 && (climb[7] - 0.4).abs() < 1e-4, "{climb:?}");
+        }
+        // A pile creeping out, however slowly, is left to the policy.
+        let creeping = history(&two_seconds(8.2, 0.1, 0.1), f64::from(onset));
+        let obs = observation(&creeping, &coix);
+        let mut chunk = vec![obs.pose; 8];
+        assert!(!restart_if_stalled(&mut chunk, &obs, &creeping, &coix, Some(&restart)));
     }
 
     /// 22 readings a tick apart: `rise_before_g` over the second before last, then
@@ -618,7 +667,7 @@ mod tests {
         assert!(too_slow_to_finish(&h, &ctx) && !reading_still(&h, &ctx));
         let obs = observation(&h, &ctx);
         let mut chunk = vec![obs.pose; 8];
-        assert!(restart_if_stalled(&mut chunk, &obs, &h, &ctx));
+        assert!(restart_if_stalled(&mut chunk, &obs, &h, &ctx, None));
         // It flows already: the creep (3 deg/s) from the tilt it is at, not the climb.
         let climb: Vec<f32> = chunk.iter().map(|a| a[3] - obs.pose[3]).collect();
         assert!((climb[0] - 0.3).abs() < 1e-4 && (climb[7] - 2.4).abs() < 1e-4, "{climb:?}");
@@ -630,7 +679,7 @@ mod tests {
                 a
             })
             .collect();
-        assert!(restart_if_stalled(&mut slow_climb, &obs, &h, &ctx));
+        assert!(restart_if_stalled(&mut slow_climb, &obs, &h, &ctx, None));
         assert!((slow_climb[7][3] - obs.pose[3] - 2.4).abs() < 1e-4, "{slow_climb:?}");
         // Not a flow that has just begun (faster than the second before), nor one fast
         // enough (0.6 g/s: 7.7 g more).
@@ -649,7 +698,7 @@ mod tests {
         let at_onset = history(&[15.0; 12], f64::from(onset));
         let obs = observation(&at_onset, &ctx);
         let mut chunk = vec![obs.pose; 8];
-        assert!(restart_if_stalled(&mut chunk, &obs, &at_onset, &ctx));
+        assert!(restart_if_stalled(&mut chunk, &obs, &at_onset, &ctx, None));
         let climb: Vec<f32> = chunk.iter().map(|a| a[3] - obs.pose[3]).collect();
         // The demonstrator's creep, 3 deg/s, beyond the onset.
         assert!((climb[0] - 0.3).abs() < 1e-4 && (climb[7] - 2.4).abs() < 1e-4, "{climb:?}");
@@ -657,7 +706,7 @@ mod tests {
         let steep = history(&[15.0; 12], ctx.max_tilt_deg - 0.5);
         let obs = observation(&steep, &ctx);
         let mut chunk = vec![obs.pose; 8];
-        assert!(restart_if_stalled(&mut chunk, &obs, &steep, &ctx));
+        assert!(restart_if_stalled(&mut chunk, &obs, &steep, &ctx, None));
         assert!(chunk.iter().all(|a| a[3] <= ctx.max_tilt_deg as f32), "{chunk:?}");
     }
 

@@ -448,7 +448,8 @@ impl Controller for QuamaController {
         if let Some(decision) = self.finish.decide(stop, history, context) {
             return Ok(decision);
         }
-        let restarted = restart_if_stalled(&mut chunk, &obs, history, context);
+        let granule_restart = shake.as_ref().and_then(|s| s.restart.as_ref());
+        let restarted = restart_if_stalled(&mut chunk, &obs, history, context, granule_restart);
         hold_early_righting(&mut chunk, &obs, context);
         let proposed_roll_deg =
             chunk.first().map(|a| a[3]).ok_or_else(|| ControlError::Model("empty chunk".into()))?;

@@ -7,7 +7,8 @@
 //! the weights says how, and its absence means no shake (the policy's motion alone). The
 //! models see the pour without the shake ([`without_shake`]), as they learned it. The
 //! same file bounds the executed tilt where the policy's draws pour worst: slowed near the
-//! target, falling slowly from the first grains, and held while an avalanche runs.
+//! target, falling slowly from the first grains, and held while an avalanche runs; and it
+//! says how a stalled pour climbs again ([`GranuleRestart`]).
 
 use std::borrow::Cow;
 use std::path::Path;
@@ -49,6 +50,20 @@ pub struct GranuleShake {
     /// policy, seeing the first grams, tips further by degrees in a tick.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub hold_above_g_per_s: Option<f64>,
+    /// How a stalled pour climbs again (none: it waits on the policy, which after an
+    /// avalanche often holds the tilt the pile has just fallen back from).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub restart: Option<GranuleRestart>,
+}
+
+/// A stalled granular pour climbs fast to `ease_deg` under the estimated onset, then at
+/// `rate_deg_per_s`, slow enough for the shaken pile to creep out rather than let go at
+/// once, on past the onset if nothing comes ([`super::learned::restart_if_stalled`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GranuleRestart {
+    pub ease_deg: f64,
+    pub rate_deg_per_s: f64,
 }
 
 impl GranuleShake {
@@ -57,8 +72,8 @@ impl GranuleShake {
     pub fn load_beside(dir: &Path) -> Result<Option<Self>, ControlError> {
         let fields = "fields: idle_mm, flowing_mm, hz, full_flow_g_per_s, slow_below_g, \
                       slow_rate_deg_per_s, slow_back_rate_deg_per_s, and optionally \
-                      pour_back_rate_deg_per_s, hold_above_g_per_s; delete the file for no \
-                      shake";
+                      pour_back_rate_deg_per_s, hold_above_g_per_s, restart {ease_deg, \
+                      rate_deg_per_s}; delete the file for no shake";
         Ok(load_json_beside(dir, GRANULE_SHAKE_FILE, fields, Self::validate)?.map(|(s, _)| s))
     }
 
@@ -87,6 +102,14 @@ impl GranuleShake {
         }
         if self.hold_above_g_per_s.is_some_and(|f| !(f.is_finite() && f > 0.0)) {
             return Err("granule_shake.hold_above_g_per_s must be a flow > 0 g/s");
+        }
+        if let Some(r) = self.restart {
+            if !((0.0..=30.0).contains(&r.ease_deg)) {
+                return Err("granule_shake.restart.ease_deg must lie in 0..=30 deg");
+            }
+            if !(r.rate_deg_per_s.is_finite() && r.rate_deg_per_s > 0.0) {
+                return Err("granule_shake.restart.rate_deg_per_s must be a rate > 0 deg/s");
+            }
         }
         Ok(())
     }
@@ -281,7 +304,12 @@ mod tests {
             slow_back_rate_deg_per_s: 0.3,
             pour_back_rate_deg_per_s: None,
             hold_above_g_per_s: None,
+            restart: None,
         }
+    }
+
+    fn restart(ease_deg: f64, rate_deg_per_s: f64) -> GranuleRestart {
+        GranuleRestart { ease_deg, rate_deg_per_s }
     }
 
     #[test]
@@ -358,14 +386,18 @@ mod tests {
 
     #[test]
     fn a_shake_file_out_of_range_or_misspelt_is_an_error_naming_it() {
-        let ok = serde_json::to_string(&shake()).unwrap();
-        assert_eq!(shake_in(&ok).1.unwrap(), Some(shake()));
+        for good in [shake(), GranuleShake { restart: Some(restart(3.0, 1.0)), ..shake() }] {
+            let ok = serde_json::to_string(&good).unwrap();
+            assert_eq!(shake_in(&ok).1.unwrap(), Some(good));
+        }
         for (bad, field) in [
             (GranuleShake { hz: 8.0, ..shake() }, "hz"),
             (GranuleShake { idle_mm: 40.0, ..shake() }, "idle_mm"),
             (GranuleShake { slow_rate_deg_per_s: 0.0, ..shake() }, "slow_rate_deg_per_s"),
             (GranuleShake { pour_back_rate_deg_per_s: Some(-1.0), ..shake() }, "pour_back_rate"),
             (GranuleShake { hold_above_g_per_s: Some(0.0), ..shake() }, "hold_above_g_per_s"),
+            (GranuleShake { restart: Some(restart(40.0, 0.5)), ..shake() }, "restart.ease_deg"),
+            (GranuleShake { restart: Some(restart(3.0, 0.0)), ..shake() }, "restart.rate"),
         ] {
             let e = shake_in(&serde_json::to_string(&bad).unwrap()).1.unwrap_err().to_string();
             assert!(e.contains(&format!("granule_shake.{field}")), "{e}");
