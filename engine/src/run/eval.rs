@@ -239,8 +239,15 @@ pub async fn run_trial_timed(
         SetUpError::Pick(e) => EvalError::Pick(e),
         SetUpError::Baseline(reason) => EvalError::Baseline(reason),
     })?;
-    let result = executor.pour(&spec, controller, observer).await;
+    let mut result = executor.pour(&spec, controller, observer).await;
     let truth = sim.sim.truth();
+    // An aborted pour is judged by what landed. Its step ends on the last reading the
+    // monitor trusted, which can come from before the fault: a balance that jumps by an
+    // avalanche's 44 g in one reading is distrusted, and the pour ends on the reading
+    // before the jump, while the simulator knows what is in the vessel.
+    if matches!(result.outcome, PourOutcome::Aborted { .. }) {
+        result.set_final_g(truth.landed_g);
+    }
     Ok(TrialResult {
         trial: trial.clone(),
         granular: material.is_granular(),
@@ -329,6 +336,63 @@ mod tests {
                 assert!(r.result.final_g > 0.0, "{name} {target_g} g poured nothing");
             }
         }
+    }
+
+    use crate::run::control::{ControlError, Decision, PourContext, PourHistory, Provenance};
+
+    /// Tips the container to its largest tilt at once and holds it there.
+    struct Dump;
+
+    impl Controller for Dump {
+        fn name(&self) -> &str {
+            "dump"
+        }
+
+        fn provenance(&self) -> Provenance {
+            Provenance::built_in("dump", serde_json::Value::Null, Vec::new())
+        }
+
+        fn reset(&mut self, _context: &PourContext) -> Result<(), ControlError> {
+            Ok(())
+        }
+
+        fn act(
+            &mut self,
+            _history: &PourHistory,
+            context: &PourContext,
+        ) -> Result<Decision, ControlError> {
+            Ok(Decision::Move(context.start_pose.with_roll_deg(context.max_tilt_deg)))
+        }
+    }
+
+    #[tokio::test]
+    async fn an_aborted_pour_is_judged_by_what_landed_not_by_its_last_trusted_reading() {
+        let library = ProfileLibrary::builtin().unwrap();
+        let trial = Trial {
+            material: "almonds".into(),
+            container: "D".into(),
+            target_g: 20.0,
+            fill_fraction: 0.6,
+            seed: 4,
+            time_limit_s: 15.0,
+        };
+        let r = run_trial(
+            &library,
+            &trial,
+            &SimConfig::default(),
+            ExecutorConfig::default(),
+            &mut Dump,
+            &mut NoObserver,
+        )
+        .await
+        .unwrap();
+        let x = &r.result;
+        let trip = x.trip.as_ref().expect("a dump trips the monitor");
+        assert!(matches!(x.outcome, PourOutcome::Aborted { .. }), "{x:?}");
+        assert_eq!(x.final_g, r.landed_g);
+        assert!(x.final_g > trip.dispensed_at_trip_g + 5.0, "{x:?}, landed {}", r.landed_g);
+        assert!((x.signed_error_g - (r.landed_g - 20.0)).abs() < 1e-9);
+        assert_eq!(x.overshoot_g, x.signed_error_g.max(0.0));
     }
 
     #[test]

@@ -281,6 +281,14 @@ impl PourResult {
     pub fn abs_error_g(&self) -> f64 {
         self.signed_error_g.abs()
     }
+
+    /// Sets the final mass, grams, and the errors that follow from it.
+    pub fn set_final_g(&mut self, final_g: f64) {
+        self.final_g = final_g;
+        self.signed_error_g = final_g - self.target_g;
+        self.overshoot_g = self.signed_error_g.max(0.0);
+        self.undershoot_g = (-self.signed_error_g).max(0.0);
+    }
 }
 
 /// Executes pours on one station.
@@ -383,13 +391,12 @@ impl<'a> Executor<'a> {
                 (dispensed_g, settled, pour_s, PourOutcome::Aborted { reason })
             }
         };
-        let signed_error_g = final_g - spec.target_g;
-        PourResult {
+        let mut result = PourResult {
             target_g: spec.target_g,
             final_g,
-            signed_error_g,
-            overshoot_g: signed_error_g.max(0.0),
-            undershoot_g: (-signed_error_g).max(0.0),
+            signed_error_g: 0.0,
+            overshoot_g: 0.0,
+            undershoot_g: 0.0,
             duration_s: self.station.clock.now_s() - start_s,
             pour_s,
             controller: controller.name().to_string(),
@@ -398,7 +405,9 @@ impl<'a> Executor<'a> {
             late_ticks: progress.late_ticks,
             max_planning_s: progress.max_planning_s,
             trip,
-        }
+        };
+        result.set_final_g(final_g);
+        result
     }
 
     async fn pour_phases(

@@ -50,7 +50,8 @@ pub fn table1(runs: &[Run], per_cell: usize, seed: u64) -> Result<Vec<Output>, E
         "# Table I (simulator): in-distribution, container A\n\n\
          Water and honey (liquids), coix (granules); targets 10, 20, 30 g; {per_cell} trials \
          per material and target; seed {seed}; every pour at the protocol's time budget \
-         (15 s up to 30 g). Paper columns: MAE / Succ@1g / over / under on the real robot.\n\n\
+         (15 s up to 30 g); an aborted pour judged by what landed. Paper columns: MAE / \
+         Succ@1g / over / under on the real robot.\n\n\
          | method | group | trials | MAE g | Succ@1g | over / under g | max g | mean pour s | spilled g | budget reached | late ticks | paper |\n\
          |---|---|---|---|---|---|---|---|---|---|---|---|\n"
     );
@@ -134,8 +135,8 @@ pub fn table2(
     let mut md = format!(
         "# Table II (simulator): zero-shot across containers and materials, QuaMa\n\n\
          A cell is the MAE (g) of {} pours: targets {} g x {reps} repetitions (seed {seed}), \
-         fill 30 to 90 %, the protocol's time budget. Trained on container A with water, \
-         honey and coix only.\n\n| container |",
+         fill 30 to 90 %, the protocol's time budget; an aborted pour judged by what landed. \
+         Trained on container A with water, honey and coix only.\n\n| container |",
         targets_g.len() * reps,
         targets.join(", ")
     );
