@@ -5,8 +5,9 @@
 //! from container A ten times (seeds 0 to 9) at the protocol's budget and prints each pour.
 //! `POUR_CONTROLLER=bc|bc-vanilla|quama|quama-vanilla` pours with a learned controller
 //! instead (weights from `POUR_WEIGHTS`, default the shipped ones), `TELEOP_TRACE=1`
-//! prints every pour tick, `TELEOP_FIRST=N` starts at seed N and `TELEOP_SETTINGS` (a JSON
-//! object) overrides the demonstrator's settings.
+//! prints every pour tick, `TELEOP_FIRST=N` starts at seed N (a trial's seed from an
+//! evaluation's JSON replays it, with `TELEOP_FILL` its fill fraction, default 0.6) and
+//! `TELEOP_SETTINGS` (a JSON object) overrides the demonstrator's settings.
 
 use quama_engine::language::budget::default_time_limit_s;
 use quama_engine::run::control::bc::BcController;
@@ -41,17 +42,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let material = args.first().map_or("water", String::as_str).to_string();
     let target_g: f64 = args.get(1).map_or(Ok(20.0), |a| a.parse())?;
     let pours: u64 = args.get(2).map_or(Ok(10), |a| a.parse())?;
+    let first: u64 = std::env::var("TELEOP_FIRST").ok().and_then(|v| v.parse().ok()).unwrap_or(0);
     let container = args.get(3).map_or("A", String::as_str).to_string();
     let library = ProfileLibrary::builtin().map_err(|d| d.to_string())?;
     let runtime = tokio::runtime::Builder::new_current_thread().build()?;
     let mut errors = Vec::new();
-    for seed in std::env::var("TELEOP_FIRST").ok().and_then(|v| v.parse().ok()).unwrap_or(0)..pours
-    {
+    for seed in first..first + pours {
         let trial = Trial {
             material: material.clone(),
             container: container.clone(),
             target_g,
-            fill_fraction: 0.6,
+            fill_fraction: std::env::var("TELEOP_FILL")
+                .ok()
+                .and_then(|v| v.parse().ok())
+                .unwrap_or(0.6),
             seed,
             time_limit_s: default_time_limit_s(target_g),
         };

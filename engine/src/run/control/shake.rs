@@ -7,8 +7,9 @@
 //! the weights says how, and its absence means no shake (the policy's motion alone). The
 //! models see the pour without the shake ([`without_shake`]), as they learned it. The
 //! same file bounds the executed tilt where the policy's draws pour worst: slowed near the
-//! target, falling slowly from the first grains, and held while an avalanche runs; and it
-//! says how a stalled pour climbs again ([`GranuleRestart`]).
+//! target, falling slowly from the first grains, held while an avalanche runs, and never
+//! climbing faster than a cap; and it says how a stalled pour climbs again
+//! ([`GranuleRestart`]).
 
 use std::borrow::Cow;
 use std::path::Path;
@@ -54,6 +55,12 @@ pub struct GranuleShake {
     /// avalanche often holds the tilt the pile has just fallen back from).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub restart: Option<GranuleRestart>,
+    /// The executed tilt never climbs faster than this, deg/s (none: as the policy has
+    /// it). The demonstrator's fastest climb is 30 deg/s, but the policy's draws now and
+    /// then jump by 25 degrees in a tick, through the onset or on from the first grains,
+    /// and a quiet pile tipped that far lets tens of grams go at once.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_climb_deg_per_s: Option<f64>,
 }
 
 /// A stalled granular pour climbs fast to `ease_deg` under the estimated onset, then at
@@ -73,7 +80,7 @@ impl GranuleShake {
         let fields = "fields: idle_mm, flowing_mm, hz, full_flow_g_per_s, slow_below_g, \
                       slow_rate_deg_per_s, slow_back_rate_deg_per_s, and optionally \
                       pour_back_rate_deg_per_s, hold_above_g_per_s, restart {ease_deg, \
-                      rate_deg_per_s}; delete the file for no shake";
+                      rate_deg_per_s}, max_climb_deg_per_s; delete the file for no shake";
         Ok(load_json_beside(dir, GRANULE_SHAKE_FILE, fields, Self::validate)?.map(|(s, _)| s))
     }
 
@@ -102,6 +109,9 @@ impl GranuleShake {
         }
         if self.hold_above_g_per_s.is_some_and(|f| !(f.is_finite() && f > 0.0)) {
             return Err("granule_shake.hold_above_g_per_s must be a flow > 0 g/s");
+        }
+        if self.max_climb_deg_per_s.is_some_and(|r| !(r.is_finite() && r > 0.0)) {
+            return Err("granule_shake.max_climb_deg_per_s must be a rate > 0 deg/s");
         }
         if let Some(r) = self.restart {
             if !((0.0..=30.0).contains(&r.ease_deg)) {
@@ -163,24 +173,34 @@ impl GranuleShake {
         context: &PourContext,
     ) -> (f32, f32) {
         let per_tick = |rate_deg_per_s: f64| (rate_deg_per_s * context.period_s) as f32;
+        let climb_cap = self.max_climb_deg_per_s.map_or(f32::MAX, |r| last_roll_deg + per_tick(r));
         let seen = quantity_g > FLOW_SEEN_G;
-        // Below the onset, before any grain, the climb is the approach's.
+        let slow = context.target_g - quantity_g < self.slow_below_g;
         let near_onset = last_roll_deg >= onset_tilt_deg - SHAKE_NEAR_ONSET_DEG;
-        if context.target_g - quantity_g < self.slow_below_g && (seen || near_onset) {
+        if slow && (seen || near_onset) {
             // Neither way fast: the policy's per-tick draws dip by degrees, and dips that
             // the slow climb must win back leave the pour short on its budget.
             return (
                 last_roll_deg - per_tick(self.slow_back_rate_deg_per_s),
-                last_roll_deg + per_tick(self.slow_rate_deg_per_s),
+                (last_roll_deg + per_tick(self.slow_rate_deg_per_s)).min(climb_cap),
             );
         }
         if !seen {
-            return (f32::MIN, f32::MAX);
+            // Below the onset, before any grain, the climb is the approach's; near the
+            // target it runs free only up to where the slow climb begins, never past it in
+            // one jump.
+            let high = if slow {
+                (onset_tilt_deg - SHAKE_NEAR_ONSET_DEG)
+                    .max(last_roll_deg + per_tick(self.slow_rate_deg_per_s))
+            } else {
+                f32::MAX
+            };
+            return (f32::MIN, high.min(climb_cap));
         }
         let low = self.pour_back_rate_deg_per_s.map_or(f32::MIN, |r| last_roll_deg - per_tick(r));
         // While an avalanche runs, tipping further only adds to it.
         let hold = self.hold_above_g_per_s.is_some_and(|g_per_s| flow_g_per_s >= g_per_s);
-        (low, if hold { last_roll_deg } else { f32::MAX })
+        (low, if hold { last_roll_deg } else { climb_cap })
     }
 }
 
@@ -305,6 +325,7 @@ mod tests {
             pour_back_rate_deg_per_s: None,
             hold_above_g_per_s: None,
             restart: None,
+            max_climb_deg_per_s: None,
         }
     }
 
@@ -341,6 +362,31 @@ mod tests {
         let far = crate::run::control::test_history(&[5.0; 5], 45.0);
         assert_eq!(turn(&far, &mut ShakeState::default(), 5.0).1, 5.0);
         assert_eq!(turn(&far, &mut ShakeState::default(), -5.0).1, -5.0);
+    }
+
+    #[test]
+    fn the_tilt_never_jumps_past_the_slow_climb_nor_climbs_faster_than_its_cap() {
+        let coix = crate::run::control::test_context("coix");
+        let turn = |shake: &GranuleShake, target_g: f64, quantities: &[f64], by_deg: f32| {
+            let context = PourContext { target_g, ..coix.clone() };
+            let h = crate::run::control::test_history(quantities, 20.0);
+            let mut action = in_pour_frame(h.last_action().unwrap(), &context);
+            let before = action[3];
+            action[3] += by_deg;
+            ShakeState::default().apply(shake, &mut action, 40.0, &h, &context);
+            action[3] - before
+        };
+        // 10 g to go from 20 deg, the onset at 40, nothing seen: a 30 deg jump stops where
+        // the slow climb begins, 3 deg under the onset. With 20 g to go it stands.
+        assert!((turn(&shake(), 10.0, &[0.0; 5], 30.0) - 17.0).abs() < 1e-4);
+        assert_eq!(turn(&shake(), 20.0, &[0.0; 5], 30.0), 30.0);
+        // Capped at 20 deg/s: 2 deg a tick before the first grains and after them, and a
+        // fall stands.
+        let capped = GranuleShake { max_climb_deg_per_s: Some(20.0), ..shake() };
+        assert!((turn(&capped, 20.0, &[0.0; 5], 30.0) - 2.0).abs() < 1e-4);
+        assert!((turn(&capped, 30.0, &[4.0, 4.5, 5.0], 30.0) - 2.0).abs() < 1e-4);
+        assert_eq!(turn(&capped, 30.0, &[4.0, 4.5, 5.0], -5.0), -5.0);
+        assert_eq!(turn(&capped, 30.0, &[4.0, 4.5, 5.0], 1.0), 1.0);
     }
 
     #[test]
@@ -386,7 +432,9 @@ mod tests {
 
     #[test]
     fn a_shake_file_out_of_range_or_misspelt_is_an_error_naming_it() {
-        for good in [shake(), GranuleShake { restart: Some(restart(3.0, 1.0)), ..shake() }] {
+        let capped = GranuleShake { max_climb_deg_per_s: Some(20.0), ..shake() };
+        for good in [shake(), GranuleShake { restart: Some(restart(3.0, 1.0)), ..shake() }, capped]
+        {
             let ok = serde_json::to_string(&good).unwrap();
             assert_eq!(shake_in(&ok).1.unwrap(), Some(good));
         }
@@ -398,6 +446,7 @@ mod tests {
             (GranuleShake { hold_above_g_per_s: Some(0.0), ..shake() }, "hold_above_g_per_s"),
             (GranuleShake { restart: Some(restart(40.0, 0.5)), ..shake() }, "restart.ease_deg"),
             (GranuleShake { restart: Some(restart(3.0, 0.0)), ..shake() }, "restart.rate"),
+            (GranuleShake { max_climb_deg_per_s: Some(0.0), ..shake() }, "max_climb_deg_per_s"),
         ] {
             let e = shake_in(&serde_json::to_string(&bad).unwrap()).1.unwrap_err().to_string();
             assert!(e.contains(&format!("granule_shake.{field}")), "{e}");
