@@ -18,6 +18,7 @@ use quama_models::policy::POSE_DIM;
 use serde::{Deserialize, Serialize};
 
 use super::learned::{in_pour_frame, load_json_beside, FLOW_SEEN_G};
+use super::onset::avalanche_g;
 use super::{ControlError, PourContext, PourHistory};
 
 /// The shake's file in a weights folder, when the granule policies there want one.
@@ -61,6 +62,12 @@ pub struct GranuleShake {
     /// and a quiet pile tipped that far lets tens of grams go at once.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_climb_deg_per_s: Option<f64>,
+    /// The slow climb also begins with less than this many of the container's avalanches
+    /// to go ([`avalanche_g`]), when that is more than `slow_below_g` (none: `slow_below_g`
+    /// alone). `slow_below_g` is about one avalanche from container A; a wide container's
+    /// is twice that, and a fast climb lets it go whole.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub slow_below_avalanches: Option<f64>,
 }
 
 /// A stalled granular pour climbs fast to `ease_deg` under the estimated onset, then at
@@ -80,7 +87,7 @@ impl GranuleShake {
         let fields = "fields: idle_mm, flowing_mm, hz, full_flow_g_per_s, slow_below_g, \
                       slow_rate_deg_per_s, slow_back_rate_deg_per_s, and optionally \
                       pour_back_rate_deg_per_s, hold_above_g_per_s, restart {ease_deg, \
-                      rate_deg_per_s}, max_climb_deg_per_s; delete the file for no shake";
+                      rate_deg_per_s}, max_climb_deg_per_s, slow_below_avalanches; delete the file for no shake";
         Ok(load_json_beside(dir, GRANULE_SHAKE_FILE, fields, Self::validate)?.map(|(s, _)| s))
     }
 
@@ -113,6 +120,9 @@ impl GranuleShake {
         if self.max_climb_deg_per_s.is_some_and(|r| !(r.is_finite() && r > 0.0)) {
             return Err("granule_shake.max_climb_deg_per_s must be a rate > 0 deg/s");
         }
+        if self.slow_below_avalanches.is_some_and(|n| !(n.is_finite() && n >= 0.0)) {
+            return Err("granule_shake.slow_below_avalanches must be a number >= 0");
+        }
         if let Some(r) = self.restart {
             if !((0.0..=30.0).contains(&r.ease_deg)) {
                 return Err("granule_shake.restart.ease_deg must lie in 0..=30 deg");
@@ -131,6 +141,8 @@ impl GranuleShake {
 pub struct ShakeState {
     amplitude_mm: f64,
     phase_rad: f64,
+    /// Grams to go under which the climb is slow, set at the pour's first tick.
+    slow_below_g: Option<f64>,
 }
 
 /// The history to show the models: the pour [`without_shake`] when it is being shaken, else
@@ -163,6 +175,14 @@ const SHAKE_LAG_S: f64 = 0.15;
 const SHAKE_NEAR_ONSET_DEG: f32 = 3.0;
 
 impl GranuleShake {
+    /// Grams to go under which the climb is slow, for this pour's container and fill.
+    pub fn slow_below_g(&self, context: &PourContext) -> f64 {
+        let avalanche = self.slow_below_avalanches.and_then(|n| {
+            avalanche_g(&context.material, &context.container, context.fill_g).map(|g| n * g)
+        });
+        avalanche.map_or(self.slow_below_g, |g| g.max(self.slow_below_g))
+    }
+
     /// The bounds on this tick's roll in the pour frame, deg, given the last commanded one.
     fn tilt_bounds_deg(
         &self,
@@ -170,12 +190,13 @@ impl GranuleShake {
         onset_tilt_deg: f32,
         quantity_g: f64,
         flow_g_per_s: f64,
+        slow_below_g: f64,
         context: &PourContext,
     ) -> (f32, f32) {
         let per_tick = |rate_deg_per_s: f64| (rate_deg_per_s * context.period_s) as f32;
         let climb_cap = self.max_climb_deg_per_s.map_or(f32::MAX, |r| last_roll_deg + per_tick(r));
         let seen = quantity_g > FLOW_SEEN_G;
-        let slow = context.target_g - quantity_g < self.slow_below_g;
+        let slow = context.target_g - quantity_g < slow_below_g;
         let near_onset = last_roll_deg >= onset_tilt_deg - SHAKE_NEAR_ONSET_DEG;
         if slow && (seen || near_onset) {
             // Neither way fast: the policy's per-tick draws dip by degrees, and dips that
@@ -218,6 +239,7 @@ impl ShakeState {
         let (Some(now), Some(flow_g_per_s)) = (history.latest(), history.flow_g_per_s(2)) else {
             return;
         };
+        let slow_below_g = *self.slow_below_g.get_or_insert_with(|| shake.slow_below_g(context));
         if let Some(last) = history.actions.last() {
             let last_roll = in_pour_frame(last, context)[3];
             let (low, high) = shake.tilt_bounds_deg(
@@ -225,6 +247,7 @@ impl ShakeState {
                 onset_tilt_deg,
                 now.quantity_g,
                 flow_g_per_s,
+                slow_below_g,
                 context,
             );
             action[3] = action[3].clamp(low, high);
@@ -326,6 +349,7 @@ mod tests {
             hold_above_g_per_s: None,
             restart: None,
             max_climb_deg_per_s: None,
+            slow_below_avalanches: None,
         }
     }
 
@@ -390,6 +414,34 @@ mod tests {
     }
 
     #[test]
+    fn the_slow_climb_begins_sooner_from_a_container_that_lets_larger_avalanches_go() {
+        let in_a = crate::run::control::test_context("coix");
+        let library = crate::ProfileLibrary::builtin().unwrap();
+        let in_e =
+            PourContext { container: library.container("E").unwrap().clone(), ..in_a.clone() };
+        let by_avalanche = GranuleShake { slow_below_avalanches: Some(1.5), ..shake() };
+        let (zone_a, zone_e) = (by_avalanche.slow_below_g(&in_a), by_avalanche.slow_below_g(&in_e));
+        assert!(12.0 < zone_a && zone_a < 22.0 && zone_e > zone_a + 4.0, "{zone_a} {zone_e}");
+        // Without the field the zone is slow_below_g, whatever the container.
+        assert_eq!(shake().slow_below_g(&in_e), 12.0);
+        let turn = |shake: &GranuleShake, context: &PourContext, target_g: f64| {
+            let context = PourContext { target_g, ..context.clone() };
+            let h = crate::run::control::test_history(&[0.0; 5], 38.0);
+            let mut action = in_pour_frame(h.last_action().unwrap(), &context);
+            let before = action[3];
+            action[3] += 5.0;
+            ShakeState::default().apply(shake, &mut action, 40.0, &h, &context);
+            action[3] - before
+        };
+        // Near the onset, nothing poured, a zone's width above the target from A: from
+        // the bowl the climb is slow (0.06 deg a tick), from the cup it is free.
+        let target_g = zone_a + 1.0;
+        assert!((turn(&by_avalanche, &in_e, target_g) - 0.06).abs() < 1e-4);
+        assert_eq!(turn(&by_avalanche, &in_a, target_g), 5.0);
+        assert_eq!(turn(&shake(), &in_e, target_g), 5.0);
+    }
+
+    #[test]
     fn from_the_first_grains_the_tilt_falls_slowly_and_holds_in_an_avalanche_when_asked() {
         let coix = crate::run::control::test_context("coix");
         let capped = GranuleShake { pour_back_rate_deg_per_s: Some(3.0), ..shake() };
@@ -432,7 +484,11 @@ mod tests {
 
     #[test]
     fn a_shake_file_out_of_range_or_misspelt_is_an_error_naming_it() {
-        let capped = GranuleShake { max_climb_deg_per_s: Some(20.0), ..shake() };
+        let capped = GranuleShake {
+            max_climb_deg_per_s: Some(20.0),
+            slow_below_avalanches: Some(2.0),
+            ..shake()
+        };
         for good in [shake(), GranuleShake { restart: Some(restart(3.0, 1.0)), ..shake() }, capped]
         {
             let ok = serde_json::to_string(&good).unwrap();
@@ -447,6 +503,7 @@ mod tests {
             (GranuleShake { restart: Some(restart(40.0, 0.5)), ..shake() }, "restart.ease_deg"),
             (GranuleShake { restart: Some(restart(3.0, 0.0)), ..shake() }, "restart.rate"),
             (GranuleShake { max_climb_deg_per_s: Some(0.0), ..shake() }, "max_climb_deg_per_s"),
+            (GranuleShake { slow_below_avalanches: Some(-1.0), ..shake() }, "slow_below_aval"),
         ] {
             let e = shake_in(&serde_json::to_string(&bad).unwrap()).1.unwrap_err().to_string();
             assert!(e.contains(&format!("granule_shake.{field}")), "{e}");
