@@ -445,8 +445,8 @@ impl Finish {
 /// [`RESTART_CREEP_DEG_PER_S`] beyond it (MPAR may add to it, never take it back). A reading
 /// that rises, but too slowly to finish within the budget ([`too_slow_to_finish`]), gets
 /// that creep from the tilt it is at, as the least the chunk climbs. A granular pour
-/// restarts only when `granule_shake.json` says how ([`GranuleRestart`]) and only from
-/// stillness: after an avalanche the policy often holds the tilt the pile has just fallen
+/// restarts only when `granule_shake.json` says how ([`GranuleRestart`]), from stillness
+/// and, when it asks, from a trickle too slow to finish, at its slow rate: after an avalanche the policy often holds the tilt the pile has just fallen
 /// back from, degrees under the next one, until the budget runs out. It climbs fast to a
 /// few degrees under the onset, then slowly enough for the shaken pile to creep. Without
 /// the file granules are left alone: a liquid's rates set off an avalanche. Returns
@@ -463,13 +463,14 @@ pub fn restart_if_stalled(
         return false;
     }
     let still = reading_still(history, context);
-    // A granular pour restarts only from stillness: a trickle too slow is a pile creeping,
-    // and tipping it faster sets off an avalanche.
+    // A granular pour restarts from stillness, or from a trickle too slow when the file
+    // asks: tipping a creeping pile faster than its slow rate sets off an avalanche.
     let (ease_deg, near_rate_deg_per_s, creep_deg_per_s, moving) = if !context.granular() {
         let moving = too_slow_to_finish(history, context);
         (RESTART_EASE_DEG, RESTART_RATE_DEG_PER_S, RESTART_CREEP_DEG_PER_S, moving)
     } else if let Some(r) = granule_restart {
-        (r.ease_deg as f32, r.rate_deg_per_s as f32, r.rate_deg_per_s as f32, false)
+        let moving = r.when_too_slow && too_slow_to_finish(history, context);
+        (r.ease_deg as f32, r.rate_deg_per_s as f32, r.rate_deg_per_s as f32, moving)
     } else {
         return false;
     };
@@ -619,7 +620,7 @@ mod tests {
     #[test]
     fn a_still_short_granular_pour_climbs_fast_then_slowly_when_the_shake_file_says_how() {
         let coix = context("coix");
-        let restart = GranuleRestart { ease_deg: 5.0, rate_deg_per_s: 0.5 };
+        let restart = GranuleRestart { ease_deg: 5.0, rate_deg_per_s: 0.5, when_too_slow: false };
         let below = history(&[8.0; 12], 30.0);
         let obs = observation(&below, &coix);
         let onset = obs.onset_tilt_deg;
@@ -647,6 +648,17 @@ mod tests {
         let obs = observation(&creeping, &coix);
         let mut chunk = vec![obs.pose; 8];
         assert!(!restart_if_stalled(&mut chunk, &obs, &creeping, &coix, Some(&restart)));
+        // Unless the file asks: then a trickle too slow to finish (0.1 g/s, 11.8 g short
+        // with 12.9 s left) creeps on at the slow rate from the tilt it is at.
+        let asked = GranuleRestart { when_too_slow: true, ..restart };
+        assert!(restart_if_stalled(&mut chunk, &obs, &creeping, &coix, Some(&asked)));
+        let climb: Vec<f32> = chunk.iter().map(|a| a[3] - obs.pose[3]).collect();
+        assert!((climb[0] - 0.05).abs() < 1e-4 && (climb[7] - 0.4).abs() < 1e-4, "{climb:?}");
+        // A trickle fast enough to finish is left alone all the same.
+        let enough = history(&two_seconds(17.0, 1.0, 1.0), f64::from(onset));
+        let obs = observation(&enough, &coix);
+        let mut chunk = vec![obs.pose; 8];
+        assert!(!restart_if_stalled(&mut chunk, &obs, &enough, &coix, Some(&asked)));
     }
 
     /// 22 readings a tick apart: `rise_before_g` over the second before last, then

@@ -78,6 +78,10 @@ pub struct GranuleShake {
 pub struct GranuleRestart {
     pub ease_deg: f64,
     pub rate_deg_per_s: f64,
+    /// A trickle too slow to finish within the budget also creeps on at `rate_deg_per_s`
+    /// from the tilt it is at (false: only stillness restarts a granular pour).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub when_too_slow: bool,
 }
 
 impl GranuleShake {
@@ -87,7 +91,8 @@ impl GranuleShake {
         let fields = "fields: idle_mm, flowing_mm, hz, full_flow_g_per_s, slow_below_g, \
                       slow_rate_deg_per_s, slow_back_rate_deg_per_s, and optionally \
                       pour_back_rate_deg_per_s, hold_above_g_per_s, restart {ease_deg, \
-                      rate_deg_per_s}, max_climb_deg_per_s, slow_below_avalanches; delete the file for no shake";
+                      rate_deg_per_s, when_too_slow}, max_climb_deg_per_s, \
+                      slow_below_avalanches; delete the file for no shake";
         Ok(load_json_beside(dir, GRANULE_SHAKE_FILE, fields, Self::validate)?.map(|(s, _)| s))
     }
 
@@ -354,7 +359,7 @@ mod tests {
     }
 
     fn restart(ease_deg: f64, rate_deg_per_s: f64) -> GranuleRestart {
-        GranuleRestart { ease_deg, rate_deg_per_s }
+        GranuleRestart { ease_deg, rate_deg_per_s, when_too_slow: false }
     }
 
     #[test]
@@ -489,8 +494,14 @@ mod tests {
             slow_below_avalanches: Some(2.0),
             ..shake()
         };
-        for good in [shake(), GranuleShake { restart: Some(restart(3.0, 1.0)), ..shake() }, capped]
-        {
+        let too_slow = GranuleRestart { when_too_slow: true, ..restart(3.0, 1.0) };
+        let restarts = GranuleShake { restart: Some(too_slow), ..shake() };
+        for good in [
+            shake(),
+            GranuleShake { restart: Some(restart(3.0, 1.0)), ..shake() },
+            capped,
+            restarts,
+        ] {
             let ok = serde_json::to_string(&good).unwrap();
             assert_eq!(shake_in(&ok).1.unwrap(), Some(good));
         }
