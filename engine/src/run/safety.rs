@@ -8,7 +8,8 @@
 //!   while the container is tilted well past the tilt at which its contents must flow,
 //!   unless the arm stands still off its command: the stall check names that), a
 //!   jump no flow from this container and material can make between two readings (the bound
-//!   comes from the profiles, [`PourBounds::max_flow_g_per_s`]), a net reading below zero
+//!   comes from the profiles, [`PourBounds::max_flow_g_per_s`], and for a granule one
+//!   avalanche, [`PourBounds::avalanche_g`]), a net reading below zero
 //!   or falling well below what it has shown (the pan only gains), an overload;
 //! - arm: a reported tilt beyond the container's safe tilt, a reported pose that jumps
 //!   further in one period than an arm can move, a position off the sphere the executor
@@ -31,6 +32,7 @@ use quama_station::{Pose, ScaleInfo, ScaleReading, WeightStatus};
 use serde::{Deserialize, Serialize};
 
 use crate::language::profile::{ContainerProfile, MaterialKind, MaterialProfile};
+use crate::run::control::onset::avalanche_g;
 use crate::run::executor::Phase;
 
 /// Limits the monitor enforces (the profile-derived ones are in [`PourBounds`]).
@@ -271,6 +273,10 @@ pub struct PourBounds {
     /// weir over the whole opening with a 12 mm head (film flow only lowers it); for a
     /// granule Beverloo's law through half the opening (the part under a tilted surface).
     pub max_flow_g_per_s: f64,
+    /// The largest avalanche a granule's pile lets go at the lip over this pour's fills,
+    /// grams (zero for a liquid): it leaves within a period, faster than the discharge
+    /// bound says (that law holds for a steady stream, not for a surface giving way).
+    pub avalanche_g: f64,
     /// The container's safe tilt, degrees.
     pub safe_tilt_deg: f64,
     /// Dispensed mass that trips the monitor, grams; an attempt that starts past it (a
@@ -337,10 +343,16 @@ impl PourBounds {
             .overdispense_margin_g
             .max(limits.overdispense_fraction * target_g)
             .max(3.0 * tolerance_g);
+        let dispensed_limit_g = target_g + margin_g;
+        let avalanche_g = [fill_g, (fill_g - dispensed_limit_g).max(0.0)]
+            .into_iter()
+            .filter_map(|g| avalanche_g(material, container, g))
+            .fold(0.0, f64::max);
         let mut bounds = PourBounds {
             max_flow_g_per_s,
+            avalanche_g,
             safe_tilt_deg: container.max_safe_tilt_deg,
-            dispensed_limit_g: target_g + margin_g,
+            dispensed_limit_g,
             dispensed_margin_g: margin_g,
             frozen_after_s: limits.frozen_after_s,
             fill_g,
@@ -369,9 +381,12 @@ impl PourBounds {
         bounds
     }
 
-    /// Largest plausible change of the reading over `dt_s`, grams.
+    /// Largest plausible change of the reading over `dt_s`, grams: the largest flow for
+    /// that long, or one avalanche, whichever is more.
     pub fn jump_bound_g(&self, dt_s: f64) -> f64 {
-        self.max_flow_g_per_s * dt_s * JUMP_SAFETY_FACTOR + 10.0 * self.resolution_g + 1.0
+        (self.max_flow_g_per_s * dt_s).max(self.avalanche_g) * JUMP_SAFETY_FACTOR
+            + 10.0 * self.resolution_g
+            + 1.0
     }
 
     /// The tilt at which the contents, `dispensed_g` of them gone, reach the lip, degrees.
@@ -713,6 +728,13 @@ mod tests {
             assert!(b.jump_bound_g(0.1) < 92.6, "{}", b.max_flow_g_per_s);
             assert!(b.jump_bound_g(0.1) > 1.0, "{}", b.max_flow_g_per_s);
         }
+        // A granule's bound holds one avalanche, the largest change a pile makes in a
+        // period: almonds from the jar D shed 6 to 14 g at once, and their discharge
+        // bound alone allowed 7.1 g (Table II's pours from D tripped on 7.4 to 15.4 g jumps).
+        let almonds = bounds("almonds", "D", &limits);
+        assert!(almonds.avalanche_g > 8.0, "{}", almonds.avalanche_g);
+        assert!(almonds.jump_bound_g(0.1) > 2.0 * almonds.avalanche_g, "{almonds:?}");
+        assert!(almonds.jump_bound_g(0.1) < 92.6 && water.avalanche_g == 0.0);
         // A denser liquid carries more mass over the same weir.
         assert!(honey.max_flow_g_per_s > water.max_flow_g_per_s);
         // A narrower opening bounds the flow lower.
