@@ -49,7 +49,8 @@ pub struct Table2Args {
     /// Containers (default A to F).
     #[arg(long, value_delimiter = ',')]
     containers: Vec<String>,
-    /// Materials (default the paper's 7 liquids and 7 granules).
+    /// Materials (default the paper's 7 liquids and 7 granules; `table1`: some of water,
+    /// honey and coix, the same trials as in the whole table).
     #[arg(long, value_delimiter = ',')]
     materials: Vec<String>,
 }
@@ -142,7 +143,8 @@ fn run_one(
     let outputs: Vec<Output> = match e {
         Experiment::Table1 => {
             let n = trials(10, 2);
-            let runs = go(tables::table1_jobs(&TABLE1_METHODS, n, c.seed))?;
+            let jobs = tables::table1_jobs(&TABLE1_METHODS, n, c.seed, &args.materials)?;
+            let runs = go(jobs)?;
             tables::table1(&runs, n, c.seed)?
         }
         Experiment::Table2 => {

@@ -90,13 +90,16 @@ pub enum EvalError {
     Baseline(crate::run::safety::AbortReason),
 }
 
+/// The materials of the baseline trials (Table I's): two liquids and a granule.
+pub const BASELINE_MATERIALS: [&str; 3] = ["water", "honey", "coix"];
+
 /// The paper's in-distribution protocol on container A: `per_cell` trials of each of
 /// water, honey and coix at each of 10, 20 and 30 g, fill levels drawn uniformly from 30 to
 /// 90 % of capacity.
 pub fn baseline_trials(per_cell: usize, seed: u64) -> Vec<Trial> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut trials = Vec::new();
-    for material in ["water", "honey", "coix"] {
+    for material in BASELINE_MATERIALS {
         for target_g in [10.0, 20.0, 30.0] {
             for _ in 0..per_cell {
                 trials.push(Trial {

@@ -375,6 +375,9 @@ pub const RESTART_SHORT_G: f64 = 0.3;
 /// How far the chunk must climb over its length for the policy to count as still
 /// approaching, deg.
 const STALL_CLIMB_DEG: f32 = 1.0;
+/// Windows of stillness after which a pour whose executed tilt has not climbed restarts,
+/// whatever its chunk proposes.
+const HELD_WINDOWS: usize = 2;
 /// A stalled pour within this of the estimated onset counts as at it, deg.
 const AT_ONSET_DEG: f32 = 1.0;
 /// The tilt rate of a restart over its last [`RESTART_EASE_DEG`] to the onset, deg/s.
@@ -439,15 +442,17 @@ impl Finish {
 /// the target often holds it there until the budget runs out, because no demonstration
 /// shows a second approach and a refinement a few degrees wide cannot reach the onset from
 /// there. When the reading has stood still for [`STALL_WINDOW_S`], the pour is more than
-/// [`RESTART_SHORT_G`] short and the chunk does not climb, its tilt becomes a climb at
+/// [`RESTART_SHORT_G`] short and the chunk does not climb (or, still for two windows, the
+/// executed tilt has not: [`held_still`]), its tilt becomes a climb at
 /// [`RESTART_FAR_RATE_DEG_PER_S`], easing to [`RESTART_RATE_DEG_PER_S`] over the last
 /// [`RESTART_EASE_DEG`], up to the onset, or, at the onset already, a creep at
 /// [`RESTART_CREEP_DEG_PER_S`] beyond it (MPAR may add to it, never take it back). A reading
 /// that rises, but too slowly to finish within the budget ([`too_slow_to_finish`]), gets
 /// that creep from the tilt it is at, as the least the chunk climbs. A granular pour
 /// restarts only when `granule_shake.json` says how ([`GranuleRestart`]), from stillness
-/// and, when it asks, from a trickle too slow to finish, at its slow rate: after an avalanche the policy often holds the tilt the pile has just fallen
-/// back from, degrees under the next one, until the budget runs out. It climbs fast to a
+/// and, when it asks, from a trickle too slow to finish, at its slow rate: after an
+/// avalanche the policy often holds the tilt the pile has just fallen back from, degrees
+/// under the next one, until the budget runs out. It climbs fast to a
 /// few degrees under the onset, then slowly enough for the shaken pile to creep. Without
 /// the file granules are left alone: a liquid's rates set off an avalanche. Returns
 /// whether it restarted.
@@ -466,10 +471,10 @@ pub fn restart_if_stalled(
     // A granular pour restarts from stillness, or from a trickle too slow when the file
     // asks: tipping a creeping pile faster than its slow rate sets off an avalanche.
     let (ease_deg, near_rate_deg_per_s, creep_deg_per_s, moving) = if !context.granular() {
-        let moving = too_slow_to_finish(history, context);
+        let moving = too_slow_to_finish(history, context, 0.0);
         (RESTART_EASE_DEG, RESTART_RATE_DEG_PER_S, RESTART_CREEP_DEG_PER_S, moving)
     } else if let Some(r) = granule_restart {
-        let moving = r.when_too_slow && too_slow_to_finish(history, context);
+        let moving = r.when_too_slow && too_slow_to_finish(history, context, r.too_slow_margin_s);
         (r.ease_deg as f32, r.rate_deg_per_s as f32, r.rate_deg_per_s as f32, moving)
     } else {
         return false;
@@ -479,7 +484,7 @@ pub fn restart_if_stalled(
     }
     let (roll_now, onset) = (obs.pose[3], obs.onset_tilt_deg);
     let climb = chunk.last().map_or(0.0, |a| a[3] - roll_now);
-    if still && climb >= STALL_CLIMB_DEG {
+    if still && climb >= STALL_CLIMB_DEG && !held_still(history, context) {
         return false;
     }
     // Below the onset, climb to it; at it with nothing flowing, the estimate was low:
@@ -500,6 +505,24 @@ pub fn restart_if_stalled(
         action[3] = roll_deg.max(action[3]);
     }
     true
+}
+
+/// Whether the reading has stood still for [`HELD_WINDOWS`] windows while the arm's tilt
+/// climbed less than [`STALL_CLIMB_DEG`]: a chunk that ends a degree higher each tick, but
+/// whose first pose (the one executed) does not climb, holds the tilt as surely as a flat
+/// one. Traced on the tuning trials: 40 g of water from the bowl E stood at 28.5 g and
+/// 4 degrees for 14 s, 11.5 g short, while every chunk climbed a degree over its length.
+fn held_still(history: &PourHistory, context: &PourContext) -> bool {
+    let obs = &history.observations;
+    let window_ticks = (STALL_WINDOW_S / context.period_s).round() as usize;
+    let back = obs.len().checked_sub(HELD_WINDOWS * window_ticks + 1);
+    let (Some(then), Some(now)) = (back.map(|i| &obs[i]), obs.last()) else { return false };
+    let roll_deg = |pose: &quama_station::Pose| in_pour_frame(pose, context)[3];
+    let still = (0..HELD_WINDOWS).all(|windows_back| {
+        window_rise(history, context, windows_back)
+            .is_some_and(|(rise_g, _)| rise_g <= STALL_RISE_G)
+    });
+    still && roll_deg(&now.pose) - roll_deg(&then.pose) < STALL_CLIMB_DEG
 }
 
 /// The reading's rise over the [`STALL_WINDOW_S`] that ended `windows_back` windows ago,
@@ -527,7 +550,7 @@ pub fn reading_still(history: &PourHistory, context: &PourContext) -> bool {
 /// kept up for the rest of the time budget, would not reach the target: a policy that
 /// eased a viscous pour back to a trickle (honey from jar D: 0.3 g/s, 4.9 g short with 5 s
 /// left) would otherwise run out of time as surely as one that stopped.
-fn too_slow_to_finish(history: &PourHistory, context: &PourContext) -> bool {
+fn too_slow_to_finish(history: &PourHistory, context: &PourContext, margin_s: f64) -> bool {
     let (Some(first), Some(latest), Some((rise_g, window_s)), Some((rise_before_g, _))) = (
         history.observations.first(),
         history.latest(),
@@ -540,7 +563,7 @@ fn too_slow_to_finish(history: &PourHistory, context: &PourContext) -> bool {
     if rise_g > rise_before_g {
         return false;
     }
-    let left_s = context.time_budget_s - (latest.time_s - first.time_s);
+    let left_s = context.time_budget_s - margin_s - (latest.time_s - first.time_s);
     rise_g / window_s * left_s < context.target_g - latest.quantity_g
 }
 
@@ -618,9 +641,39 @@ mod tests {
     }
 
     #[test]
+    fn a_pour_held_still_for_two_seconds_restarts_whatever_its_chunk_proposes() {
+        let ctx = context("water");
+        // Every chunk ends 2 deg higher, but the tilt executed (its first pose) holds.
+        let climbing_chunk = |obs: &PolicyObservation| {
+            let mut chunk = vec![obs.pose; 8];
+            chunk[7][3] += 2.0;
+            chunk
+        };
+        let one_second = history(&[15.0; 12], 10.0);
+        let obs = observation(&one_second, &ctx);
+        assert!(!restart_if_stalled(&mut climbing_chunk(&obs), &obs, &one_second, &ctx, None));
+        let two_seconds = history(&[15.0; 22], 10.0);
+        let obs = observation(&two_seconds, &ctx);
+        let mut chunk = climbing_chunk(&obs);
+        assert!(restart_if_stalled(&mut chunk, &obs, &two_seconds, &ctx, None));
+        assert!((chunk[0][3] - 13.0).abs() < 1e-4, "{chunk:?}");
+        // A reading that rose in the second before last has not been still for two.
+        let mut rose = vec![14.0; 11];
+        rose.extend([15.0; 11]);
+        let h = history(&rose, 10.0);
+        let obs = observation(&h, &ctx);
+        assert!(!restart_if_stalled(&mut climbing_chunk(&obs), &obs, &h, &ctx, None));
+    }
+
+    #[test]
     fn a_still_short_granular_pour_climbs_fast_then_slowly_when_the_shake_file_says_how() {
         let coix = context("coix");
-        let restart = GranuleRestart { ease_deg: 5.0, rate_deg_per_s: 0.5, when_too_slow: false };
+        let restart = GranuleRestart {
+            ease_deg: 5.0,
+            rate_deg_per_s: 0.5,
+            when_too_slow: false,
+            too_slow_margin_s: 0.0,
+        };
         let below = history(&[8.0; 12], 30.0);
         let obs = observation(&below, &coix);
         let onset = obs.onset_tilt_deg;
@@ -676,7 +729,7 @@ mod tests {
         // 0.2 g in the last second, as in the one before: with 12.9 s left, 2.6 g more of
         // the 4.8 g missing.
         let h = history(&two_seconds(15.2, 0.2, 0.2), 10.0);
-        assert!(too_slow_to_finish(&h, &ctx) && !reading_still(&h, &ctx));
+        assert!(too_slow_to_finish(&h, &ctx, 0.0) && !reading_still(&h, &ctx));
         let obs = observation(&h, &ctx);
         let mut chunk = vec![obs.pose; 8];
         assert!(restart_if_stalled(&mut chunk, &obs, &h, &ctx, None));
@@ -695,11 +748,14 @@ mod tests {
         assert!((slow_climb[7][3] - obs.pose[3] - 2.4).abs() < 1e-4, "{slow_climb:?}");
         // Not a flow that has just begun (faster than the second before), nor one fast
         // enough (0.6 g/s: 7.7 g more).
-        assert!(!too_slow_to_finish(&history(&two_seconds(15.2, 0.0, 0.2), 10.0), &ctx));
-        assert!(!too_slow_to_finish(&history(&two_seconds(15.6, 0.6, 0.6), 10.0), &ctx));
+        assert!(!too_slow_to_finish(&history(&two_seconds(15.2, 0.0, 0.2), 10.0), &ctx, 0.0));
+        let fast = history(&two_seconds(15.6, 0.6, 0.6), 10.0);
+        assert!(!too_slow_to_finish(&fast, &ctx, 0.0));
+        // Judged against a budget 6 s shorter (6.9 s left: 4.1 g of the 4.4 g), too slow.
+        assert!(too_slow_to_finish(&fast, &ctx, 6.0));
         // The fast one is too slow with a budget nearly spent (1.9 s left of 4 s).
         let short = PourContext { time_budget_s: 4.0, ..context("water") };
-        assert!(too_slow_to_finish(&history(&two_seconds(15.6, 0.6, 0.6), 10.0), &short));
+        assert!(too_slow_to_finish(&fast, &short, 0.0));
     }
 
     #[test]

@@ -82,6 +82,14 @@ pub struct GranuleRestart {
     /// from the tilt it is at (false: only stillness restarts a granular pour).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub when_too_slow: bool,
+    /// "Too slow" judges the flow against a budget this much shorter, s (0: the whole
+    /// budget): a creep that begins only once the trickle cannot finish in time ends short.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub too_slow_margin_s: f64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 impl GranuleShake {
@@ -91,7 +99,7 @@ impl GranuleShake {
         let fields = "fields: idle_mm, flowing_mm, hz, full_flow_g_per_s, slow_below_g, \
                       slow_rate_deg_per_s, slow_back_rate_deg_per_s, and optionally \
                       pour_back_rate_deg_per_s, hold_above_g_per_s, restart {ease_deg, \
-                      rate_deg_per_s, when_too_slow}, max_climb_deg_per_s, \
+                      rate_deg_per_s, when_too_slow, too_slow_margin_s}, max_climb_deg_per_s, \
                       slow_below_avalanches; delete the file for no shake";
         Ok(load_json_beside(dir, GRANULE_SHAKE_FILE, fields, Self::validate)?.map(|(s, _)| s))
     }
@@ -134,6 +142,9 @@ impl GranuleShake {
             }
             if !(r.rate_deg_per_s.is_finite() && r.rate_deg_per_s > 0.0) {
                 return Err("granule_shake.restart.rate_deg_per_s must be a rate > 0 deg/s");
+            }
+            if !((0.0..=60.0).contains(&r.too_slow_margin_s)) {
+                return Err("granule_shake.restart.too_slow_margin_s must lie in 0..=60 s");
             }
         }
         Ok(())
@@ -359,7 +370,7 @@ mod tests {
     }
 
     fn restart(ease_deg: f64, rate_deg_per_s: f64) -> GranuleRestart {
-        GranuleRestart { ease_deg, rate_deg_per_s, when_too_slow: false }
+        GranuleRestart { ease_deg, rate_deg_per_s, when_too_slow: false, too_slow_margin_s: 0.0 }
     }
 
     #[test]
@@ -494,7 +505,9 @@ mod tests {
             slow_below_avalanches: Some(2.0),
             ..shake()
         };
-        let too_slow = GranuleRestart { when_too_slow: true, ..restart(3.0, 1.0) };
+        let too_slow =
+            GranuleRestart { when_too_slow: true, too_slow_margin_s: 2.0, ..restart(3.0, 1.0) };
+        let late = GranuleRestart { too_slow_margin_s: -1.0, ..too_slow };
         let restarts = GranuleShake { restart: Some(too_slow), ..shake() };
         for good in [
             shake(),
@@ -515,6 +528,7 @@ mod tests {
             (GranuleShake { restart: Some(restart(3.0, 0.0)), ..shake() }, "restart.rate"),
             (GranuleShake { max_climb_deg_per_s: Some(0.0), ..shake() }, "max_climb_deg_per_s"),
             (GranuleShake { slow_below_avalanches: Some(-1.0), ..shake() }, "slow_below_aval"),
+            (GranuleShake { restart: Some(late), ..shake() }, "restart.too_slow_margin_s"),
         ] {
             let e = shake_in(&serde_json::to_string(&bad).unwrap()).1.unwrap_err().to_string();
             assert!(e.contains(&format!("granule_shake.{field}")), "{e}");

@@ -4,7 +4,7 @@ use std::collections::BTreeSet;
 
 use super::{grid_trials, jobs, metrics, ExperimentError, Job, Method, Metrics, Output, Run};
 use crate::language::profile::ProfileLibrary;
-use crate::run::eval::baseline_trials;
+use crate::run::eval::{baseline_trials, Trial, BASELINE_MATERIALS};
 
 /// Table I's controllers.
 pub const TABLE1_METHODS: [Method; 3] = [Method::Pd, Method::Bc, Method::Quama];
@@ -17,9 +17,25 @@ const PAPER_TABLE1: [(Method, [f64; 8]); 3] = [
     (Method::Quama, [0.170, 100.0, 0.095, 0.075, 0.248, 100.0, 0.080, 0.168]),
 ];
 
-/// Table I's pours: container A; water, honey, coix; 10, 20, 30 g; `per_cell` each.
-pub fn table1_jobs(methods: &[Method], per_cell: usize, seed: u64) -> Vec<Job> {
-    jobs(methods, &baseline_trials(per_cell, seed))
+/// Table I's pours: container A; water, honey, coix; 10, 20, 30 g; `per_cell` each. Given
+/// `materials`, only theirs: the same trials (fills and seeds) as in the whole table.
+pub fn table1_jobs(
+    methods: &[Method],
+    per_cell: usize,
+    seed: u64,
+    materials: &[String],
+) -> Result<Vec<Job>, ExperimentError> {
+    if let Some(m) = materials.iter().find(|m| !BASELINE_MATERIALS.contains(&m.as_str())) {
+        return Err(ExperimentError::Invalid(format!(
+            "Table I pours {}; it has no `{m}` (Table II takes any material)",
+            BASELINE_MATERIALS.join(", ")
+        )));
+    }
+    let trials: Vec<Trial> = baseline_trials(per_cell, seed)
+        .into_iter()
+        .filter(|t| materials.is_empty() || materials.contains(&t.material))
+        .collect();
+    Ok(jobs(methods, &trials))
 }
 
 fn group_row(method: Method, group: &str, m: Option<Metrics>, paper: Option<[f64; 4]>) -> String {
@@ -66,7 +82,7 @@ pub fn table1(runs: &[Run], per_cell: usize, seed: u64) -> Result<Vec<Output>, E
     }
     md += "\n## Per material and target\n\n| method | material | target g | MAE g | Succ@1g | over / under g | mean pour s | spilled g |\n|---|---|---|---|---|---|---|---|\n";
     for &method in &methods {
-        for material in ["water", "honey", "coix"] {
+        for material in BASELINE_MATERIALS {
             for target in [10.0, 20.0, 30.0] {
                 let m = metrics(runs.iter().filter(|r| {
                     r.method == method
@@ -245,4 +261,21 @@ pub(super) fn unique_methods(runs: &[Run]) -> Vec<Method> {
 /// The runs as JSON (trials, results, controllers).
 pub(super) fn json(runs: &[Run]) -> Result<String, ExperimentError> {
     serde_json::to_string_pretty(runs).map_err(|e| ExperimentError::Invalid(e.to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn table1_for_some_materials_pours_the_same_trials_as_the_whole_table() {
+        let all = table1_jobs(&[Method::Quama], 2, 7, &[]).unwrap();
+        let coix = table1_jobs(&[Method::Quama], 2, 7, &["coix".to_string()]).unwrap();
+        assert_eq!(all.len(), 18);
+        let coix_in_all: Vec<&Trial> =
+            all.iter().map(|j| &j.trial).filter(|t| t.material == "coix").collect();
+        assert_eq!(coix.iter().map(|j| &j.trial).collect::<Vec<_>>(), coix_in_all);
+        let e = table1_jobs(&[Method::Quama], 2, 7, &["oat".to_string()]).unwrap_err();
+        assert!(e.to_string().contains("no `oat`"), "{e}");
+    }
 }
